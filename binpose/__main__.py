@@ -1,0 +1,5 @@
+import sys
+
+from binpose.cli import main
+
+sys.exit(main())
