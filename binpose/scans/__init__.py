@@ -1,0 +1,54 @@
+"""Reading, writing, discovering, splitting, indexing and checking bin-dataset scans.
+
+The format is described in ``docs/contracts.md`` and the module docstrings of
+:mod:`binpose.scans.annotation` and :mod:`binpose.scans.exr`. Importing this package is
+cheap; OpenCV loads on the first read or write.
+"""
+
+from __future__ import annotations
+
+from binpose.scans.annotation import Annotation, parse_annotation, read_annotation
+from binpose.scans.check import CheckReport, Problem, check_roots, check_scan
+from binpose.scans.discovery import Discovery, ScanEntry, SkippedFile, discover
+from binpose.scans.exr import decode_positions_exr, positions_to_valid, read_positions_exr
+from binpose.scans.images import decode_intensity_png, read_intensity_png
+from binpose.scans.index import build_index, read_index, write_index
+from binpose.scans.paths import SYNTHETIC_FLAG, ScanFiles, scan_files
+from binpose.scans.reader import read_scan, scan_from_arrays
+from binpose.scans.splits import Splits, make_splits, split_of
+from binpose.scans.types import Scan
+from binpose.scans.writer import mark_synthetic, write_prediction, write_scan
+
+__all__ = [
+    "SYNTHETIC_FLAG",
+    "Annotation",
+    "CheckReport",
+    "Discovery",
+    "Problem",
+    "Scan",
+    "ScanEntry",
+    "ScanFiles",
+    "SkippedFile",
+    "Splits",
+    "build_index",
+    "check_roots",
+    "check_scan",
+    "decode_intensity_png",
+    "decode_positions_exr",
+    "discover",
+    "make_splits",
+    "mark_synthetic",
+    "parse_annotation",
+    "positions_to_valid",
+    "read_annotation",
+    "read_index",
+    "read_intensity_png",
+    "read_positions_exr",
+    "read_scan",
+    "scan_files",
+    "scan_from_arrays",
+    "split_of",
+    "write_index",
+    "write_prediction",
+    "write_scan",
+]

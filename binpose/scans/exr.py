@@ -1,0 +1,165 @@
+"""The positions EXR: per-pixel X, Y, Z in the camera frame, millimetres.
+
+OpenCV (with ``OPENCV_IO_ENABLE_OPENEXR``, see :func:`binpose._deps.import_cv2`) reads the
+dataset's EXRs as (H, W, 3) float32 in the order [X, Y, Z] (its B, G, R slots) and writes
+them back the same way, so reading and writing through OpenCV keeps the channel order of
+the reference code. Invalid pixels are (0, 0, 0); NaN/inf are treated as invalid too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from binpose._deps import import_cv2
+from binpose.errors import ScanFormatError
+from binpose.io_utils import atomic_path
+
+__all__ = [
+    "decode_positions_exr",
+    "positions_to_valid",
+    "read_positions_exr",
+    "write_positions_exr",
+]
+
+_EXR_MAGIC = b"\x76\x2f\x31\x01"
+
+
+@contextlib.contextmanager
+def quiet_opencv() -> Iterator[None]:
+    """Silence OpenCV's own stderr logging while we turn its failures into clear errors."""
+    cv2 = import_cv2()
+    logging = getattr(getattr(cv2, "utils", None), "logging", None)
+    if logging is None:  # pragma: no cover - very old OpenCV
+        yield
+        return
+    previous = logging.getLogLevel()
+    logging.setLogLevel(logging.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        logging.setLogLevel(previous)
+
+
+def positions_to_valid(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Clean a positions image and compute its validity mask.
+
+    Args:
+        xyz: (H, W, 3) points, camera frame, mm.
+
+    Returns:
+        ``(xyz, valid)``: (H, W, 3) float32 with every invalid pixel set to exactly 0, and
+        (H, W) bool that is True where all three values are finite and not all zero.
+    """
+    xyz = np.asarray(xyz)
+    if xyz.ndim != 3 or xyz.shape[2] != 3:
+        raise ValueError(f"positions must be (H, W, 3), got shape {xyz.shape}")
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
+    # Per-channel views instead of reductions over the short last axis: ~5x faster.
+    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
+    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+    valid = finite & ((x != 0) | (y != 0) | (z != 0))
+    if not finite.all():  # a new array: never modify the caller's
+        xyz = np.where(finite[..., None], xyz, np.float32(0.0))
+    return xyz, valid
+
+
+def _check_decoded(img: np.ndarray | None, name: str | Path, raw: bytes | None) -> np.ndarray:
+    if img is None:
+        if raw is not None and not raw.startswith(_EXR_MAGIC):
+            raise ScanFormatError(name, "not an OpenEXR file (missing EXR magic number)")
+        raise ScanFormatError(name, "unreadable positions EXR (truncated or corrupt)")
+    if img.ndim == 2 or (img.ndim == 3 and img.shape[2] != 3):
+        channels = 1 if img.ndim == 2 else img.shape[2]
+        raise ScanFormatError(
+            name, f"positions EXR must have 3 channels (X, Y, Z), found {channels}"
+        )
+    if img.dtype == np.float16:
+        img = img.astype(np.float32)
+    if img.dtype != np.float32:
+        raise ScanFormatError(
+            name, f"positions EXR must hold float32 values (mm), found {img.dtype}"
+        )
+    if img.shape[0] == 0 or img.shape[1] == 0:
+        raise ScanFormatError(name, f"positions EXR is empty ({img.shape[1]}x{img.shape[0]})")
+    return img
+
+
+def read_positions_exr(path: str | Path) -> np.ndarray:
+    """Read a positions EXR as written by the scanner (raw values, NaN kept).
+
+    Args:
+        path: ``scan_NNN_positions.exr``.
+
+    Returns:
+        (H, W, 3) float32, [X, Y, Z] in the camera frame, mm.
+
+    Raises:
+        ScanFormatError: missing, unreadable/truncated/corrupt, not 3 channels, not float.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScanFormatError(path, "positions EXR not found")
+    cv2 = import_cv2()
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+        with quiet_opencv():
+            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except (cv2.error, OSError) as exc:
+        raise ScanFormatError(path, f"unreadable positions EXR ({exc})") from None
+    return _check_decoded(img, path, head)
+
+
+def decode_positions_exr(data: bytes, name: str = "positions") -> tuple[np.ndarray, np.ndarray]:
+    """Decode an uploaded positions EXR held in memory.
+
+    ``cv2.imdecode`` handles EXR (OpenCV spools it to a temporary file internally).
+
+    Args:
+        data: the bytes of an EXR file.
+        name: how to name the input in error messages.
+
+    Returns:
+        ``(xyz, valid)`` as :func:`positions_to_valid`: (H, W, 3) float32 mm camera frame,
+        invalid = 0; (H, W) bool.
+
+    Raises:
+        ScanFormatError: empty, not an EXR, truncated/corrupt, not 3 float channels.
+    """
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise ScanFormatError(name, f"expected the EXR file's bytes, got {type(data).__name__}")
+    raw = bytes(data)
+    if not raw:
+        raise ScanFormatError(name, "empty upload (0 bytes)")
+    cv2 = import_cv2()
+    try:
+        with quiet_opencv():
+            img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise ScanFormatError(name, f"unreadable positions EXR ({exc})") from None
+    img = _check_decoded(img, name, raw)
+    return positions_to_valid(img)
+
+
+def write_positions_exr(path: str | Path, xyz: np.ndarray) -> Path:
+    """Write a positions EXR atomically: 3 float32 channels, invalid pixels (0, 0, 0).
+
+    Args:
+        path: target ``scan_NNN_positions.exr``.
+        xyz: (H, W, 3) points, camera frame, mm; non-finite values are written as 0.
+
+    Returns:
+        ``path``.
+    """
+    xyz, _ = positions_to_valid(xyz)
+    cv2 = import_cv2()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        ok = cv2.imwrite(str(tmp), xyz, [cv2.IMWRITE_EXR_TYPE, cv2.IMWRITE_EXR_TYPE_FLOAT])
+        if not ok:
+            raise ScanFormatError(path, "OpenCV could not write the EXR")
+    return path
