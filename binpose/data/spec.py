@@ -1,0 +1,181 @@
+"""The description of the network's input that travels inside every checkpoint.
+
+An :class:`InputSpec` fixes everything :func:`binpose.data.prepare_input` needs to turn a
+:class:`~binpose.scans.Scan` into the network's input: the size, the channels, the
+normalisation statistics of the training split and the resize rule. Training writes it into
+the checkpoint; the Predictor, the service and the viewer read it back from there, so no
+consumer ever re-derives a preprocessing parameter from a command-line flag.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+__all__ = ["CHANNEL_SETS", "RESIZE_METHODS", "InputSpec"]
+
+CHANNEL_SETS: dict[str, tuple[str, ...]] = {
+    "xyz": ("x_mm", "y_mm", "z_mm"),
+    "xyzi": ("x_mm", "y_mm", "z_mm", "intensity"),
+}
+"""The channel sets a network can take: the paper's XYZ, or XYZ + gray intensity."""
+
+RESIZE_METHODS = ("area", "nearest")
+"""``area``: mean of the valid pixels of each cell (with a depth-spread guard);
+``nearest``: one measured pixel per cell. See :func:`binpose.data.resize_points`."""
+
+SPEC_VERSION = 1
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """Size, channels, normalisation and resize rule of a network's input.
+
+    Attributes:
+        width: input width in pixels (the scan is resized to it).
+        height: input height in pixels.
+        channels: ``"xyz"`` (the paper: camera-frame X, Y, Z in mm) or ``"xyzi"`` (XYZ and the
+            gray intensity in [0, 1]).
+        mean: per-channel mean over the **valid** pixels of the resized training split
+            (mm for x, y, z; intensity units for i), one value per channel.
+        std: per-channel standard deviation over the same pixels; every value > 0.
+        resize: ``"area"`` (default) or ``"nearest"``; see :func:`binpose.data.resize_points`.
+        min_valid_fraction: ``area`` only: a target cell is valid when at least this share
+            of its (area-weighted) source pixels is valid; in (0, 1].
+        max_depth_spread_mm: ``area`` only: the largest RMS depth spread (mm) of a cell's
+            valid points for which their mean is used; a cell that spreads more straddles a
+            depth edge and takes its nearest measured pixel instead. ``None``: no guard.
+
+    Example:
+        >>> spec = InputSpec(64, 48, "xyz", mean=(0.0, 0.0, 1200.0), std=(200.0, 150.0, 300.0))
+        >>> InputSpec.from_dict(spec.to_dict()) == spec
+        True
+    """
+
+    width: int
+    height: int
+    channels: str
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    resize: str = "area"
+    min_valid_fraction: float = 0.5
+    max_depth_spread_mm: float | None = 10.0
+
+    def __post_init__(self) -> None:
+        if not _is_int(self.width) or self.width < 1:
+            raise ValueError(f"InputSpec.width must be a positive int, got {self.width!r}")
+        if not _is_int(self.height) or self.height < 1:
+            raise ValueError(f"InputSpec.height must be a positive int, got {self.height!r}")
+        if self.channels not in CHANNEL_SETS:
+            raise ValueError(
+                f"InputSpec.channels must be one of {sorted(CHANNEL_SETS)}, got {self.channels!r}"
+            )
+        n = len(self.channels)
+        for name in ("mean", "std"):
+            raw = getattr(self, name)
+            try:
+                values = tuple(float(v) for v in raw)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"InputSpec.{name} must be a sequence of {n} numbers, got {raw!r}"
+                ) from None
+            if len(values) != n:
+                raise ValueError(
+                    f"InputSpec.{name} needs one value per channel of {self.channels!r} ({n}), "
+                    f"got {len(values)}: {values}"
+                )
+            if not all(math.isfinite(v) for v in values):
+                raise ValueError(f"InputSpec.{name} must be finite, got {values}")
+            object.__setattr__(self, name, values)
+        if any(s <= 0 for s in self.std):
+            raise ValueError(f"InputSpec.std must be > 0 in every channel, got {self.std}")
+        if self.resize not in RESIZE_METHODS:
+            raise ValueError(
+                f"InputSpec.resize must be one of {RESIZE_METHODS}, got {self.resize!r}"
+            )
+        mvf = float(self.min_valid_fraction)
+        if not (0.0 < mvf <= 1.0):
+            raise ValueError(
+                f"InputSpec.min_valid_fraction must be in (0, 1], got {self.min_valid_fraction!r}"
+            )
+        object.__setattr__(self, "min_valid_fraction", mvf)
+        if self.max_depth_spread_mm is not None:
+            spread = float(self.max_depth_spread_mm)
+            if not (math.isfinite(spread) and spread > 0):
+                raise ValueError(
+                    "InputSpec.max_depth_spread_mm must be a positive number of mm or None, "
+                    f"got {self.max_depth_spread_mm!r}"
+                )
+            object.__setattr__(self, "max_depth_spread_mm", spread)
+
+    @property
+    def num_channels(self) -> int:
+        """C, the network's ``in_channels``."""
+        return len(self.channels)
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        """Names of the C channels, in order (``x_mm``, ``y_mm``, ``z_mm`` [, ``intensity``])."""
+        return CHANNEL_SETS[self.channels]
+
+    @property
+    def uses_intensity(self) -> bool:
+        return "i" in self.channels
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of one input."""
+        return (self.num_channels, self.height, self.width)
+
+    def resize_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of :func:`binpose.data.resize_points` this spec fixes."""
+        return {
+            "method": self.resize,
+            "min_valid_fraction": self.min_valid_fraction,
+            "max_depth_spread_mm": self.max_depth_spread_mm,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict (plain ints, floats, strings, lists); inverse of :meth:`from_dict`."""
+        return {
+            "version": SPEC_VERSION,
+            "width": self.width,
+            "height": self.height,
+            "channels": self.channels,
+            "mean": list(self.mean),
+            "std": list(self.std),
+            "resize": self.resize,
+            "min_valid_fraction": self.min_valid_fraction,
+            "max_depth_spread_mm": self.max_depth_spread_mm,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> InputSpec:
+        """Rebuild a spec from :meth:`to_dict`'s output (e.g. read from a checkpoint).
+
+        Raises:
+            ValueError: ``d`` is not a dict, has unknown keys, misses a required key, has a
+                newer version, or holds invalid values.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"InputSpec.from_dict expects a dict, got {type(d).__name__}")
+        d = dict(d)
+        version = d.pop("version", SPEC_VERSION)
+        if not _is_int(version) or version > SPEC_VERSION:
+            raise ValueError(
+                f"InputSpec version {version!r} is not supported (this binpose reads "
+                f"up to {SPEC_VERSION})"
+            )
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"InputSpec.from_dict: unknown keys {unknown}")
+        missing = [k for k in ("width", "height", "channels", "mean", "std") if k not in d]
+        if missing:
+            raise ValueError(f"InputSpec.from_dict: missing keys {missing}")
+        return cls(**d)
