@@ -1,0 +1,186 @@
+"""Evaluation metrics: rotation and translation errors, accuracy curves and mAA.
+
+All computations are float64 numpy; torch tensors are accepted (detached and copied to
+the CPU) without this module importing torch. Rotation errors are in **degrees**,
+translation errors in **mm**.
+
+mAA follows the image-matching benchmark's reference code, which the paper cites: the
+mean of the accuracies at the integer thresholds 1, 2, ..., alpha degrees, where the
+accuracy at ``t`` is the share of errors ``< t``. The paper's wording ("normalised area
+under the accuracy curve on (0, alpha)") describes the exact integral, a different and
+lower number for the same errors (e.g. exponential errors of mean 4 deg: ~0.68 against
+~0.63 at 10 deg); ``exact=True`` gives that one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from binpose.symmetry import SymmetryGroup
+
+__all__ = [
+    "accuracy_curve",
+    "maa",
+    "rotation_error_deg",
+    "summarize_rotation_errors",
+    "translation_error_mm",
+]
+
+
+def _as_float64(x: Any, name: str) -> np.ndarray:
+    if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor
+        x = x.detach().cpu().double().numpy()
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric array-like, got {type(x).__name__}") from exc
+
+
+def _symmetry_elements(symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None) -> np.ndarray:
+    """(K, 3, 3) float64 right-acting elements, the identity first (always included)."""
+    eye = np.eye(3)[None]
+    if symmetries is None:
+        return eye
+    if isinstance(symmetries, SymmetryGroup):
+        els = symmetries.elements
+    else:
+        els = _as_float64(symmetries, "symmetries")
+        if els.ndim == 2:
+            els = els[None]
+        if els.ndim != 3 or els.shape[1:] != (3, 3):
+            raise ValueError(
+                f"symmetries must be a SymmetryGroup or (K, 3, 3) matrices, got {els.shape}"
+            )
+    return np.concatenate((eye, els), axis=0)
+
+
+def _geodesic_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
+    """Geodesic angle (degrees) via atan2, exact near 0 and 180 deg (float64)."""
+    M = np.swapaxes(R_gt, -1, -2) @ R_pred
+    skew = np.stack(
+        (M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]),
+        axis=-1,
+    )
+    sin = np.linalg.norm(skew, axis=-1) / 2.0
+    cos = (np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arctan2(sin, cos))
+
+
+def rotation_error_deg(
+    R_pred: Any,
+    R_gt: Any,
+    symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None = None,
+) -> np.ndarray:
+    """The geodesic rotation error e_RE in degrees, optionally symmetry-aware.
+
+    Args:
+        R_pred: (..., 3, 3) predicted rotations R_cam_obj (numpy or torch).
+        R_gt: (..., 3, 3) ground-truth rotations (broadcastable with ``R_pred``).
+        symmetries: a :class:`~binpose.symmetry.SymmetryGroup` or (K, 3, 3) matrices
+            ``S`` acting on the right (``R_gt`` and ``R_gt @ S`` are the same pose). The
+            error is the minimum over them; the identity is always included (as in the
+            BOP toolkit), so a full group or only its non-trivial elements both work.
+
+    Returns:
+        (...) float64 errors in degrees, in [0, 180]. A 0-d array for single matrices.
+    """
+    Rp = _as_float64(R_pred, "R_pred")
+    Rg = _as_float64(R_gt, "R_gt")
+    for name, R in (("R_pred", Rp), ("R_gt", Rg)):
+        if R.ndim < 2 or R.shape[-2:] != (3, 3):
+            raise ValueError(f"{name} must have shape (..., 3, 3), got {R.shape}")
+    S = _symmetry_elements(symmetries)  # (K, 3, 3)
+    Rg_sym = Rg[..., None, :, :] @ S  # (..., K, 3, 3)
+    err = _geodesic_deg(Rp[..., None, :, :], Rg_sym)
+    return err.min(axis=-1)
+
+
+def translation_error_mm(t_pred: Any, t_gt: Any) -> np.ndarray:
+    """Euclidean distance between translations.
+
+    Args:
+        t_pred: (..., 3) predicted translations t_cam_obj, mm (numpy or torch).
+        t_gt: (..., 3) ground truth, mm (broadcastable).
+
+    Returns:
+        (...) float64 distances in mm.
+    """
+    tp = _as_float64(t_pred, "t_pred")
+    tg = _as_float64(t_gt, "t_gt")
+    for name, t in (("t_pred", tp), ("t_gt", tg)):
+        if t.ndim < 1 or t.shape[-1] != 3:
+            raise ValueError(f"{name} must have shape (..., 3), got {t.shape}")
+    return np.linalg.norm(tp - tg, axis=-1)
+
+
+def _errors(errors_deg: Any) -> np.ndarray:
+    e = _as_float64(errors_deg, "errors_deg").reshape(-1)
+    if e.size == 0:
+        raise ValueError("errors_deg is empty")
+    if np.isnan(e).any():
+        raise ValueError(f"errors_deg contains {int(np.isnan(e).sum())} NaN value(s)")
+    if (e < 0).any():
+        raise ValueError(f"errors_deg must be >= 0, got minimum {e.min()}")
+    return e
+
+
+def accuracy_curve(errors_deg: Any, thresholds_deg: Any) -> np.ndarray:
+    """The share of errors strictly below each threshold.
+
+    Args:
+        errors_deg: (N,) (or any shape, flattened) errors in degrees, >= 0; ``inf``
+            counts as a failure.
+        thresholds_deg: (T,) thresholds in degrees.
+
+    Returns:
+        (T,) float64 fractions in [0, 1].
+    """
+    e = np.sort(_errors(errors_deg))
+    t = _as_float64(thresholds_deg, "thresholds_deg").reshape(-1)
+    return np.searchsorted(e, t, side="left") / e.size
+
+
+def maa(errors_deg: Any, alpha: float, exact: bool = False) -> float:
+    """Mean average accuracy mAA(alpha) of errors in degrees.
+
+    Args:
+        errors_deg: (N,) errors in degrees, >= 0.
+        alpha: the cut-off in degrees; an integer >= 1 unless ``exact``.
+        exact: ``False`` (default, the paper's numbers): mean of the accuracies at the
+            integer thresholds 1..alpha. ``True``: the normalised integral
+            ``(1/alpha) * int_0^alpha acc(t) dt`` = mean of ``max(0, 1 - e/alpha)``.
+
+    Returns:
+        mAA in [0, 1].
+    """
+    e = _errors(errors_deg)
+    if exact:
+        if not (np.isfinite(alpha) and alpha > 0):
+            raise ValueError(f"alpha must be > 0, got {alpha}")
+        return float(np.clip(1.0 - e / alpha, 0.0, 1.0).mean())
+    if not (np.isfinite(alpha) and float(alpha).is_integer() and alpha >= 1):
+        raise ValueError(f"alpha must be an integer >= 1 (degrees), got {alpha}")
+    thresholds = np.arange(1, int(alpha) + 1, dtype=np.float64)
+    return float(accuracy_curve(e, thresholds).mean())
+
+
+def summarize_rotation_errors(errors_deg: Any) -> dict[str, float]:
+    """Mean, median (degrees) and mAA at 5, 10 and 20 degrees (threshold mean) of errors.
+
+    Args:
+        errors_deg: (N,) errors in degrees.
+
+    Returns:
+        ``{"mean", "median", "maa5", "maa10", "maa20"}`` as floats.
+    """
+    e = _errors(errors_deg)
+    return {
+        "mean": float(e.mean()),
+        "median": float(np.median(e)),
+        "maa5": maa(e, 5),
+        "maa10": maa(e, 10),
+        "maa20": maa(e, 20),
+    }

@@ -1,0 +1,29 @@
+"""Fixtures of the rotation tests: the dtype under test and a batch of rotations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from rotation_samples import DTYPES, random_rotations, special_rotations
+
+
+@pytest.fixture(params=DTYPES, ids=["f32", "f64"])
+def dtype(request):
+    return request.param
+
+
+@pytest.fixture
+def rotations(dtype):
+    """(N, 3, 3) random + special rotations as a tensor of the parametrised dtype."""
+    R = np.concatenate((random_rotations(256, seed=0), special_rotations()))
+    return torch.as_tensor(R, dtype=dtype)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Small tensors: one thread is faster and does not fight the other test processes."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
