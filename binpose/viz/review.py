@@ -1,0 +1,366 @@
+"""Review of annotated scans: per-scan checks, flags and the report beside a recording.
+
+A :class:`ScanReview` collects what the recording shows of one scan (annotation facts,
+corner/transform disagreement, each prediction source's pose and symmetry-aware errors)
+and the flags that put a scan into the report. The checks and their thresholds
+(:class:`ReviewThresholds`) are:
+
+- ``all-invalid``: the scanner measured no pixel at all.
+- ``corners-disagree``: the annotated box corners lie more than ``corner_tolerance_mm``
+  (default 5 mm) from the corners the annotated transform implies (see
+  :func:`binpose.viz.geometry.corner_disagreement_mm`). Consistent annotations agree to
+  the rounding of the file (< 0.01 mm); a few mm is a sloppy click, more is a wrong file.
+- ``far-rotation`` / ``far-translation``: a prediction source is further than
+  ``rotation_error_deg`` (default 30 deg, symmetry-aware) or ``translation_error_mm``
+  (default 100 mm) from the annotation. The network's mean error on the real set is about
+  20 deg and 3-5 cm, ICP brings it below a degree, so beyond these thresholds either the
+  scan is hard or the annotation is wrong: worth a look either way.
+- ``prediction-failed``: a source could not predict (e.g. too few valid points).
+
+Errors are computed by :mod:`binpose.metrics`, the same functions ``binpose evaluate``
+uses, so the recording, the report and the evaluation agree.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from binpose.io_utils import atomic_write_text
+from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+
+__all__ = [
+    "PoseErrors",
+    "PoseEstimate",
+    "ReviewThresholds",
+    "ScanReview",
+    "pose_errors",
+    "report_paths",
+    "scan_markdown",
+    "write_report",
+]
+
+
+@dataclass(frozen=True)
+class ReviewThresholds:
+    """When a scan goes into the review report (see the module docstring).
+
+    Attributes:
+        corner_tolerance_mm: largest accepted corner/transform disagreement, mm.
+        rotation_error_deg: largest accepted symmetry-aware rotation error, degrees.
+        translation_error_mm: largest accepted translation error, mm.
+    """
+
+    corner_tolerance_mm: float = 5.0
+    rotation_error_deg: float = 30.0
+    translation_error_mm: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("corner_tolerance_mm", "rotation_error_deg", "translation_error_mm"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """One source's estimate of the bin pose in one scan.
+
+    Attributes:
+        source: the series label (e.g. ``"gs6d-ere"``, ``"gs6d-ere+icp"``, ``"file"``).
+        R_cam_bin: (3, 3) float64 rotation, bin -> camera.
+        t_cam_bin_mm: (3,) float64 translation, camera frame, mm.
+        refined: True when ICP refined it.
+        confidence: the head's confidence, or None.
+        symmetry: the symmetry group its errors are measured under.
+    """
+
+    source: str
+    R_cam_bin: np.ndarray
+    t_cam_bin_mm: np.ndarray
+    refined: bool = False
+    confidence: float | None = None
+    symmetry: SymmetryGroup = BIN_SYMMETRY
+
+    def __post_init__(self) -> None:
+        R = np.asarray(self.R_cam_bin, dtype=np.float64)
+        t = np.asarray(self.t_cam_bin_mm, dtype=np.float64).reshape(-1)
+        if R.shape != (3, 3) or t.shape != (3,):
+            raise ValueError(f"expected R (3, 3) and t (3,), got {R.shape} and {t.shape}")
+        object.__setattr__(self, "R_cam_bin", R)
+        object.__setattr__(self, "t_cam_bin_mm", t)
+
+    @property
+    def T_cam_bin(self) -> np.ndarray:
+        """(4, 4) float64 bin -> camera transform (mm)."""
+        T = np.eye(4)
+        T[:3, :3] = self.R_cam_bin
+        T[:3, 3] = self.t_cam_bin_mm
+        return T
+
+
+@dataclass(frozen=True)
+class PoseErrors:
+    """Errors of one estimate against the annotation.
+
+    Attributes:
+        rotation_deg: symmetry-aware geodesic rotation error, degrees.
+        translation_mm: Euclidean translation error, mm.
+    """
+
+    rotation_deg: float
+    translation_mm: float
+
+
+def pose_errors(estimate: PoseEstimate, T_cam_bin: np.ndarray) -> PoseErrors:
+    """The errors of ``estimate`` against an annotation, via :mod:`binpose.metrics`.
+
+    Args:
+        estimate: the predicted pose.
+        T_cam_bin: (4, 4) the det-fixed annotation (bin -> camera, mm).
+    """
+    from binpose.metrics import rotation_error_deg, translation_error_mm
+
+    T = np.asarray(T_cam_bin, dtype=np.float64)
+    rot = rotation_error_deg(estimate.R_cam_bin, T[:3, :3], symmetries=estimate.symmetry)
+    trans = translation_error_mm(estimate.t_cam_bin_mm, T[:3, 3])
+    return PoseErrors(rotation_deg=float(rot), translation_mm=float(trans))
+
+
+@dataclass
+class ScanReview:
+    """What the review knows about one scan.
+
+    Attributes:
+        path: the annotation (or positions EXR) path.
+        synthetic: from the scene's flag file.
+        has_annotation: whether the scan came with ``scan_NNN.txt``.
+        det_fixed: the annotation was left-handed and its y column was negated.
+        valid_fraction: share of pixels with a measurement, [0, 1].
+        corner_disagreement_mm: see the module docstring; None without corners.
+        box_source: where the drawn box came from (``"bin.stl"``, ``"corners"``, ``"default"``).
+        estimates: the pose of each source that succeeded.
+        errors: per source label, the errors against the annotation (when annotated).
+        failures: per source label, why it produced no pose.
+        flags: the checks that failed (filled by :meth:`apply_thresholds`).
+    """
+
+    path: Path
+    synthetic: bool = False
+    has_annotation: bool = False
+    det_fixed: bool = False
+    valid_fraction: float = 0.0
+    corner_disagreement_mm: float | None = None
+    box_source: str = "default"
+    estimates: list[PoseEstimate] = field(default_factory=list)
+    errors: dict[str, PoseErrors] = field(default_factory=dict)
+    failures: dict[str, str] = field(default_factory=dict)
+    flags: list[str] = field(default_factory=list)
+
+    @property
+    def readable(self) -> bool:
+        """False when the scan's files could not be read (``failures["read"]``)."""
+        return "read" not in self.failures
+
+    @property
+    def name(self) -> str:
+        """``scene/scan_NNN`` (the scan's short name)."""
+        p = Path(self.path)
+        stem = p.name.split(".")[0].removesuffix("_positions")
+        return f"{p.parent.name}/{stem}"
+
+    def add_estimate(self, estimate: PoseEstimate, T_cam_bin: np.ndarray | None) -> None:
+        """Record an estimate and, with an annotation, its errors."""
+        self.estimates.append(estimate)
+        if T_cam_bin is not None:
+            self.errors[estimate.source] = pose_errors(estimate, T_cam_bin)
+
+    def apply_thresholds(self, thresholds: ReviewThresholds) -> list[str]:
+        """Recompute :attr:`flags` from the checks; returns them."""
+        flags: list[str] = []
+        if self.valid_fraction <= 0.0:
+            flags.append("all-invalid")
+        d = self.corner_disagreement_mm
+        if d is not None and d > thresholds.corner_tolerance_mm:
+            flags.append(f"corners-disagree ({d:.1f} mm)")
+        for source, err in self.errors.items():
+            if err.rotation_deg > thresholds.rotation_error_deg:
+                flags.append(f"far-rotation {source} ({err.rotation_deg:.1f} deg)")
+            if err.translation_mm > thresholds.translation_error_mm:
+                flags.append(f"far-translation {source} ({err.translation_mm:.1f} mm)")
+        for source, message in self.failures.items():
+            flags.append(f"prediction-failed {source} ({message})")
+        self.flags = flags
+        return flags
+
+    def worst_error(self) -> tuple[str, PoseErrors] | None:
+        """The source with the largest rotation error (ties: translation), or None."""
+        if not self.errors:
+            return None
+        return max(self.errors.items(), key=lambda kv: (kv[1].rotation_deg, kv[1].translation_mm))
+
+    def badness(self) -> tuple[float, float]:
+        """Sort key of ``--worst`` (larger = worse).
+
+        Scans whose prediction failed or that hold no valid pixel come first (infinite);
+        then the largest rotation error over the sources (deg, ties by translation mm);
+        without predictions, the corner/transform disagreement (mm).
+        """
+        if self.failures or self.valid_fraction <= 0.0:
+            return (math.inf, math.inf)
+        worst = self.worst_error()
+        if worst is not None:
+            return (worst[1].rotation_deg, worst[1].translation_mm)
+        d = self.corner_disagreement_mm
+        return (d if d is not None else -math.inf, 0.0)
+
+
+def _fmt(x: float | None, digits: int = 2) -> str:
+    return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+def scan_markdown(review: ScanReview, thresholds: ReviewThresholds) -> str:
+    """The per-scan text entry of the recording (Markdown)."""
+    lines = [
+        f"### {review.name}",
+        "",
+        "| | |",
+        "|---|---|",
+        f"| file | `{review.path}` |",
+        f"| data | {'synthetic' if review.synthetic else 'real'} |",
+        f"| valid pixels | {100.0 * review.valid_fraction:.1f} % |",
+    ]
+    if review.has_annotation:
+        det = (
+            "yes: the file's rotation is left-handed (det = -1); y column negated"
+            if (review.det_fixed)
+            else "no"
+        )
+        lines.append(f"| det fixed | {det} |")
+        d = review.corner_disagreement_mm
+        corner = (
+            "no corners in the file"
+            if d is None
+            else f"{d:.2f} mm (tolerance {thresholds.corner_tolerance_mm:g} mm)"
+        )
+        lines.append(f"| corners vs transform | {corner} |")
+    else:
+        lines.append("| annotation | none |")
+    lines.append(f"| box from | {review.box_source} |")
+    if review.estimates or review.failures:
+        lines += ["", "| source | rotation error (deg) | translation error (mm) | refined |"]
+        lines.append("|---|---|---|---|")
+        for est in review.estimates:
+            err = review.errors.get(est.source)
+            rot = _fmt(err.rotation_deg) if err else "n/a"
+            trans = _fmt(err.translation_mm, 1) if err else "n/a"
+            lines.append(f"| {est.source} | {rot} | {trans} | {'yes' if est.refined else 'no'} |")
+        for source, message in review.failures.items():
+            lines.append(f"| {source} | failed: {message} | | |")
+    lines += ["", "**flags:** " + ("; ".join(review.flags) if review.flags else "none")]
+    return "\n".join(lines) + "\n"
+
+
+REPORT_COLUMNS = (
+    "scan",
+    "path",
+    "synthetic",
+    "det_fixed",
+    "valid_fraction",
+    "corner_disagreement_mm",
+    "worst_source",
+    "rotation_error_deg",
+    "translation_error_mm",
+    "flags",
+)
+
+
+def report_paths(recording_path: str | Path) -> tuple[Path, Path]:
+    """``(markdown, csv)`` report paths beside a recording: ``X.rrd`` -> ``X.md``, ``X.csv``."""
+    p = Path(recording_path)
+    return p.with_suffix(".md"), p.with_suffix(".csv")
+
+
+def write_report(
+    reviews: Sequence[ScanReview],
+    markdown_path: str | Path,
+    csv_path: str | Path,
+    thresholds: ReviewThresholds,
+    *,
+    recording: str | None = None,
+) -> list[ScanReview]:
+    """Write the report of the flagged scans, as Markdown and CSV (both atomic).
+
+    Args:
+        reviews: every reviewed scan (flags already applied).
+        markdown_path: the ``.md`` to write.
+        csv_path: the ``.csv`` to write: one row per flagged scan, columns
+            :data:`REPORT_COLUMNS`, flags joined with ``"; "``.
+        thresholds: the thresholds used (stated in the Markdown).
+        recording: where the recording went, for the Markdown's header.
+
+    Returns:
+        The flagged reviews, worst first.
+    """
+    flagged = sorted((r for r in reviews if r.flags), key=lambda r: r.badness(), reverse=True)
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(REPORT_COLUMNS)
+    rows = []
+    for r in flagged:
+        worst = r.worst_error()
+        known = r.readable
+        row = [
+            r.name,
+            str(r.path),
+            int(r.synthetic) if known else "",
+            int(r.det_fixed) if known else "",
+            f"{r.valid_fraction:.4f}" if known else "",
+            _fmt(r.corner_disagreement_mm, 3),
+            worst[0] if worst else "",
+            _fmt(worst[1].rotation_deg, 3) if worst else "",
+            _fmt(worst[1].translation_mm, 3) if worst else "",
+            "; ".join(r.flags),
+        ]
+        writer.writerow(row)
+        rows.append(row)
+    atomic_write_text(csv_path, buf.getvalue())
+
+    md = [
+        "# binpose review",
+        "",
+        f"{len(flagged)} of {len(reviews)} scans look wrong"
+        + (f" (recording: `{recording}`)." if recording else "."),
+        "",
+        "Thresholds: corners vs transform > "
+        f"{thresholds.corner_tolerance_mm:g} mm; rotation error > "
+        f"{thresholds.rotation_error_deg:g} deg (symmetry-aware); translation error > "
+        f"{thresholds.translation_error_mm:g} mm; no valid pixel; prediction failed.",
+        "",
+    ]
+    if flagged:
+        md += [
+            "| scan | data | det fixed | valid | corners (mm) | worst source | rot (deg) "
+            "| trans (mm) | flags |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for r, row in zip(flagged, rows, strict=True):
+            data, det, valid = ("synthetic" if r.synthetic else "real"), "?", "?"
+            if r.readable:
+                det = "yes" if r.det_fixed else "no"
+                valid = f"{100 * r.valid_fraction:.0f} %"
+            else:
+                data = det = "?"
+            md.append(
+                f"| `{r.name}` | {data} | {det} | {valid} | "
+                f"{row[5]} | {row[6]} | {row[7]} | {row[8]} | {'; '.join(r.flags)} |"
+            )
+        md += ["", "Files:", ""] + [f"- `{r.path}`" for r in flagged]
+    atomic_write_text(markdown_path, "\n".join(md) + "\n")
+    return flagged
