@@ -1,0 +1,168 @@
+"""``binpose data simulate``: write a simulated dataset root in the bin dataset's format."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+DESCRIPTION = """\
+Simulate a PhoXi-class structured-light scanner looking at industrial bins and write a
+dataset root in the bin dataset's exact format: one folder per scene with bin.stl (the
+bin's mesh, mm, bin frame) and per scan scan_NNN_positions.exr (XYZ per pixel, camera
+frame, mm, invalid = 0), scan_NNN_intensitymap.png (real-like) or scan_NNN_colors.png plus
+the 'synthetic' flag file (synthetic-like scenes) and the annotation scan_NNN.txt (the
+ground-truth bin -> camera transform, column-major, and for real-like scans the 8 corners
+of the bin's bounding box).
+
+The scenes: open bins with ~15 mm walls of the six size classes of the real data (sizes
+jittered), rims and handle cut-outs, on a floor or a pallet, with boxes, a second bin and
+items inside as clutter. The scanner: 2064x1544 pinhole (f = 2362 px) scaled to
+--width x --height, a projector 350 mm beside the camera (its shadows are invalid pixels),
+noise growing with distance and incidence, dropouts on steep or dark surfaces, working
+range 458..2118 mm. Bins face the scanner (tilt <= 40 deg) 800..1800 mm away.
+
+To exercise the whole loader, a share of the real-like annotations is left-handed
+(det = -1, fixed by the reader) and a share is written as failed annotations
+scan_NNN_bad.txt (deliberately wrong; discovery skips them).
+
+The same arguments and --seed give identical arrays. Example:
+  binpose data simulate --out data/sim --scenes 6 --scans-per-scene 12
+  binpose data check data/sim"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="write a simulated dataset root in the bin dataset's format",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, help="the dataset root to create")
+    p.add_argument("--scenes", type=int, default=6, metavar="N", help="scene folders (default: 6)")
+    p.add_argument(
+        "--scans-per-scene",
+        type=int,
+        default=12,
+        metavar="M",
+        help="scans per scene, <= 1000 (default: 12)",
+    )
+    p.add_argument(
+        "--width",
+        type=int,
+        default=516,
+        metavar="W",
+        help="image width in pixels (default: 516, 1/4 of 2064)",
+    )
+    p.add_argument(
+        "--height",
+        type=int,
+        default=386,
+        metavar="H",
+        help="image height in pixels (default: 386, 1/4 of 1544)",
+    )
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default: 0)")
+    p.add_argument(
+        "--synthetic-share",
+        type=float,
+        default=1 / 3,
+        metavar="S",
+        help="share of scenes written synthetic-like (default: 0.333)",
+    )
+    p.add_argument(
+        "--left-handed-share",
+        type=float,
+        default=0.33,
+        metavar="S",
+        help="share of real-like scans annotated left-handed, det = -1 (default: 0.33, "
+        "as 157/481 in the real data)",
+    )
+    p.add_argument(
+        "--bad-share",
+        type=float,
+        default=0.05,
+        metavar="S",
+        help="share of real-like scans written as failed scan_NNN_bad.txt (default: 0.05)",
+    )
+    p.add_argument(
+        "--bin-class",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="bin size class to use (repeatable; scenes cycle through them; default: all of "
+        "grey_box, small_white_basket, large_wooden_box, golden_bin, small_grey_basket, carton)",
+    )
+    p.add_argument(
+        "--size-jitter",
+        type=float,
+        default=0.1,
+        metavar="J",
+        help="relative random change of each bin extent (default: 0.1; 0: exact classes)",
+    )
+    p.add_argument(
+        "--max-tilt",
+        type=float,
+        default=40.0,
+        metavar="DEG",
+        help="largest angle between the bin's z axis and the view ray, < 60 (default: 40)",
+    )
+    p.add_argument(
+        "--no-clutter",
+        action="store_true",
+        help="only floor and bin: no pallet, boxes, second bin or items (default: clutter)",
+    )
+    p.add_argument(
+        "--no-noise",
+        action="store_true",
+        help="ideal scanner: no depth noise, no random or weak-return dropouts (projector "
+        "shadows and the working range stay; default: the noisy scanner)",
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a non-empty --out, replacing its sim*_* scene folders",
+    )
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from data_tools.simulator import ScannerModel, simulate_dataset
+
+    scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()
+    summary = simulate_dataset(
+        args.out,
+        scenes=args.scenes,
+        scans_per_scene=args.scans_per_scene,
+        width=args.width,
+        height=args.height,
+        seed=args.seed,
+        synthetic_share=args.synthetic_share,
+        left_handed_share=args.left_handed_share,
+        bad_share=args.bad_share,
+        clutter=not args.no_clutter,
+        bin_classes=args.bin_class,
+        size_jitter=args.size_jitter,
+        max_tilt_deg=args.max_tilt,
+        scanner=scanner,
+        overwrite=args.overwrite,
+        progress=not (args.quiet or args.json),
+    )
+    if args.json:
+        print(json.dumps(summary.to_dict(), indent=2))
+        return 0
+    print(
+        f"wrote {summary.scans} scans ({summary.real_scans} real-like, "
+        f"{summary.synthetic_scans} synthetic-like) in {len(summary.scenes)} scenes to "
+        f"{summary.root} in {summary.seconds:.1f} s"
+    )
+    print(
+        f"  {summary.width}x{summary.height} px, mean valid share "
+        f"{summary.valid_fraction:.2f}; {len(summary.left_handed)} left-handed and "
+        f"{len(summary.bad)} _bad annotations"
+    )
+    for s in summary.scenes:
+        kind = "synthetic" if s.synthetic else "real-like"
+        print(f"  {s.dir.name:28s} {kind:9s} {len(s.scans):4d} scans  valid {s.valid_fraction:.2f}")
+    return 0
