@@ -1,0 +1,294 @@
+"""The service's own overhead and its throughput: ``POST /predict`` over loopback against
+the in-process work it wraps, measured in the same run.
+
+    .venv/bin/python bench/bench_service.py [--checkpoint CKPT] [--requests 40]
+        [--big-requests 12] [--sizes 516x386,2064x1544] [--torch-threads 1]
+        [--clients 4,8] [--throughput-requests 20]
+
+For each scan size, the scans are simulated by ``data_tools.simulator`` and written in the
+dataset's real format (positions EXR + intensity PNG). Each timed round does, in turn:
+
+- **baseline (in process)**: decode the same files' bytes (held in memory) with binpose's
+  decoders (``decode_positions_exr``, ``decode_intensity_png``, ``scan_from_arrays``) and
+  run the Predictor once (preprocess + one network forward + rotation decoding) — what the
+  service has to do anyway;
+- **service**: ``POST /predict`` of the same two files to a real ``binpose serve``
+  process on 127.0.0.1 (a keep-alive ``httpx`` client), until its JSON answer is parsed.
+
+The rounds interleave the two, so slow phases of a shared machine hit both alike. The
+ratio p50(service) / p50(baseline) is the service's own overhead (HTTP, multipart
+parsing, spooling, queueing, JSON); the goal is <= 1.15. Both sides use the same torch
+thread count (``--torch-threads``) and the same checkpoint (default: an untrained
+gs6d-ere ResNet18 at the training default input of 256 x 192, XYZ + intensity: the same
+compute as a trained one).
+
+Throughput: ``--clients`` concurrent clients (threads, one keep-alive connection each)
+post 516 x 386 scans; answers per second over the wall time, against the sequential
+in-process rate. The server runs with ``--max-concurrency 2`` (the default) and a queue
+that holds every client; its peak resident memory (VmHWM) is reported too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    w, _, h = text.lower().partition("x")
+    return int(w), int(h)
+
+
+def make_checkpoint(path: Path) -> Path:
+    """An untrained gs6d-ere ResNet18 (256 x 192, xyzi) saved with binpose's own saver."""
+    import torch
+
+    from binpose.data import InputSpec
+    from binpose.model import build_model
+    from binpose.rotations import get_config
+    from binpose.symmetry import BIN_SYMMETRY
+    from binpose.training.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = get_config("gs6d-ere")
+    model = build_model(cfg, in_channels=4, t_mean=[0.0, 0.0, 1500.0], t_std=[200.0, 200.0, 300.0])
+    spec = InputSpec(256, 192, "xyzi", mean=(0.0, 0.0, 1500.0, 0.4), std=(300.0, 250.0, 300.0, 0.2))
+    return save_checkpoint(
+        path, model, config=cfg, input_spec=spec, symmetry=BIN_SYMMETRY, metrics={}, meta={}
+    )
+
+
+def simulate(root: Path, width: int, height: int, n: int) -> list[dict[str, bytes]]:
+    """``n`` simulated scans at ``width`` x ``height``: each as {positions, intensity} bytes."""
+    from data_tools.simulator import simulate_dataset
+
+    out = root / f"sim_{width}x{height}"
+    simulate_dataset(
+        out, scenes=1, scans_per_scene=n, width=width, height=height, seed=1,
+        synthetic_share=0.0, bad_share=0.0, progress=False,
+    )  # fmt: skip
+    scans = []
+    for exr in sorted(out.glob("*/scan_*_positions.exr")):
+        png = exr.with_name(exr.name.replace("_positions.exr", "_intensitymap.png"))
+        scans.append({"positions": exr.read_bytes(), "intensity": png.read_bytes()})
+    return scans
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(checkpoint: Path, threads: int, log: Path) -> tuple[subprocess.Popen, str]:
+    import httpx
+
+    port = free_port()
+    env = {
+        **os.environ,
+        "BINPOSE_CHECKPOINT": str(checkpoint),
+        "BINPOSE_PORT": str(port),
+        "BINPOSE_TORCH_THREADS": str(threads),
+        "BINPOSE_MAX_QUEUE": "64",
+        "BINPOSE_LOG_LEVEL": "warning",
+    }
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "binpose", "serve"], env=env, stdout=fh, stderr=fh, cwd=REPO
+        )
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited: {log.read_text()[-2000:]}")
+        try:
+            if httpx.get(f"{url}/readyz", timeout=5).status_code == 200:
+                return proc, url
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise TimeoutError("server not ready")
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values), q))
+
+
+def latency(predictor, scans, url: str, rounds: int) -> dict[str, list[float]]:
+    """Interleaved rounds: baseline (in process) then service, on the same scan."""
+    import httpx
+
+    from binpose.scans import decode_intensity_png, decode_positions_exr, scan_from_arrays
+
+    def baseline(s: dict[str, bytes]) -> None:
+        xyz, _ = decode_positions_exr(s["positions"])
+        gray = decode_intensity_png(s["intensity"])
+        predictor.predict(scan_from_arrays(xyz, gray))
+
+    out: dict[str, list[float]] = {"baseline": [], "service": [], "server_total": [], "receive": []}
+    with httpx.Client(base_url=url, timeout=120) as client:
+
+        def service(s: dict[str, bytes]) -> dict:
+            files = {
+                "positions": ("scan_positions.exr", s["positions"]),
+                "intensity": ("scan_intensitymap.png", s["intensity"]),
+            }
+            r = client.post("/predict", files=files)
+            r.raise_for_status()
+            return r.json()
+
+        for s in scans:  # warm-up of both paths
+            baseline(s)
+            service(s)
+        for i in range(rounds):
+            s = scans[i % len(scans)]
+            t0 = time.perf_counter()
+            baseline(s)
+            out["baseline"].append((time.perf_counter() - t0) * 1e3)
+            t0 = time.perf_counter()
+            answer = service(s)
+            out["service"].append((time.perf_counter() - t0) * 1e3)
+            out["server_total"].append(answer["timing_ms"]["total"])
+            out["receive"].append(answer["timing_ms"]["receive"])
+    return out
+
+
+def throughput(url: str, scans, clients: int, per_client: int) -> tuple[float, int]:
+    """(answers per second over the wall time, failures) for ``clients`` at once."""
+    import httpx
+
+    barrier = threading.Barrier(clients + 1)
+
+    def run(k: int) -> int:
+        bad = 0
+        with httpx.Client(base_url=url, timeout=300) as client:
+            barrier.wait()
+            for j in range(per_client):
+                s = scans[(j + k) % len(scans)]
+                files = {
+                    "positions": ("p.exr", s["positions"]),
+                    "intensity": ("i.png", s["intensity"]),
+                }
+                bad += client.post("/predict", files=files).status_code != 200
+        return bad
+
+    with ThreadPoolExecutor(clients) as pool:
+        futures = [pool.submit(run, k) for k in range(clients)]
+        barrier.wait()
+        t0 = time.perf_counter()
+        failures = sum(f.result() for f in futures)
+        wall = time.perf_counter() - t0
+    return clients * per_client / wall, failures
+
+
+def vm_hwm_mib(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--checkpoint", type=Path, help="checkpoint (default: untrained 256x192 gs6d-ere)"
+    )
+    ap.add_argument(
+        "--sizes", default="516x386,2064x1544", help="scan sizes (default: %(default)s)"
+    )
+    ap.add_argument("--scans", type=int, default=3, help="distinct scans per size (default: 3)")
+    ap.add_argument("--requests", type=int, default=40, help="rounds at small sizes (default: 40)")
+    ap.add_argument("--big-requests", type=int, default=12, help="rounds at >= 1 Mpx (default: 12)")
+    ap.add_argument("--torch-threads", type=int, default=1, help="both sides (default: 1)")
+    ap.add_argument("--clients", default="4,8", help="concurrent clients (default: %(default)s)")
+    ap.add_argument("--throughput-requests", type=int, default=20, help="per client (default: 20)")
+    args = ap.parse_args()
+
+    import torch
+
+    from binpose.predictor import Predictor
+
+    torch.set_num_threads(args.torch_threads)
+    work = Path(tempfile.mkdtemp(prefix="bench_service_"))
+    proc = None
+    try:
+        ckpt = args.checkpoint or make_checkpoint(work / "model.pt")
+        sizes = [parse_size(s) for s in args.sizes.split(",")]
+        t0 = time.perf_counter()
+        data = {wh: simulate(work, *wh, n=args.scans) for wh in sizes}
+        print(f"simulated {args.scans} scans per size in {time.perf_counter() - t0:.1f} s")
+        predictor = Predictor.from_checkpoint(ckpt)
+        proc, url = start_server(ckpt, args.torch_threads, work / "server.log")
+        spec = predictor.input_spec
+        print(
+            f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, load average "
+            f"{os.getloadavg()[0]:.1f}; torch {torch.__version__}, {args.torch_threads} thread(s) "
+            f"each side; model {predictor.config.name} at {spec.width}x{spec.height} "
+            f"{spec.channels}"
+        )
+        print("\n## Latency of one request (ms), sequential\n")
+        print(
+            "| scan | upload (EXR + PNG) | baseline p50 | p95 | service p50 | p95 | ratio p50 "
+            "| ratio p95 | server: receive p50 | server: work p50 |"
+        )
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        for (w, h), scans in data.items():
+            rounds = args.requests if w * h < 1_000_000 else args.big_requests
+            res = latency(predictor, scans, url, rounds)
+            mib = np.mean([len(s["positions"]) + len(s["intensity"]) for s in scans]) / 2**20
+            b50, b95 = pct(res["baseline"], 50), pct(res["baseline"], 95)
+            s50, s95 = pct(res["service"], 50), pct(res["service"], 95)
+            print(
+                f"| {w}x{h} ({rounds} rounds) | {mib:.1f} MiB | {b50:.1f} | {b95:.1f} | {s50:.1f} "
+                f"| {s95:.1f} | {s50 / b50:.3f} | {s95 / b95:.3f} | "
+                f"{statistics.median(res['receive']):.1f} | "
+                f"{statistics.median(res['server_total']):.1f} |"
+            )
+        w, h = sizes[0]
+        scans = data[sizes[0]]
+        base = latency(predictor, scans, url, 10)["baseline"]
+        seq_rate = 1e3 / statistics.mean(base)
+        print(
+            f"\n## Throughput at {w}x{h} (answers/s), {args.throughput_requests} requests per "
+            "client\n"
+        )
+        print("| clients | answers/s | x in-process sequential | failures |")
+        print("|---:|---:|---:|---:|")
+        print(f"| in-process, 1 | {seq_rate:.1f} | 1.00 | 0 |")
+        for n in (int(c) for c in args.clients.split(",")):
+            rate, failures = throughput(url, scans, n, args.throughput_requests)
+            print(f"| {n} | {rate:.1f} | {rate / seq_rate:.2f} | {failures} |")
+        hwm = vm_hwm_mib(proc.pid)
+        if hwm is not None:
+            print(f"\nserver peak resident memory (VmHWM): {hwm:.0f} MiB")
+    finally:
+        if proc is not None and proc.poll() is None:
+            os.kill(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=60)
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

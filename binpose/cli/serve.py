@@ -1,0 +1,196 @@
+"""``binpose serve``: the HTTP service (``POST /predict``) under uvicorn."""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+from pathlib import Path
+from typing import Any
+
+from binpose.errors import BinposeError
+
+DESCRIPTION = """\
+Serve a checkpoint over HTTP: POST /predict takes a scan (multipart: the positions EXR as
+field `positions` and optionally the intensity PNG as `intensity`, or one .npy/.npz array
+as `scan`) and answers the bin's pose in the camera frame (R_cam_bin, translation in mm,
+T_cam_bin, quaternion x y z w, symmetric equivalent, timing). GET /healthz answers while
+the process lives, GET /readyz once the model is loaded and warmed up (503 before), GET
+/model describes what is loaded, /docs shows the OpenAPI documentation.
+
+Every option falls back to its BINPOSE_* environment variable (e.g. BINPOSE_CHECKPOINT,
+BINPOSE_PORT, BINPOSE_MAX_UPLOAD_BYTES), then to the default shown. Bad uploads get a 4xx
+naming the field and the problem; uploads beyond the limit get 413; when all inference
+slots are busy and the queue is full the server answers 503 with Retry-After.
+"""
+
+EPILOG = """\
+examples:
+  binpose serve --checkpoint runs/exp1/gs6d-ere/best.pt
+  binpose serve --checkpoint best.pt --host 0.0.0.0 --port 8080 --refine icp
+  binpose serve --checkpoint best.pt --rerun served.rrd      # log every answer for review
+  curl -F positions=@scan_000_positions.exr -F intensity=@scan_000_intensitymap.png \\
+       http://127.0.0.1:8000/predict
+"""
+
+# option -> Settings field
+_FIELDS = {
+    "checkpoint": "checkpoint",
+    "host": "host",
+    "port": "port",
+    "workers": "workers",
+    "refine": "refine",
+    "rerun": "rerun",
+    "device": "device",
+    "max_upload_bytes": "max_upload_bytes",
+    "max_concurrency": "max_concurrency",
+    "max_queue": "max_queue",
+    "torch_threads": "torch_threads",
+    "log_level": "log_level",
+}
+
+
+def _default(field: str, shown: Any) -> str:
+    env = f"BINPOSE_{field.upper()}"
+    return f"(default: ${env} or {shown})"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve",
+        help="serve a checkpoint over HTTP (POST /predict) with uvicorn",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        metavar="PATH",
+        help=f"binpose .pt {_default('checkpoint', 'none')}",
+    )
+    p.add_argument("--host", metavar="HOST", help=f"interface {_default('host', '127.0.0.1')}")
+    p.add_argument("--port", type=int, metavar="PORT", help=f"TCP port {_default('port', 8000)}")
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help=f"worker processes, each with its own model {_default('workers', 1)}",
+    )
+    p.add_argument(
+        "--refine",
+        choices=("icp", "none"),
+        help=f"default refinement; ?refine= overrides per request {_default('refine', 'none')}",
+    )
+    p.add_argument(
+        "--rerun",
+        metavar="FILE.rrd|ADDR",
+        help="log every served scan and pose to a rerun recording file or a viewer at "
+        f"host:port, off the request path {_default('rerun', 'off')}",
+    )
+    p.add_argument("--device", help=f"torch device {_default('device', 'cpu')}")
+    p.add_argument(
+        "--max-upload-bytes",
+        type=int,
+        metavar="BYTES",
+        help="request body limit (413 beyond) "
+        f"{_default('max_upload_bytes', '268435456 = 256 MiB')}",
+    )
+    p.add_argument(
+        "--max-concurrency",
+        type=int,
+        metavar="N",
+        help=f"inferences running at once {_default('max_concurrency', 2)}",
+    )
+    p.add_argument(
+        "--max-queue",
+        type=int,
+        metavar="N",
+        help=f"requests waiting for a slot before 503 {_default('max_queue', 16)}",
+    )
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        metavar="N",
+        help=f"torch intra-op threads {_default('torch_threads', 'cores // max-concurrency')}",
+    )
+    p.add_argument(
+        "--log-level",
+        choices=("critical", "error", "warning", "info", "debug", "trace"),
+        help=f"log level {_default('log_level', 'info')}",
+    )
+    p.set_defaults(func=run)
+
+
+def resolve_settings(args: argparse.Namespace) -> Any:
+    """The :class:`service.settings.Settings` from the options over the environment.
+
+    Raises:
+        BinposeError: a bad value, no checkpoint, a missing file, or ``--rerun FILE`` with
+            several workers (each would write the same file).
+    """
+    from pydantic import ValidationError
+
+    from service.settings import Settings
+
+    overrides = {field: getattr(args, opt) for opt, field in _FIELDS.items()}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        name = ".".join(str(p) for p in first["loc"]) or "settings"
+        raise BinposeError(f"bad setting {name}: {first['msg']}") from None
+    if settings.checkpoint is None:
+        raise BinposeError("no checkpoint: pass --checkpoint PATH or set BINPOSE_CHECKPOINT")
+    ckpt = settings.checkpoint.expanduser().resolve()
+    if not ckpt.is_file():
+        raise BinposeError(f"{settings.checkpoint}: no such checkpoint file")
+    settings = settings.model_copy(update={"checkpoint": ckpt})
+    if settings.rerun and settings.workers > 1 and settings.rerun.endswith(".rrd"):
+        raise BinposeError(
+            f"--rerun {settings.rerun} needs --workers 1 (each worker would write that file); "
+            "stream to a viewer address (host:port) instead"
+        )
+    return settings
+
+
+def _export(settings: Any) -> None:
+    """Put the resolved settings into the environment: uvicorn's factory (and each worker
+    process) rebuilds them from there."""
+    for name, value in settings.model_dump().items():
+        key = f"BINPOSE_{name.upper()}"
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = str(value)
+
+
+def log_config(level: str) -> dict[str, Any]:
+    """uvicorn's logging config plus the service's and binpose's loggers."""
+    from uvicorn.config import LOGGING_CONFIG
+
+    cfg = copy.deepcopy(LOGGING_CONFIG)
+    upper = "DEBUG" if level == "trace" else level.upper()
+    for name in ("service", "binpose"):
+        cfg["loggers"][name] = {"handlers": ["default"], "level": upper, "propagate": False}
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    settings = resolve_settings(args)
+    _export(settings)
+    uvicorn.run(
+        "service.app:create_app_from_env",
+        factory=True,
+        host=settings.host,
+        port=settings.port,
+        workers=settings.workers,
+        limit_concurrency=settings.max_connections,
+        log_config=log_config(settings.log_level),
+        log_level=settings.log_level,
+        timeout_graceful_shutdown=30,
+    )
+    return 0

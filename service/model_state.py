@@ -1,0 +1,115 @@
+"""The served model: loaded once, in the background, warmed up, then read-only.
+
+The app's lifespan starts :meth:`ModelSlot.start_loading`; the server already answers
+while the checkpoint loads (``/healthz`` 200, ``/readyz`` and ``/predict`` 503), which
+is what a container orchestrator's readiness probe needs. Loading builds one
+:class:`binpose.predictor.Predictor` (the same one ``binpose predict`` uses) and runs
+one warm-up inference on a synthetic scan at the network's input size (with the default
+refinement, so ICP's first-call set-up is paid too); only then is the slot ``ready``.
+A load that fails leaves the slot ``failed`` with the error, for good (``/healthz`` 503).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Literal
+
+import numpy as np
+
+__all__ = ["ModelSlot", "PredictorFactory", "warmup_scan"]
+
+log = logging.getLogger("service")
+
+PredictorFactory = Callable[[], Any]
+"""Builds the Predictor (runs in the loading thread); the default loads the checkpoint."""
+
+
+def warmup_scan(input_spec: Any) -> Any:
+    """A synthetic scan for the warm-up inference: a tilted plane facing the camera.
+
+    Args:
+        input_spec: the checkpoint's :class:`binpose.data.InputSpec`; the scan has twice
+            its size (so the resize path runs), points around its mean depth (mm) and, for
+            ``xyzi`` inputs, a gray intensity.
+
+    Returns:
+        A :class:`binpose.scans.Scan` with every pixel valid.
+    """
+    from binpose.scans import scan_from_arrays
+
+    h, w = 2 * int(input_spec.height), 2 * int(input_spec.width)
+    depth = float(input_spec.mean[2]) if float(input_spec.mean[2]) > 100 else 1200.0
+    u, v = np.meshgrid(np.linspace(-300.0, 300.0, w), np.linspace(-200.0, 200.0, h))
+    xyz = np.stack([u, v, depth + 0.1 * u], axis=-1).astype(np.float32)
+    gray = np.full((h, w), 0.5, np.float32) if "i" in input_spec.channels else None
+    return scan_from_arrays(xyz, gray, path="<warmup>/scan")
+
+
+class ModelSlot:
+    """Holds the Predictor and its state (``loading`` -> ``ready`` | ``failed``).
+
+    Args:
+        factory: builds the Predictor (in the loading thread).
+        refine: the refinement used for the warm-up ("none" or "icp").
+        torch_threads: torch intra-op threads to set before loading (None: unchanged).
+    """
+
+    def __init__(
+        self, factory: PredictorFactory, refine: str = "none", torch_threads: int | None = None
+    ) -> None:
+        self._factory = factory
+        self._refine = refine
+        self._torch_threads = torch_threads
+        self.status: Literal["loading", "ready", "failed"] = "loading"
+        self.error: str | None = None
+        self.predictor: Any = None
+        self.load_ms = 0.0
+        self.warmup_ms = 0.0
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+
+    def start_loading(self) -> None:
+        """Load in a daemon thread (a shutdown during loading is not held up by it)."""
+        self._thread = threading.Thread(target=self._load, name="binpose-load", daemon=True)
+        self._thread.start()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until the load has ended (ready or failed); True when it has."""
+        return self._ready.wait(timeout)
+
+    def _load(self) -> None:
+        try:
+            if self._torch_threads is not None:
+                import torch
+
+                torch.set_num_threads(int(self._torch_threads))
+            t0 = time.perf_counter()
+            predictor = self._factory()
+            t1 = time.perf_counter()
+            predictor.predict(warmup_scan(predictor.input_spec), refine=self._refine)
+            t2 = time.perf_counter()
+            self.load_ms, self.warmup_ms = (t1 - t0) * 1e3, (t2 - t1) * 1e3
+            self.predictor = predictor
+            self.status = "ready"
+            log.info(
+                "model ready: %s (%s), loaded in %.0f ms, warm-up %.0f ms",
+                getattr(predictor.checkpoint, "path", "?"),
+                predictor.checkpoint.fingerprint,
+                self.load_ms,
+                self.warmup_ms,
+            )
+        except Exception as exc:  # a bad checkpoint: report it, never crash the server
+            self.error = f"{type(exc).__name__}: {exc}" if not str(exc) else str(exc)
+            self.status = "failed"
+            log.error("model could not be loaded: %s", self.error)
+        finally:
+            self._ready.set()
+
+
+def default_torch_threads(max_concurrency: int) -> int:
+    """CPU cores // concurrent inferences (>= 1): no oversubscription of the cores."""
+    return max(1, (os.cpu_count() or 1) // max(1, int(max_concurrency)))

@@ -1,0 +1,57 @@
+"""``GET /healthz`` (the process is alive) and ``GET /readyz`` (the model is loaded and warm)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends
+from fastapi.responses import JSONResponse
+
+from service.schemas import ErrorResponse, HealthResponse, ReadyResponse
+from service.state import LOADING_RETRY_AFTER_S, ServiceState, get_state
+
+router = APIRouter(tags=["health"])
+
+State = Annotated[ServiceState, Depends(get_state)]
+
+
+@router.get(
+    "/healthz",
+    response_model=HealthResponse,
+    summary="Liveness",
+    responses={503: {"model": HealthResponse, "description": "the model failed to load"}},
+)
+def healthz(state: State) -> JSONResponse:
+    """200 while the process serves (also while the model loads); 503 once loading the
+    model has failed, since such a process can never become ready."""
+    status = state.slot.status
+    body = HealthResponse(status="failed" if status == "failed" else "ok", model=status)
+    return JSONResponse(body.model_dump(), status_code=503 if status == "failed" else 200)
+
+
+@router.get(
+    "/readyz",
+    response_model=ReadyResponse,
+    summary="Readiness",
+    responses={
+        503: {
+            "model": ReadyResponse,
+            "description": "the model is loading or failed to load",
+            "headers": {"Retry-After": {"schema": {"type": "string"}, "description": "seconds"}},
+        },
+        500: {"model": ErrorResponse},
+    },
+)
+def readyz(state: State) -> JSONResponse:
+    """200 once the model is loaded and warmed up with one inference; 503 before."""
+    slot = state.slot
+    if slot.status == "ready":
+        fingerprint = slot.predictor.checkpoint.fingerprint
+        return JSONResponse(ReadyResponse(status="ready", fingerprint=fingerprint).model_dump())
+    if slot.status == "failed":
+        body = ReadyResponse(status="failed", detail=f"the model could not be loaded: {slot.error}")
+        return JSONResponse(body.model_dump(), status_code=503)
+    body = ReadyResponse(status="loading", detail="loading and warming up the model")
+    return JSONResponse(
+        body.model_dump(), status_code=503, headers={"Retry-After": str(LOADING_RETRY_AFTER_S)}
+    )

@@ -1,0 +1,59 @@
+"""``GET /model``: what is loaded (checkpoint, config, representation, input spec, metrics)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends
+
+from service.schemas import ErrorResponse, ModelInfo, finite_json
+from service.state import ServiceState, get_state, ready_predictor
+
+router = APIRouter(tags=["model"])
+
+
+def model_info(state: ServiceState) -> dict[str, Any]:
+    """The :class:`ModelInfo` fields of the loaded model (raises 503 when not ready)."""
+    predictor = ready_predictor(state)
+    ckpt = predictor.checkpoint
+    rep = predictor.representation
+    settings = state.settings
+    return {
+        "status": state.slot.status,
+        "checkpoint": str(ckpt.path),
+        "fingerprint": ckpt.fingerprint,
+        "config": ckpt.config_dict,
+        "representation": {
+            "name": rep.name,
+            "label": rep.label,
+            "dim": int(rep.dim),
+            "binned": bool(getattr(rep, "binned", False)),
+        },
+        "input_spec": predictor.input_spec.to_dict(),
+        "symmetry": predictor.symmetry.to_dict(),
+        "model_kwargs": ckpt.model_kwargs,
+        "metrics": finite_json(ckpt.metrics),
+        "meta": finite_json(ckpt.meta),
+        "device": str(predictor.device),
+        "refine_default": predictor.refine,
+        "load_ms": state.slot.load_ms,
+        "warmup_ms": state.slot.warmup_ms,
+        "limits": {
+            "max_upload_bytes": settings.max_upload_bytes,
+            "max_image_pixels": settings.max_image_pixels,
+            **(state.runner.stats() if state.runner is not None else {}),
+        },
+    }
+
+
+@router.get(
+    "/model",
+    response_model=ModelInfo,
+    summary="The loaded model",
+    responses={503: {"model": ErrorResponse, "description": "the model is not ready"}},
+)
+def get_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, Any]:
+    """The checkpoint the service answers with: its fingerprint, rotation config and
+    representation, the network's input spec (size, channels, normalisation), symmetry
+    group, training metrics and meta, plus the service's limits and counters."""
+    return model_info(state)

@@ -1,0 +1,215 @@
+"""``POST /predict``: a scan in (multipart), the bin's pose out.
+
+The order of work, chosen so that an overloaded or unready server refuses cheaply:
+
+1. 503 when the model is not ready, or when every inference slot is busy and the queue
+   is full (``Retry-After``), **before** the body is read;
+2. the multipart body streams in on the event loop (Starlette spools files beyond 1 MiB
+   to temporary files; :mod:`service.limits` stops it at the upload limit with 413), so
+   a slow upload never holds a slot or stalls other clients;
+3. in a slot of the :class:`~service.inference.InferenceRunner` (a worker thread):
+   the bytes are decoded (:mod:`service.decode`, binpose's decoders) and the one
+   :class:`binpose.predictor.Predictor` estimates the pose; the rerun logger, when on,
+   gets the scan and pose without waiting.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Query, Request
+from starlette.datastructures import UploadFile
+
+from binpose.errors import BinposeError, ScanFormatError
+from service.decode import SCAN_FIELDS, Upload, check_fields, uploads_to_scan
+from service.errors import ServiceError
+from service.inference import QueueFull
+from service.schemas import ErrorResponse, PredictResponse, finite_json
+from service.state import ServiceState, get_state, ready_predictor
+
+router = APIRouter(tags=["predict"])
+
+FORM_LIMITS = {"max_files": 3, "max_fields": 3, "max_part_size": 64 * 1024}
+"""Starlette's multipart limits: the three fields at most (files have the body limit)."""
+
+_FILE_FIELD = {"type": "string", "format": "binary"}
+REQUEST_BODY: dict[str, Any] = {
+    "required": True,
+    "description": (
+        "Either `positions` (the scanner's positions EXR: 3 float32 channels X, Y, Z in mm, "
+        "camera frame, (0, 0, 0) = no measurement) with an optional `intensity` (the "
+        "intensity PNG, 8- or 16-bit gray, same size), or `scan`: one NumPy `.npy` array "
+        "(H, W, 3) XYZ in mm or (H, W, 4) XYZ + intensity in [0, 1], float32, or an `.npz` "
+        "holding such an array (or `xyz` (H, W, 3) and `intensity` (H, W))."
+    ),
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "properties": {
+                    "positions": {**_FILE_FIELD, "description": "scan_NNN_positions.exr"},
+                    "intensity": {**_FILE_FIELD, "description": "scan_NNN_intensitymap.png"},
+                    "scan": {**_FILE_FIELD, "description": ".npy / .npz (H, W, 3|4) float32"},
+                },
+                "additionalProperties": False,
+            },
+            "encoding": {
+                "positions": {"contentType": "image/x-exr, application/octet-stream"},
+                "intensity": {"contentType": "image/png, application/octet-stream"},
+                "scan": {"contentType": "application/octet-stream"},
+            },
+        }
+    },
+}
+
+_RETRY_AFTER = {"Retry-After": {"schema": {"type": "string"}, "description": "seconds"}}
+RESPONSES: dict[int | str, dict[str, Any]] = {
+    400: {"model": ErrorResponse, "description": "malformed multipart body"},
+    413: {"model": ErrorResponse, "description": "request body beyond the upload limit"},
+    415: {"model": ErrorResponse, "description": "a file that is not of its field's type"},
+    422: {
+        "model": ErrorResponse,
+        "description": "no scan, an unusable file (truncated, wrong channels or shape, "
+        "intensity of another size), too few valid points, or a bad query parameter",
+    },
+    503: {
+        "model": ErrorResponse,
+        "description": "the model is not ready, or the server is busy (queue full)",
+        "headers": _RETRY_AFTER,
+    },
+    500: {"model": ErrorResponse, "description": "a bug (logged)"},
+}
+
+RefineQuery = Annotated[
+    Literal["icp", "none"] | None,
+    Query(description="refinement: icp (point-to-plane ICP) or none; default: the server's"),
+]
+
+
+def _collect(form: Any) -> list[tuple[str, UploadFile]]:
+    """The uploaded files by field, checked: known fields, files only, one per field."""
+    seen: dict[str, UploadFile] = {}
+    for key, value in form.multi_items():
+        if key not in SCAN_FIELDS:
+            raise ServiceError(
+                422,
+                f"unknown form field {key!r}; POST /predict takes {', '.join(SCAN_FIELDS)}",
+                key,
+            )
+        if not isinstance(value, UploadFile):
+            raise ServiceError(
+                422, f"{key}: must be a file upload (multipart file part), got a text value", key
+            )
+        if key in seen:
+            raise ServiceError(422, f"{key}: send one file, got several", key)
+        seen[key] = value
+    check_fields(set(seen))
+    return list(seen.items())
+
+
+def _run_job(
+    state: ServiceState, predictor: Any, files: list[tuple[str, UploadFile]], mode: str
+) -> tuple[Any, Any, float]:
+    """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
+    t0 = time.perf_counter()
+    uploads = {}
+    for field, f in files:
+        f.file.seek(0)
+        uploads[field] = Upload(field, f.filename, f.file.read())
+    scan = uploads_to_scan(uploads, state.settings.max_image_pixels)
+    del uploads
+    decode_ms = (time.perf_counter() - t0) * 1e3
+    source = "scan" if any(field == "scan" for field, _ in files) else "positions"
+    try:
+        pose = predictor.predict(scan, refine=mode)
+    except ScanFormatError as exc:  # too few valid points, no intensity for an xyzi model
+        raise ServiceError(422, f"{source}: {exc.message}", source) from None
+    except BinposeError as exc:
+        raise ServiceError(422, f"{source}: {exc}", source) from None
+    if state.logger is not None:
+        name = next((f.filename for field, f in files if field == source), None)
+        state.logger.log(scan, pose, name=name or source)
+    return scan, pose, decode_ms
+
+
+def _response(
+    predictor: Any, scan: Any, pose: Any, mode: str, times: dict[str, float]
+) -> dict[str, Any]:
+    ckpt = predictor.checkpoint
+    tm = pose.timing_ms
+    return {
+        "rotation_matrix": pose.R_cam_bin.tolist(),
+        "quaternion_xyzw": pose.quaternion_xyzw.tolist(),
+        "translation_mm": pose.t_cam_bin_mm.tolist(),
+        "T_cam_bin": pose.T_cam_bin.tolist(),
+        "symmetric_equivalent": pose.symmetric_equivalent.tolist(),
+        "representation": predictor.representation.name,
+        "confidence": pose.confidence,
+        "refined": bool(pose.refined),
+        "refine": mode,
+        "refinement": finite_json(pose.refinement),
+        "network": {
+            "rotation_matrix": pose.R_network.tolist(),
+            "translation_mm": pose.t_network_mm.tolist(),
+        },
+        "translation_source": pose.translation_source,
+        "valid_pixel_fraction": float(pose.valid_pixel_fraction),
+        "input_size": {"width": scan.width, "height": scan.height},
+        "model": {
+            "fingerprint": ckpt.fingerprint,
+            "config": predictor.config.name,
+            "metrics": finite_json(ckpt.metrics),
+        },
+        "timing_ms": {
+            "receive": times["receive"],
+            "queue": times["queue"],
+            "decode": times["decode"],
+            "preprocess": float(tm["preprocess"]),
+            "inference": float(tm["inference"]),
+            "refine": float(tm["refine"]),
+            "total": times["total"],
+        },
+    }
+
+
+@router.post(
+    "/predict",
+    response_model=PredictResponse,
+    summary="Estimate the bin's pose in one scan",
+    responses=RESPONSES,
+    openapi_extra={"requestBody": REQUEST_BODY},
+)
+async def predict(
+    request: Request,
+    state: Annotated[ServiceState, Depends(get_state)],
+    refine: RefineQuery = None,
+) -> dict[str, Any]:
+    """Upload a scan, get the bin's 6D pose in the camera frame (mm)."""
+    predictor = ready_predictor(state)
+    runner = state.runner
+    assert runner is not None  # ready_predictor checked it
+    try:
+        runner.check_admission()  # before reading the body: refuse an overload cheaply
+    except QueueFull as exc:
+        raise ServiceError(503, str(exc), headers={"Retry-After": str(exc.retry_after_s)}) from None
+    mode = refine or state.settings.refine
+    t_receive = time.perf_counter()
+    async with request.form(**FORM_LIMITS) as form:
+        t0 = time.perf_counter()
+        files = _collect(form)
+        try:
+            (scan, pose, decode_ms), queue_ms = await runner.run(
+                lambda: _run_job(state, predictor, files, mode)
+            )
+        except QueueFull as exc:
+            raise ServiceError(
+                503, str(exc), headers={"Retry-After": str(exc.retry_after_s)}
+            ) from None
+    times = {
+        "receive": (t0 - t_receive) * 1e3,
+        "queue": queue_ms,
+        "decode": decode_ms,
+        "total": (time.perf_counter() - t0) * 1e3,
+    }
+    return _response(predictor, scan, pose, mode, times)

@@ -1,0 +1,151 @@
+"""The service's response models (pydantic), documented in the OpenAPI schema.
+
+Conventions (as everywhere in binpose): matrices act on column vectors and are given as
+row-major nested lists; ``R_cam_bin`` maps bin-model coordinates to camera coordinates;
+translations in **mm** in the camera frame; quaternions **(x, y, z, w)**.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = [
+    "ErrorResponse",
+    "HealthResponse",
+    "InputSize",
+    "ModelInfo",
+    "ModelSummary",
+    "NetworkPose",
+    "PredictResponse",
+    "ReadyResponse",
+    "Timing",
+    "finite_json",
+]
+
+Row3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Row4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+Matrix3 = Annotated[list[Row3], Field(min_length=3, max_length=3)]
+Matrix4 = Annotated[list[Row4], Field(min_length=4, max_length=4)]
+ModelStatus = Literal["loading", "ready", "failed"]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ErrorResponse(_Model):
+    """Every error answer (4xx, 503, 500) has this shape."""
+
+    detail: str = Field(description="what was wrong, naming the field and the problem")
+    field: str | None = Field(
+        default=None, description="the form field or query parameter at fault, when there is one"
+    )
+    errors: list[dict[str, Any]] | None = Field(
+        default=None, description="request validation errors (FastAPI's list), when there are any"
+    )
+
+
+class HealthResponse(_Model):
+    status: Literal["ok", "failed"] = Field(
+        description="ok: the process serves; failed: the model could not be loaded"
+    )
+    model: ModelStatus = Field(description="state of the model")
+
+
+class ReadyResponse(_Model):
+    status: ModelStatus = Field(description="ready: the model is loaded and warmed up")
+    detail: str | None = Field(default=None, description="why it is not ready")
+    fingerprint: str | None = Field(default=None, description="the loaded checkpoint's fingerprint")
+
+
+class Timing(_Model):
+    """Milliseconds spent on one request, measured by the service."""
+
+    receive: float = Field(
+        description="receiving and parsing the multipart body (after the headers; not in total)"
+    )
+    queue: float = Field(description="waiting for an inference slot")
+    decode: float = Field(description="uploaded bytes -> scan (EXR/PNG/NPY decoding)")
+    preprocess: float = Field(description="scan -> network input (resize, normalise)")
+    inference: float = Field(description="network forward + rotation decoding")
+    refine: float = Field(description="ICP refinement (0 without)")
+    total: float = Field(description="from the body being received to the answer ready")
+
+
+class InputSize(_Model):
+    width: int = Field(description="uploaded scan width in pixels")
+    height: int = Field(description="uploaded scan height in pixels")
+
+
+class ModelSummary(_Model):
+    fingerprint: str = Field(description="short sha256 of the checkpoint's weights")
+    config: str = Field(description="rotation config name, e.g. gs6d-ere")
+    metrics: dict[str, Any] = Field(description="the checkpoint's training/validation metrics")
+
+
+class NetworkPose(_Model):
+    rotation_matrix: Matrix3 = Field(description="the network's R_cam_bin before refinement")
+    translation_mm: Row3 = Field(description="the network's translation before refinement, mm")
+
+
+class PredictResponse(_Model):
+    """The bin's pose in one scan."""
+
+    rotation_matrix: Matrix3 = Field(
+        description="R_cam_bin, 3x3 row-major: bin-model axes -> camera frame (proper rotation)"
+    )
+    quaternion_xyzw: Row4 = Field(description="unit quaternion (x, y, z, w) of rotation_matrix")
+    translation_mm: Row3 = Field(description="bin origin in the camera frame, mm")
+    T_cam_bin: Matrix4 = Field(description="4x4 homogeneous transform bin -> camera (mm)")
+    symmetric_equivalent: Matrix3 = Field(
+        description="the other rotation of the bin's symmetry class (R @ diag(-1, -1, 1) for a "
+        "rectangular bin): the same physical pose"
+    )
+    representation: str = Field(description="rotation representation of the network (e.g. gs6d)")
+    confidence: float | None = Field(
+        default=None, description="the head's confidence in [0, 1] (binned heads), else null"
+    )
+    refined: bool = Field(description="whether ICP replaced the network's pose")
+    refine: Literal["none", "icp"] = Field(description="the refinement that was asked for")
+    refinement: dict[str, Any] | None = Field(
+        default=None, description="ICP diagnostics when refinement was asked for"
+    )
+    network: NetworkPose = Field(description="the network's pose before refinement")
+    translation_source: str = Field(description="network, or scan_median without a head")
+    valid_pixel_fraction: float = Field(description="share of the scan's pixels with a point")
+    input_size: InputSize
+    model: ModelSummary
+    timing_ms: Timing
+
+
+class ModelInfo(_Model):
+    """What the service has loaded (GET /model)."""
+
+    status: ModelStatus
+    checkpoint: str = Field(description="the checkpoint file")
+    fingerprint: str
+    config: dict[str, Any] = Field(description="rotation config: id, name, representation, ...")
+    representation: dict[str, Any] = Field(description="name, label, output dim, confidence")
+    input_spec: dict[str, Any] = Field(description="network input: size, channels, statistics")
+    symmetry: dict[str, Any] = Field(description="the symmetry group used for labels/metrics")
+    model_kwargs: dict[str, Any] = Field(description="build_model arguments")
+    metrics: dict[str, Any]
+    meta: dict[str, Any] = Field(description="training arguments, data fingerprint, versions")
+    device: str
+    refine_default: Literal["none", "icp"]
+    load_ms: float = Field(description="time to load the checkpoint and build the network")
+    warmup_ms: float = Field(description="time of the warm-up inference")
+    limits: dict[str, Any] = Field(description="upload limit, concurrency, queue")
+
+
+def finite_json(obj: Any) -> Any:
+    """A copy of a JSON-able value with NaN / inf floats replaced by None (JSON has none)."""
+    if isinstance(obj, float):
+        return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None
+    if isinstance(obj, dict):
+        return {str(k): finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite_json(v) for v in obj]
+    return obj

@@ -1,0 +1,69 @@
+"""The service's settings: one typed object, read from ``BINPOSE_*`` environment variables.
+
+Every field can be set as an environment variable with the prefix ``BINPOSE_`` (e.g.
+``BINPOSE_CHECKPOINT=/models/model.pt``, ``BINPOSE_MAX_UPLOAD_BYTES=67108864``) or passed
+to :class:`Settings` directly (``binpose serve`` does that for its options). pydantic
+validates the values, so a bad setting fails at start-up with a message naming it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "ENV_PREFIX", "Settings"]
+
+ENV_PREFIX = "BINPOSE_"
+DEFAULT_MAX_UPLOAD_BYTES = 256 * 1024 * 1024
+"""256 MiB: a full-resolution PhoXi scan (2064 x 1544 float32 XYZ EXR + PNG) is ~40 MiB."""
+
+
+class Settings(BaseSettings):
+    """Configuration of one service process (see the module docstring for the env names)."""
+
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="forbid")
+
+    checkpoint: Path | None = Field(
+        default=None, description="binpose checkpoint (.pt) to serve; required to become ready"
+    )
+    device: str = Field(default="cpu", description="torch device for inference (cpu, cuda, cuda:1)")
+    refine: Literal["none", "icp"] = Field(
+        default="none", description="default refinement of POST /predict (its ?refine= overrides)"
+    )
+    max_upload_bytes: int = Field(
+        default=DEFAULT_MAX_UPLOAD_BYTES,
+        ge=1,
+        description="largest request body in bytes (413 beyond, counted while it streams)",
+    )
+    max_image_pixels: int = Field(
+        default=4096 * 4096,
+        ge=1,
+        description="largest scan (width x height) accepted; larger uploads get 422",
+    )
+    max_concurrency: int = Field(default=2, ge=1, description="inferences running at once")
+    max_queue: int = Field(
+        default=16,
+        ge=0,
+        description="requests waiting for an inference slot; beyond: 503 + Retry-After",
+    )
+    torch_threads: int | None = Field(
+        default=None,
+        ge=1,
+        description="torch intra-op threads; default: CPU cores // max_concurrency (>= 1)",
+    )
+    host: str = Field(default="127.0.0.1", description="interface to listen on")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port to listen on")
+    workers: int = Field(
+        default=1, ge=1, description="uvicorn worker processes (each loads the model)"
+    )
+    max_connections: int | None = Field(
+        default=256, ge=1, description="open connections per worker before uvicorn answers 503"
+    )
+    rerun: str | None = Field(
+        default=None,
+        description="log every served prediction to this .rrd file or viewer host:port",
+    )
+    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"

@@ -1,0 +1,57 @@
+"""What the app keeps on ``app.state.service`` and the dependencies that reach it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from fastapi import Request
+
+from service.errors import ServiceError
+from service.inference import InferenceRunner
+from service.model_state import ModelSlot
+from service.settings import Settings
+
+__all__ = ["LOADING_RETRY_AFTER_S", "ServiceState", "get_state", "ready_predictor"]
+
+LOADING_RETRY_AFTER_S = 2
+"""Retry-After (s) while the model is still loading."""
+
+
+@dataclass
+class ServiceState:
+    """The app's long-lived objects, built in the lifespan.
+
+    Attributes:
+        settings: the :class:`Settings` the app was built with.
+        slot: the model (loading / ready / failed).
+        runner: the bounded inference pool (None outside the lifespan).
+        logger: the rerun :class:`binpose.viz.logger.PredictionLogger`, or None.
+    """
+
+    settings: Settings
+    slot: ModelSlot
+    runner: InferenceRunner | None = None
+    logger: Any = None
+
+
+def get_state(request: Request) -> ServiceState:
+    """FastAPI dependency: the app's :class:`ServiceState`."""
+    state = getattr(request.app.state, "service", None)
+    if state is None:  # the app is used without its lifespan
+        raise ServiceError(503, "the service is not started (no lifespan has run)")
+    return state
+
+
+def ready_predictor(state: ServiceState) -> Any:
+    """The Predictor, or a 503 (with Retry-After while loading) when it is not ready."""
+    slot = state.slot
+    if slot.status == "ready" and state.runner is not None:
+        return slot.predictor
+    if slot.status == "failed":
+        raise ServiceError(503, f"the model could not be loaded: {slot.error}")
+    raise ServiceError(
+        503,
+        "the model is still loading; retry shortly",
+        headers={"Retry-After": str(LOADING_RETRY_AFTER_S)},
+    )
