@@ -1,0 +1,99 @@
+"""``binpose evaluate``: the paper's results table for one or more checkpoints."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+DESCRIPTION = """\
+Evaluate checkpoints on a dataset root and print the paper's table: Id, Representation,
+Loss, Mean, Median, mAA(5°), mAA(10°), mAA(20°) (symmetry-aware rotation error, degrees;
+mAA as fractions), plus the translation error (mean and median, mm). The best value of
+each column is bold. Writes to --out: table.md, table.csv, results.json, per_scan.csv
+(every scan's errors) and curves.png (accuracy curves, log x-axis).
+
+Splits: test = the root used whole (the papers' test folder); val = the entries with
+i % 5 == 0 of the root's sorted order (the papers' validation split of a training
+folder); all = every entry. --real-only drops synthetic scenes.
+
+With --refine icp each pose is also refined by ICP against the bin model (the scene's
+bin.stl, else the checkpoint's box, else the grey-box dimensions) and both the network's
+and the refined numbers are reported (JSON: under "icp").
+"""
+
+EPILOG = """\
+examples:
+  binpose evaluate runs/exp1/*/best.pt --data data/sim_test
+  binpose evaluate runs/exp1/gs6d-ere/best.pt --data data/sim --split val --refine icp
+  binpose evaluate runs/exp1/*/best.pt --data VISIGRAPP_TEST --real-only --json
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.evaluation.evaluate import SPLIT_CHOICES
+
+    p = sub.add_parser(
+        "evaluate",
+        help="the paper's table (mean/median/mAA, translation) for checkpoints on a root",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("checkpoints", nargs="+", type=Path, metavar="CHECKPOINT", help=".pt files")
+    p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="dataset root")
+    p.add_argument(
+        "--split", choices=SPLIT_CHOICES, default="test", help="which entries (default: test)"
+    )
+    p.add_argument("--real-only", action="store_true", help="only real (non-synthetic) scenes")
+    p.add_argument(
+        "--refine",
+        choices=("none", "icp"),
+        default="none",
+        help="also refine with ICP and report before/after (default: none)",
+    )
+    p.add_argument("--json", action="store_true", help="print a JSON list instead of the table")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="report folder (default: <first checkpoint's folder>/eval_<split>)",
+    )
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--batch-size", type=int, default=8, help="scans per forward (default: 8)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from binpose.errors import BinposeError
+    from binpose.evaluation.evaluate import (
+        evaluate_checkpoints,
+        markdown_report,
+        results_json,
+        select_entries,
+        write_reports,
+    )
+
+    if args.batch_size < 1:
+        raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
+    entries = select_entries(args.data, args.split, args.real_only)
+    evals = evaluate_checkpoints(
+        args.checkpoints,
+        entries,
+        refine=args.refine,
+        device=args.device,
+        batch_size=args.batch_size,
+        progress=not args.no_progress and sys.stderr.isatty(),
+    )
+    out = args.out if args.out is not None else args.checkpoints[0].parent / f"eval_{args.split}"
+    title = f"{args.data} ({args.split}{', real only' if args.real_only else ''})"
+    paths = write_reports(evals, out, title=title)
+    if args.json:
+        print(results_json(evals))
+    else:
+        print(markdown_report(evals, title))
+        print(f"reports: {out} (table.md, table.csv, results.json, per_scan.csv, curves.png)")
+    if args.json:
+        print(f"reports written to {paths['json'].parent}", file=sys.stderr)
+    return 0

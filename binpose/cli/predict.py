@@ -1,0 +1,102 @@
+"""``binpose predict``: the bin pose of each scan, printed and written beside the scan."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+DESCRIPTION = """\
+Estimate the bin's 6D pose in each scan with a checkpoint. SCAN is a scan's annotation
+scan_NNN.txt or its positions EXR scan_NNN_positions.exr (no annotation needed). Prints the
+rotation matrix (bin -> camera), the quaternion (x y z w), the translation in mm (camera
+frame), the symmetric equivalent (R @ diag(-1, -1, 1) for a rectangular bin) and the
+timing; writes prediction_scan_NNN.txt beside each scan in the dataset's 16-number format
+unless --no-write.
+
+With --refine icp the network's pose is refined by point-to-plane ICP against the bin
+model (the scene's bin.stl, else the checkpoint's box, else the grey-box dimensions); the
+refined pose is kept only when it fits the points better.
+"""
+
+EPILOG = """\
+examples:
+  binpose predict runs/exp1/gs6d-ere/best.pt data/sim/scene_000/scan_003.txt
+  binpose predict best.pt scans/*/scan_*_positions.exr --refine icp --json --no-write
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "predict",
+        help="estimate the bin pose in scans (optionally refined by ICP)",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("checkpoint", type=Path, metavar="CHECKPOINT", help="a binpose .pt file")
+    p.add_argument("scans", nargs="+", type=Path, metavar="SCAN", help="scan .txt or .exr")
+    p.add_argument(
+        "--refine", choices=("none", "icp"), default="none", help="refinement (default: none)"
+    )
+    p.add_argument("--json", action="store_true", help="print a JSON list of poses")
+    p.add_argument(
+        "--no-write", action="store_true", help="do not write prediction_scan_NNN.txt files"
+    )
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.set_defaults(func=run)
+
+
+def _fmt_matrix(M: Any, indent: str = "    ") -> str:
+    return "\n".join(indent + " ".join(f"{v:+.6f}" for v in row) for row in M)
+
+
+def _human(pose: Any, written: Path | None) -> str:
+    q = pose.quaternion_xyzw
+    t = pose.t_cam_bin_mm
+    lines = [
+        f"{pose.path}",
+        "  rotation (bin -> camera):",
+        _fmt_matrix(pose.R_cam_bin),
+        f"  quaternion (x y z w): {q[0]:+.6f} {q[1]:+.6f} {q[2]:+.6f} {q[3]:+.6f}",
+        f"  translation (mm):     {t[0]:.2f} {t[1]:.2f} {t[2]:.2f}",
+        "  symmetric equivalent:",
+        _fmt_matrix(pose.symmetric_equivalent),
+    ]
+    if pose.confidence is not None:
+        lines.append(f"  confidence: {pose.confidence:.3f}")
+    if pose.refinement is not None:
+        lines.append(f"  ICP: {pose.refinement['reason']}")
+    tm = pose.timing_ms
+    lines.append(
+        f"  timing (ms): preprocess {tm['preprocess']:.1f}, inference {tm['inference']:.1f}, "
+        f"refine {tm['refine']:.1f}, total {tm['total']:.1f}"
+    )
+    if written is not None:
+        lines.append(f"  written: {written}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from binpose.predictor import Predictor
+    from binpose.scans import read_scan, write_prediction
+
+    predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
+    results = []
+    for path in args.scans:
+        scan = read_scan(path)
+        pose = predictor.predict(scan)
+        written = None if args.no_write else write_prediction(scan.path, pose.T_cam_bin)
+        if args.json:
+            d = pose.to_dict()
+            d["path"] = str(path)
+            d["prediction_path"] = None if written is None else str(written)
+            results.append(d)
+        else:
+            print(_human(pose, written), flush=True)
+    if args.json:
+        json.dump(results, sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    return 0

@@ -1,0 +1,185 @@
+"""``binpose train``: train rotation heads (and a translation head) on bin-dataset roots."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EPILOG = """\
+Defaults follow the rotation paper's bin experiment: Adam, learning rate 1e-3, 200 epochs,
+the five best heads (11 aa4d-l2, 15 stereo5d-ere, 18 gs6d-ere, 19 gs6d-l2l2, 20 gs6d-eteete),
+ResNet18 cut after layer3, the best validation epoch kept (best.pt). The split is the
+paper's: entry i of each training root validates when i % 5 == 0.
+
+On a CPU, 200 epochs x 5 heads takes hours. A quick look on 2 cores:
+  binpose train data/sim --epochs 10 --width 128 --height 96 --head 18
+Run the paper's protocol on a GPU (picked automatically), or interrupt and continue with
+--resume (same result as an uninterrupted run). --seeds 3 repeats each head with seeds
+S, S+1, S+2 and reports mean ± std. Multi-process training:
+  torchrun --nproc-per-node 2 -m binpose train data/sim ...   (gloo on the CPU)
+
+Output: OUT/<config>/best.pt, last.pt, metrics.csv, curves.png (OUT/<config>/seed<S>/...
+with --seeds > 1), and OUT/summary.csv / summary.json.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.training.runs import DEFAULT_HEADS, TrainOptions
+
+    d = TrainOptions(train_roots=[])
+    p = sub.add_parser(
+        "train",
+        help="train rotation (+ translation) heads on bin-dataset roots",
+        description=(
+            "Train one ResNet18 pose network per rotation head on one or more dataset roots\n"
+            "in the bin dataset's format. After every epoch a validation pass measures the\n"
+            "symmetry-aware rotation error (mean, median, mAA@5/10/20) and the translation\n"
+            "error (mm); best.pt keeps the epoch with the lowest mean rotation error."
+        ),
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("train_roots", nargs="+", metavar="TRAIN_ROOT", help="dataset root(s)")
+    p.add_argument("--out", default=d.out, help=f"output folder (default {d.out})")
+    p.add_argument(
+        "--head",
+        dest="heads",
+        nargs="+",
+        action="extend",
+        metavar="ID|NAME",
+        default=None,
+        help=(
+            "rotation heads by paper id or name; any config of binpose.rotations.CONFIGS, "
+            "the beyond-the-paper 21-23 included "
+            f"(default: the five best, {' '.join(DEFAULT_HEADS)})"
+        ),
+    )
+    p.add_argument(
+        "--real-only", action="store_true", help="train on real scans only (drop synthetic scenes)"
+    )
+    p.add_argument(
+        "--epochs", type=int, default=d.epochs, help=f"epochs (default {d.epochs}, the paper's)"
+    )
+    p.add_argument("--width", type=int, default=d.width, help=f"input width px (default {d.width})")
+    p.add_argument(
+        "--height", type=int, default=d.height, help=f"input height px (default {d.height})"
+    )
+    p.add_argument(
+        "--channels",
+        choices=("auto", "xyz", "xyzi"),
+        default=d.channels,
+        help="input channels: xyz (the paper) or xyz + intensity; auto = xyzi when every "
+        "scan has an intensity image (default auto)",
+    )
+    p.add_argument(
+        "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"
+    )
+    p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    p.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
+    p.add_argument(
+        "--seeds", type=int, default=d.seeds, help="runs per head with seeds S..S+K-1 (default 1)"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="continue each run from its last.pt where present"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="start again where OUT/<config> holds a run"
+    )
+    p.add_argument(
+        "--weights",
+        metavar="PATH",
+        default=None,
+        help="torchvision resnet18 ImageNet state-dict file to start from "
+        "(default: random initialisation)",
+    )
+    p.add_argument(
+        "--trunk",
+        choices=("layer3", "full"),
+        default=d.trunk,
+        help="ResNet18 cut after layer3 (256 features, the paper) or full (512) (default layer3)",
+    )
+    p.add_argument(
+        "--head-type",
+        choices=("linear", "mlp"),
+        default=d.head_type,
+        help="linear heads (the paper) or a small MLP (the bin paper) (default linear)",
+    )
+    p.add_argument(
+        "--no-translation",
+        dest="translation",
+        action="store_false",
+        help="no translation head (rotation only, as the rotation paper)",
+    )
+    p.add_argument(
+        "--translation-weight",
+        type=float,
+        default=d.translation_weight,
+        help="weight of the translation L1 loss on the normalised target (default 1)",
+    )
+    p.add_argument(
+        "--no-augment", dest="augment", action="store_false", help="switch augmentation off"
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=d.workers,
+        help="DataLoader worker processes (default 0: the scans are cached in memory, and "
+        "loading in the training process was fastest on 2 cores)",
+    )
+    p.add_argument(
+        "--precision",
+        choices=("auto", "fp32", "bf16"),
+        default=d.precision,
+        help="auto = bf16 autocast (+ channels-last) where bf16 is native (AVX512-BF16/AMX "
+        "CPUs, Ampere+ GPUs; 2-4x faster on the CPU, same accuracy in our bench), else fp32 "
+        "(default auto)",
+    )
+    p.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda"),
+        default=d.device,
+        help="auto = cuda when a GPU is visible (default auto)",
+    )
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from binpose.training.runs import DEFAULT_HEADS, TrainOptions, train_runs
+
+    opts = TrainOptions(
+        train_roots=[str(r) for r in args.train_roots],
+        out=str(args.out),
+        heads=[str(h) for h in (args.heads or DEFAULT_HEADS)],
+        real_only=args.real_only,
+        epochs=args.epochs,
+        width=args.width,
+        height=args.height,
+        channels=args.channels,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        seeds=args.seeds,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        weights=args.weights,
+        trunk=args.trunk,
+        head_type=args.head_type,
+        translation=args.translation,
+        translation_weight=args.translation_weight,
+        augment=args.augment,
+        workers=args.workers,
+        precision=args.precision,
+        device=args.device,
+        progress=args.progress,
+    )
+    try:
+        train_runs(opts)
+    except KeyboardInterrupt:
+        print(
+            "training interrupted: each run's last.pt holds its last finished epoch; "
+            "continue with the same command and --resume",
+            file=sys.stderr,
+        )
+        raise
+    return 0

@@ -1,0 +1,431 @@
+"""Run checkpoints over a split through the Predictor and collect per-scan errors.
+
+Each scan is read once and given to every checkpoint's :class:`~binpose.predictor.Predictor`
+(no checkpoint re-implements loading or decoding). Errors are the symmetry-aware geodesic
+rotation error (:func:`binpose.metrics.rotation_error_deg` over the checkpoint's symmetry
+group, degrees) and the Euclidean translation error (:func:`binpose.metrics.
+translation_error_mm`, mm) against the det-fixed annotation. With ICP each scan is
+predicted once with refinement, and both the network's pose (before) and the refined pose
+(after) are scored.
+
+Splits (``--split``): ``test`` uses the root whole (the papers' test folder), ``val`` the
+entries with ``i % 5 == 0`` of the root's sorted order (the papers' validation split of a
+training folder), ``all`` every entry; ``real_only`` then drops synthetic scenes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from binpose.errors import DataRootError
+from binpose.evaluation.tables import (
+    PAPER_COLUMNS,
+    format_csv_table,
+    format_markdown_table,
+    summarize_errors,
+)
+from binpose.io_utils import atomic_write_text
+
+__all__ = [
+    "SPLIT_CHOICES",
+    "CheckpointEvaluation",
+    "ScanResult",
+    "evaluate_checkpoints",
+    "evaluate_predictors",
+    "markdown_report",
+    "per_scan_csv",
+    "results_json",
+    "select_entries",
+    "write_reports",
+]
+
+SPLIT_CHOICES = ("test", "val", "all")
+
+
+def select_entries(root: str | Path, split: str = "test", real_only: bool = False) -> list[Any]:
+    """The annotated scans of ``root`` that a split holds (see the module docstring).
+
+    Returns:
+        A list of :class:`binpose.scans.discovery.ScanEntry` in the root's sorted order.
+
+    Raises:
+        DataRootError: a missing root, or no annotated scan in the chosen split.
+    """
+    from binpose.scans.splits import make_splits
+
+    if split not in SPLIT_CHOICES:
+        raise ValueError(f"split must be one of {SPLIT_CHOICES}, got {split!r}")
+    if split == "val":
+        entries = make_splits(root, real_only=real_only).val
+    else:
+        entries = make_splits((), test_roots=root, real_only=real_only).test
+    if not entries:
+        what = "real " if real_only else ""
+        raise DataRootError(
+            f"{root}: no annotated {what}scans in split {split!r} "
+            "(expected <root>/<scene>/scan_NNN.txt with scan_NNN_positions.exr)"
+        )
+    return entries
+
+
+@dataclass
+class ScanResult:
+    """One scan's errors for one checkpoint.
+
+    Attributes:
+        path: the annotation file.
+        scene: the scene folder's name.
+        synthetic: whether the scene is synthetic.
+        rot_err_deg: symmetry-aware rotation error of the network's pose, degrees.
+        t_err_mm: translation error of the network's pose, mm.
+        confidence: the head's confidence or None.
+        timing_ms: the Pose's timing (preprocess, inference, refine, total), ms.
+        icp_rot_err_deg / icp_t_err_mm: the errors after ICP (None without ICP).
+        icp_accepted / icp_fitness / icp_rmse_mm: ICP's decision and fit (None without).
+    """
+
+    path: str
+    scene: str
+    synthetic: bool
+    rot_err_deg: float
+    t_err_mm: float
+    confidence: float | None = None
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    icp_rot_err_deg: float | None = None
+    icp_t_err_mm: float | None = None
+    icp_accepted: bool | None = None
+    icp_fitness: float | None = None
+    icp_rmse_mm: float | None = None
+
+
+@dataclass
+class CheckpointEvaluation:
+    """All per-scan results of one checkpoint and their summaries."""
+
+    checkpoint: str
+    config_id: int
+    config_name: str
+    representation: str
+    loss: str
+    fingerprint: str
+    refine: str
+    results: list[ScanResult] = field(default_factory=list)
+
+    def rot_errors(self, icp: bool = False) -> np.ndarray:
+        """(N,) rotation errors, degrees (after ICP when ``icp``)."""
+        key = "icp_rot_err_deg" if icp else "rot_err_deg"
+        return np.array([getattr(r, key) for r in self.results], dtype=np.float64)
+
+    def t_errors(self, icp: bool = False) -> np.ndarray:
+        """(N,) translation errors, mm (after ICP when ``icp``)."""
+        key = "icp_t_err_mm" if icp else "t_err_mm"
+        return np.array([getattr(r, key) for r in self.results], dtype=np.float64)
+
+    @property
+    def has_icp(self) -> bool:
+        return self.refine == "icp" and bool(self.results)
+
+    def summary(self, icp: bool = False) -> dict[str, float]:
+        """Mean, median, mAA(5/10/20°) and translation mean/median (see summarize_errors)."""
+        if icp and not self.has_icp:
+            raise ValueError(f"{self.checkpoint} was evaluated without ICP")
+        return summarize_errors(self.rot_errors(icp), self.t_errors(icp))
+
+    def table_row(self, icp: bool = False) -> dict[str, Any]:
+        """A row for :func:`binpose.evaluation.tables.format_markdown_table`."""
+        return {
+            "id": self.config_id,
+            "representation": self.representation,
+            "loss": self.loss,
+            **self.summary(icp),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of ``binpose evaluate --json``: network numbers at the top level,
+        after-ICP numbers under ``"icp"`` (None without ICP)."""
+        d: dict[str, Any] = {
+            "checkpoint": self.checkpoint,
+            "config": self.config_name,
+            "id": self.config_id,
+            "representation": self.representation,
+            "loss": self.loss,
+            "fingerprint": self.fingerprint,
+            **self.summary(),
+            "refine": self.refine,
+            "icp": None,
+        }
+        times = [r.timing_ms for r in self.results if r.timing_ms]
+        if times:
+            d["timing_ms_mean"] = {k: float(np.mean([t[k] for t in times])) for k in times[0]}
+        if self.has_icp:
+            icp = self.summary(icp=True)
+            icp["accepted_rate"] = float(np.mean([bool(r.icp_accepted) for r in self.results]))
+            d["icp"] = icp
+        return d
+
+
+def _errors(pose_R: np.ndarray, pose_t: np.ndarray, T_gt: np.ndarray, symmetry: Any):
+    from binpose.metrics import rotation_error_deg, translation_error_mm
+
+    rot = float(rotation_error_deg(pose_R[None], T_gt[None, :3, :3], symmetries=symmetry)[0])
+    t = float(translation_error_mm(pose_t[None], T_gt[None, :3, 3])[0])
+    return rot, t
+
+
+def evaluate_predictors(
+    predictors: Sequence[Any],
+    entries: Sequence[Any],
+    refine: str = "none",
+    batch_size: int = 8,
+    progress: bool = True,
+    read: Callable[[Any], Any] | None = None,
+) -> list[CheckpointEvaluation]:
+    """Predict every entry with every predictor and score it against its annotation.
+
+    Args:
+        predictors: :class:`binpose.predictor.Predictor` s (one per checkpoint).
+        entries: scan entries (:class:`~binpose.scans.discovery.ScanEntry`) or paths.
+        refine: ``"none"`` or ``"icp"`` (then both before and after ICP are scored).
+        batch_size: scans per forward pass.
+        progress: show a tqdm progress bar (on stderr).
+        read: how to load an entry (default: :func:`binpose.scans.read_scan` of its path).
+
+    Returns:
+        One :class:`CheckpointEvaluation` per predictor, results in entry order.
+
+    Raises:
+        ScanFormatError: a scan that cannot be read or has no annotation.
+    """
+    from tqdm import tqdm
+
+    from binpose.errors import ScanFormatError
+    from binpose.scans import read_scan
+
+    if batch_size < 1:
+        raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+    read = read or (lambda e: read_scan(getattr(e, "txt_path", e)))
+    evals = []
+    for p in predictors:
+        ckpt = p.checkpoint
+        evals.append(
+            CheckpointEvaluation(
+                checkpoint=str(ckpt.path),
+                config_id=int(p.config.id),
+                config_name=str(p.config.name),
+                representation=str(p.config.representation.label),
+                loss=str(p.config.loss_label),
+                fingerprint=str(ckpt.fingerprint),
+                refine=refine,
+            )
+        )
+    bar = tqdm(
+        total=len(entries) * len(predictors),
+        desc="evaluate",
+        unit="scan",
+        disable=not progress,
+        leave=False,
+    )
+    try:
+        for start in range(0, len(entries), batch_size):
+            scans = [read(e) for e in entries[start : start + batch_size]]
+            for scan in scans:
+                if scan.T_cam_bin is None:
+                    raise ScanFormatError(scan.path, "no annotation to evaluate against")
+            for p, ev in zip(predictors, evals, strict=True):
+                poses = p.predict_batch(scans, refine=refine)
+                for scan, pose in zip(scans, poses, strict=True):
+                    T_gt = np.asarray(scan.T_cam_bin)  # checked above: never None here
+                    rot, t = _errors(pose.R_network, pose.t_network_mm, T_gt, p.symmetry)
+                    res = ScanResult(
+                        path=str(scan.path),
+                        scene=Path(scan.path).parent.name,
+                        synthetic=bool(scan.synthetic),
+                        rot_err_deg=rot,
+                        t_err_mm=t,
+                        confidence=pose.confidence,
+                        timing_ms=dict(pose.timing_ms),
+                    )
+                    if refine == "icp":
+                        rot_i, t_i = _errors(pose.R_cam_bin, pose.t_cam_bin_mm, T_gt, p.symmetry)
+                        info = pose.refinement or {}
+                        res.icp_rot_err_deg, res.icp_t_err_mm = rot_i, t_i
+                        res.icp_accepted = bool(pose.refined)
+                        res.icp_fitness = info.get("fitness")
+                        res.icp_rmse_mm = info.get("rmse_mm")
+                    ev.results.append(res)
+                    bar.update(1)
+    finally:
+        bar.close()
+    return evals
+
+
+def evaluate_checkpoints(
+    checkpoints: Sequence[str | Path],
+    entries: Sequence[Any],
+    refine: str = "none",
+    device: str = "cpu",
+    batch_size: int = 8,
+    progress: bool = True,
+) -> list[CheckpointEvaluation]:
+    """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`.
+
+    Raises:
+        CheckpointError: a missing or corrupt checkpoint (before any scan is read).
+    """
+    from binpose.predictor import Predictor
+
+    predictors = [Predictor.from_checkpoint(c, device=device) for c in checkpoints]
+    return evaluate_predictors(predictors, entries, refine, batch_size, progress)
+
+
+# -- reports -------------------------------------------------------------------------------
+def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> str:
+    """The paper's table (best values bold), plus the after-ICP table when ICP ran."""
+    parts = []
+    if title:
+        parts.append(f"# {title}\n")
+    n = len(evals[0].results) if evals else 0
+    parts.append(
+        f"Rotation errors in degrees (symmetry-aware), mAA as fractions, translation in mm; "
+        f"{n} scans.\n"
+    )
+    with_icp = any(e.has_icp for e in evals)
+    if with_icp:
+        parts.append("## Network\n")
+    parts.append(format_markdown_table([e.table_row() for e in evals]))
+    if with_icp:
+        parts.append("\n## After ICP\n")
+        parts.append(format_markdown_table([e.table_row(icp=True) for e in evals if e.has_icp]))
+        rates = ", ".join(
+            f"{e.config_id}: {e.to_dict()['icp']['accepted_rate']:.0%}" for e in evals if e.has_icp
+        )
+        parts.append(f"\nICP accepted (per Id): {rates}\n")
+    return "\n".join(parts)
+
+
+PER_SCAN_FIELDS = (
+    "config",
+    "id",
+    "path",
+    "scene",
+    "synthetic",
+    "rot_err_deg",
+    "t_err_mm",
+    "icp_rot_err_deg",
+    "icp_t_err_mm",
+    "icp_accepted",
+    "icp_fitness",
+    "icp_rmse_mm",
+    "confidence",
+    "time_total_ms",
+)
+
+
+def per_scan_csv(evals: Sequence[CheckpointEvaluation]) -> str:
+    """Per-scan errors of all checkpoints as CSV (one row per checkpoint and scan)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=PER_SCAN_FIELDS, lineterminator="\n")
+    w.writeheader()
+    for e in evals:
+        for r in e.results:
+            w.writerow(
+                {
+                    "config": e.config_name,
+                    "id": e.config_id,
+                    "path": r.path,
+                    "scene": r.scene,
+                    "synthetic": int(r.synthetic),
+                    "rot_err_deg": repr(r.rot_err_deg),
+                    "t_err_mm": repr(r.t_err_mm),
+                    "icp_rot_err_deg": "" if r.icp_rot_err_deg is None else repr(r.icp_rot_err_deg),
+                    "icp_t_err_mm": "" if r.icp_t_err_mm is None else repr(r.icp_t_err_mm),
+                    "icp_accepted": "" if r.icp_accepted is None else int(r.icp_accepted),
+                    "icp_fitness": "" if r.icp_fitness is None else repr(r.icp_fitness),
+                    "icp_rmse_mm": "" if r.icp_rmse_mm is None else repr(r.icp_rmse_mm),
+                    "confidence": "" if r.confidence is None else repr(r.confidence),
+                    "time_total_ms": repr(float(r.timing_ms.get("total", math.nan))),
+                }
+            )
+    return buf.getvalue()
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON-able")
+
+
+def results_json(evals: Sequence[CheckpointEvaluation]) -> str:
+    """The ``--json`` output: a JSON list, one object per checkpoint (NaN as null)."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [clean(v) for v in x]
+        return x
+
+    return json.dumps([clean(e.to_dict()) for e in evals], indent=2, default=_json_default)
+
+
+def write_reports(
+    evals: Sequence[CheckpointEvaluation], out_dir: str | Path, title: str = ""
+) -> dict[str, Path]:
+    """Write ``table.md``, ``table.csv``, ``results.json``, ``per_scan.csv``, ``curves.png``.
+
+    Every file is written atomically. ``table.csv`` holds the network rows and, with ICP,
+    the after-ICP rows (column ``stage``: ``network`` / ``icp``).
+
+    Returns:
+        ``{"markdown", "csv", "json", "per_scan", "curves"}`` -> paths.
+    """
+    from binpose.evaluation.plots import Curve, plot_accuracy_curves
+    from binpose.evaluation.tables import Column
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        "markdown": out / "table.md",
+        "csv": out / "table.csv",
+        "json": out / "results.json",
+        "per_scan": out / "per_scan.csv",
+        "curves": out / "curves.png",
+    }
+    atomic_write_text(paths["markdown"], markdown_report(evals, title))
+    rows = [{"stage": "network", "config": e.config_name, **e.table_row()} for e in evals]
+    rows += [
+        {"stage": "icp", "config": e.config_name, **e.table_row(icp=True)}
+        for e in evals
+        if e.has_icp
+    ]
+    cols = (Column("stage", "Stage"), Column("config", "Config"), *PAPER_COLUMNS, Column("n", "N"))
+    atomic_write_text(paths["csv"], format_csv_table(rows, cols))
+    atomic_write_text(paths["json"], results_json(evals) + "\n")
+    atomic_write_text(paths["per_scan"], per_scan_csv(evals))
+    curves = []
+    for i, e in enumerate(evals):
+        label = f"{e.config_id} {e.representation} {e.loss}"
+        curves.append(Curve(label, e.rot_errors(), e.t_errors(), color=f"C{i % 10}"))
+        if e.has_icp:
+            curves.append(
+                Curve(
+                    label + " + ICP",
+                    e.rot_errors(True),
+                    e.t_errors(True),
+                    dashed=True,
+                    color=f"C{i % 10}",
+                )
+            )
+    plot_accuracy_curves(curves, paths["curves"], title=title)
+    return paths

@@ -1,0 +1,394 @@
+"""The one Predictor: checkpoint -> preprocess -> forward -> decode -> (ICP) -> Pose.
+
+``binpose predict``, ``binpose evaluate``, the service's ``POST /predict`` and ``binpose
+view --checkpoint`` all go through :class:`Predictor`; none re-implements loading,
+preprocessing or decoding:
+
+- the checkpoint is loaded once (:func:`binpose.training.checkpoint.load_checkpoint`);
+- the scan becomes the network input through :func:`binpose.data.prepare_input` with the
+  checkpoint's own :class:`~binpose.data.InputSpec` (the one preprocessing path of
+  training, so there is no train/serve skew);
+- the raw rotation output is decoded by the checkpoint's representation
+  (``ckpt.config.representation.decode``), the translation comes from the model in mm;
+- optionally the pose is refined by ICP against the bin model
+  (:func:`binpose.refine.refine_pose_icp`): the scene's ``bin.stl`` beside the scan when
+  there is one, else an open box of the checkpoint's or the caller's dimensions, else the
+  dataset's most common bin (the grey box).
+
+Thread safety: a Predictor holds only read-only state after construction (the eval-mode
+network, the checkpoint's descriptions, immutable bin models in a locked cache); every
+call works on its own tensors under ``torch.inference_mode()``, so one Predictor can serve
+a thread pool.
+
+Frames and units: ``R_cam_bin`` maps bin-model coordinates to camera coordinates,
+translations in mm, quaternions (x, y, z, w).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from binpose.errors import ScanFormatError
+from binpose.scans.types import Scan
+
+__all__ = [
+    "MIN_VALID_FRACTION",
+    "MIN_VALID_POINTS",
+    "REFINE_MODES",
+    "Pose",
+    "Predictor",
+    "check_enough_points",
+]
+
+MIN_VALID_POINTS = 100
+"""A scan with fewer measured points than this cannot show a bin: ScanFormatError."""
+
+MIN_VALID_FRACTION = 0.01
+"""A scan with a smaller share of measured pixels than this (1 %): ScanFormatError."""
+
+REFINE_MODES = ("none", "icp")
+
+RefineMode = Literal["none", "icp"]
+
+
+def check_enough_points(scan: Scan) -> None:
+    """Raise :class:`ScanFormatError` when a scan has too few measured points to use.
+
+    The rule: at least :data:`MIN_VALID_POINTS` (100) valid pixels **and** at least
+    :data:`MIN_VALID_FRACTION` (1 %) of all pixels valid.
+    """
+    n = int(np.count_nonzero(scan.valid))
+    frac = n / scan.valid.size if scan.valid.size else 0.0
+    if n < MIN_VALID_POINTS or frac < MIN_VALID_FRACTION:
+        raise ScanFormatError(
+            getattr(scan, "path", None),
+            f"only {n} valid points ({frac:.2%} of {scan.valid.size} pixels); at least "
+            f"{MIN_VALID_POINTS} points and {MIN_VALID_FRACTION:.0%} of the pixels are "
+            "needed to estimate a pose",
+        )
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A bin pose estimated from one scan.
+
+    Attributes:
+        R_cam_bin: (3, 3) float64 proper rotation, bin -> camera (the final pose: after ICP
+            when ``refined``).
+        t_cam_bin_mm: (3,) float64 translation, camera frame, mm.
+        quaternion_xyzw: (4,) unit quaternion of ``R_cam_bin``, (x, y, z, w), w >= 0.
+        symmetric_equivalent: (3, 3) the same physical pose for a symmetric bin,
+            ``R_cam_bin @ S`` with S the symmetry group's second element (for a rectangular
+            bin ``diag(-1, -1, 1)``); equal to ``R_cam_bin`` for an asymmetric object.
+        confidence: the head's confidence in [0, 1] (binned heads) or None.
+        valid_pixel_fraction: share of the scan's pixels with a measurement.
+        refined: whether ICP replaced the network's pose.
+        timing_ms: ``{"preprocess", "inference", "refine", "total"}`` in ms (in a batch,
+            inference is the batch's forward time divided by the batch size).
+        R_network: (3, 3) the network's rotation before refinement.
+        t_network_mm: (3,) the network's translation before refinement, mm.
+        refinement: ICP diagnostics (:meth:`binpose.refine.RefineResult.to_dict`) or None
+            when ICP was not asked for.
+        path: the scan's file, when known.
+        config: the checkpoint's rotation config name (e.g. ``"gs6d-ere"``).
+        translation_source: ``"network"`` or ``"scan_median"`` (a model without a
+            translation head: the median of the valid points, a rough placement).
+    """
+
+    R_cam_bin: np.ndarray
+    t_cam_bin_mm: np.ndarray
+    quaternion_xyzw: np.ndarray
+    symmetric_equivalent: np.ndarray
+    confidence: float | None
+    valid_pixel_fraction: float
+    refined: bool
+    timing_ms: dict[str, float]
+    R_network: np.ndarray
+    t_network_mm: np.ndarray
+    refinement: dict[str, Any] | None = None
+    path: str | None = None
+    config: str = ""
+    translation_source: str = "network"
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def T_cam_bin(self) -> np.ndarray:
+        """(4, 4) float64 homogeneous transform, bin -> camera, mm."""
+        T = np.eye(4)
+        T[:3, :3] = self.R_cam_bin
+        T[:3, 3] = self.t_cam_bin_mm
+        return T
+
+    @property
+    def T_network(self) -> np.ndarray:
+        """(4, 4) the network's pose before refinement."""
+        T = np.eye(4)
+        T[:3, :3] = self.R_network
+        T[:3, 3] = self.t_network_mm
+        return T
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-able dict (lists of floats; keys as in the CLI's ``--json``)."""
+        return {
+            "path": self.path,
+            "config": self.config,
+            "rotation_matrix": self.R_cam_bin.tolist(),
+            "quaternion_xyzw": self.quaternion_xyzw.tolist(),
+            "translation_mm": self.t_cam_bin_mm.tolist(),
+            "T_cam_bin": self.T_cam_bin.tolist(),
+            "symmetric_equivalent": self.symmetric_equivalent.tolist(),
+            "confidence": self.confidence,
+            "valid_pixel_fraction": self.valid_pixel_fraction,
+            "refined": self.refined,
+            "network": {
+                "rotation_matrix": self.R_network.tolist(),
+                "translation_mm": self.t_network_mm.tolist(),
+            },
+            "refinement": self.refinement,
+            "translation_source": self.translation_source,
+            "timing_ms": dict(self.timing_ms),
+        }
+
+
+def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w), w >= 0 (binpose.rotations)."""
+    import torch
+
+    from binpose.rotations.conversions import rotmat_to_quat
+
+    q = rotmat_to_quat(torch.as_tensor(R, dtype=torch.float64))
+    return q.numpy().astype(np.float64).reshape(4)
+
+
+def _orthonormalize(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) nearest proper rotations (SVD), float64."""
+    U, _, Vt = np.linalg.svd(R)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+class Predictor:
+    """Pose estimation with one checkpoint (see the module docstring).
+
+    Build it with :meth:`from_checkpoint`. Attributes (read-only after construction):
+    ``checkpoint`` (the loaded :class:`~binpose.training.checkpoint.Checkpoint`),
+    ``config`` (its RotationConfig), ``input_spec``, ``symmetry``, ``device``, ``refine``.
+    """
+
+    def __init__(
+        self,
+        checkpoint: Any,
+        model: Any,
+        device: str = "cpu",
+        refine: RefineMode = "none",
+        icp_config: Any = None,
+        bin_box_mm: Any = None,
+    ) -> None:
+        if refine not in REFINE_MODES:
+            raise ValueError(f"refine must be one of {REFINE_MODES}, got {refine!r}")
+        self.checkpoint = checkpoint
+        self.model = model
+        self.device = device
+        self.refine = refine
+        self.config = checkpoint.config
+        self.representation = self.config.representation
+        self.input_spec = checkpoint.input_spec
+        self.symmetry = checkpoint.symmetry
+        self.icp_config = icp_config
+        if bin_box_mm is None:
+            bin_box_mm = (checkpoint.meta or {}).get("bin_box_mm")
+        self.bin_box_mm = None if bin_box_mm is None else np.asarray(bin_box_mm, float)
+        if self.bin_box_mm is not None and self.bin_box_mm.shape != (3, 2):
+            raise ValueError(
+                f"bin_box_mm must be ((x0, x1), (y0, y1), (z0, z1)), got {bin_box_mm!r}"
+            )
+
+    @classmethod
+    def from_checkpoint(
+        cls,
+        path: str | Path,
+        device: str = "cpu",
+        refine: RefineMode = "none",
+        *,
+        icp_config: Any = None,
+        bin_box_mm: Any = None,
+        warmup: bool = True,
+    ) -> Predictor:
+        """Load a checkpoint once and build its network in eval mode.
+
+        Args:
+            path: a binpose checkpoint (``best.pt``).
+            device: torch device for inference (``"cpu"``, ``"cuda"``, ``"cuda:1"``).
+            refine: the default refinement of :meth:`predict` (``"none"`` or ``"icp"``).
+            icp_config: :class:`binpose.refine.IcpConfig` (None: its defaults).
+            bin_box_mm: ``((x0, x1), (y0, y1), (z0, z1))`` outer bounds of the fallback box
+                bin model (mm, bin frame) for scenes without ``bin.stl``; None takes
+                ``meta["bin_box_mm"]`` from the checkpoint, else the grey box.
+            warmup: run one forward pass on zeros now, so that the first real call's
+                ``timing_ms`` does not include torch's one-time start-up.
+
+        Raises:
+            CheckpointError: a missing, corrupt or incompatible checkpoint.
+        """
+        from binpose.training.checkpoint import load_checkpoint
+
+        ckpt = load_checkpoint(path)
+        model = ckpt.build_model(device)
+        predictor = cls(ckpt, model, device, refine, icp_config=icp_config, bin_box_mm=bin_box_mm)
+        if warmup:
+            import torch
+
+            with torch.inference_mode():
+                model(torch.zeros((1, *predictor.input_spec.shape), device=device))
+        return predictor
+
+    # -- public API ------------------------------------------------------------------------
+    def predict(self, scan: Scan, refine: RefineMode | None = None) -> Pose:
+        """Estimate the bin pose in one scan.
+
+        Args:
+            scan: the scan (``xyz`` (H, W, 3) camera frame mm, ``valid`` (H, W)).
+            refine: ``"none"`` / ``"icp"``; None uses the Predictor's default.
+
+        Raises:
+            ScanFormatError: fewer than 100 valid points or 1 % valid pixels.
+        """
+        return self.predict_batch([scan], refine=refine)[0]
+
+    def predict_batch(self, scans: Sequence[Scan], refine: RefineMode | None = None) -> list[Pose]:
+        """Estimate the poses of several scans with one forward pass.
+
+        Args:
+            scans: the scans; each is checked and preprocessed on its own.
+            refine: as in :meth:`predict`.
+
+        Returns:
+            One :class:`Pose` per scan, in order.
+
+        Raises:
+            ScanFormatError: for the first scan with too few valid points.
+        """
+        import torch
+
+        from binpose.data import prepare_input
+
+        mode = self.refine if refine is None else refine
+        if mode not in REFINE_MODES:
+            raise ValueError(f"refine must be one of {REFINE_MODES}, got {mode!r}")
+        if len(scans) == 0:
+            return []
+        prep_ms: list[float] = []
+        inputs = []
+        for scan in scans:
+            t0 = time.perf_counter()
+            check_enough_points(scan)
+            inputs.append(torch.as_tensor(prepare_input(scan, self.input_spec)))
+            prep_ms.append((time.perf_counter() - t0) * 1e3)
+
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            x = torch.stack(inputs).to(self.device)
+            out = self.model(x)
+            raw = out["rotation"].float()
+            R_t = self.representation.decode(raw)
+            conf_t = self.representation.confidence(raw)
+            t_mm = out.get("translation")
+            R_all = R_t.double().cpu().numpy()
+            conf = None if conf_t is None else conf_t.double().cpu().numpy().reshape(-1)
+            t_all = None if t_mm is None else t_mm.double().cpu().numpy().reshape(-1, 3)
+        infer_ms = (time.perf_counter() - t0) * 1e3 / len(scans)
+
+        R_all = _orthonormalize(R_all)
+        poses = []
+        for i, scan in enumerate(scans):
+            poses.append(
+                self._finish(
+                    scan,
+                    R_all[i],
+                    None if t_all is None else t_all[i],
+                    None if conf is None else float(conf[i]),
+                    mode,
+                    prep_ms[i],
+                    infer_ms,
+                )
+            )
+        return poses
+
+    # -- internals -------------------------------------------------------------------------
+    def bin_model_for(self, scan: Scan) -> Any:
+        """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""
+        from binpose.refine.bin_model import (
+            DEFAULT_BOX_BOUNDS_MM,
+            box_bin_model,
+            load_bin_model_cached,
+        )
+
+        path = getattr(scan, "path", None)
+        if path is not None:
+            stl = Path(path).parent / "bin.stl"
+            if stl.is_file():
+                return load_bin_model_cached(stl)
+        bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
+        return box_bin_model(bounds)
+
+    def _finish(
+        self,
+        scan: Scan,
+        R_net: np.ndarray,
+        t_net: np.ndarray | None,
+        confidence: float | None,
+        mode: str,
+        prep_ms: float,
+        infer_ms: float,
+    ) -> Pose:
+        translation_source = "network"
+        if t_net is None:  # no translation head: a rough placement from the points
+            t_net = np.median(scan.xyz[scan.valid].astype(np.float64), axis=0)
+            translation_source = "scan_median"
+        R, t = R_net, np.asarray(t_net, dtype=np.float64)
+        refined = False
+        refinement = None
+        refine_ms = 0.0
+        if mode == "icp":
+            from binpose.refine.icp import refine_pose_icp
+
+            t0 = time.perf_counter()
+            T0 = np.eye(4)
+            T0[:3, :3], T0[:3, 3] = R, t
+            res = refine_pose_icp(
+                scan.xyz[scan.valid], T0, self.bin_model_for(scan), self.icp_config, self.symmetry
+            )
+            refine_ms = (time.perf_counter() - t0) * 1e3
+            refinement = res.to_dict()
+            refined = bool(res.accepted)
+            R, t = res.T_cam_bin[:3, :3].copy(), res.T_cam_bin[:3, 3].copy()
+        S = self.symmetry.elements[1] if len(self.symmetry) > 1 else np.eye(3)
+        path = getattr(scan, "path", None)
+        return Pose(
+            R_cam_bin=R,
+            t_cam_bin_mm=t,
+            quaternion_xyzw=_rotmat_to_quat_xyzw(R),
+            symmetric_equivalent=R @ S,
+            confidence=confidence,
+            valid_pixel_fraction=float(scan.valid_fraction),
+            refined=refined,
+            timing_ms={
+                "preprocess": prep_ms,
+                "inference": infer_ms,
+                "refine": refine_ms,
+                "total": prep_ms + infer_ms + refine_ms,
+            },
+            R_network=R_net,
+            t_network_mm=np.asarray(t_net, dtype=np.float64),
+            refinement=refinement,
+            path=None if path is None else str(path),
+            config=str(self.config.name),
+            translation_source=translation_source,
+        )

@@ -1,0 +1,461 @@
+"""Refine a bin pose with point-to-plane ICP against the bin model (open3d).
+
+The network's rotation is good to a few tens of degrees; ICP turns that into a sub-degree
+pose where the initial pose lies in ICP's basin of convergence. The steps:
+
+1. **Crop** the scan's valid points to the bin's bounding box, expanded by a margin, in
+   the bin frame of the initial pose and of its symmetric equivalents (the union; one
+   box when the model's origin lies on the symmetry axis, as in the dataset). Everything
+   else, the floor and other objects far from the bin, cannot help.
+2. **Down-sample** the crop on a voxel grid (open3d) so that run time does not grow with the
+   scanner's resolution; coarse stages use a coarser grid (``pyramid_ratio`` x distance).
+3. For every symmetric equivalent of the initial pose (``R @ S`` for ``S`` in the bin's
+   symmetry group; for a rectangular bin ``R`` and ``R @ diag(-1, -1, 1)``): keep the
+   sampled model points that the camera would see at that pose (ray casting against the
+   posed mesh: the scanner sees the rim, the inside and the near outer walls, never the
+   outer bottom nor what the near wall hides), and run open3d's legacy point-to-plane ICP
+   coarse to fine (max correspondence distances 100 -> 50 -> 20 -> 8 mm; the 100 mm stage
+   catches network translations that are several cm off: on the accuracy benchmark's
+   4-epoch networks it raised the share of poses refined to < 1 deg from 0.33 to 0.49
+   (svd9d) and from 0.26 to 0.36 (gs6d) against 50 -> 20 -> 8 mm).
+   The scan is ICP's *source* and the model its *target*, so the target's normals are
+   the mesh's exact face normals, not estimates from noisy points (point-to-plane
+   residuals do not depend on the normals' sign, so the mesh's winding does not matter).
+4. **Score** the initial pose and every ICP result the same way (:func:`fit_score`): the
+   truncated least-squares cost of the cropped scan points against the whole model at a
+   fixed distance ``tau`` (the finest ICP distance),
+   ``cost = fitness * rmse**2 + (1 - fitness) * tau**2`` (mm²), where ``fitness`` is the
+   share of crop points within ``tau`` of the model and ``rmse`` their RMS distance. A
+   point explained well costs its squared residual, one not explained costs ``tau**2``, so
+   the cost falls exactly when more points are explained or the explained ones fit closer;
+   it is the one number that weighs "fitness up" against "RMSE down".
+5. **Accept** the best ICP result only when its cost is lower than the initial pose's by
+   more than ``min_relative_gain``; otherwise return the initial pose unchanged.
+
+Frames and units: points in the camera frame, mm; ``T_cam_bin`` maps bin-model
+coordinates (mm) to camera coordinates (mm).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from binpose.refine.bin_model import BinModel, sample_bin_model
+from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+
+__all__ = [
+    "FitScore",
+    "IcpConfig",
+    "RefineResult",
+    "accept_refinement",
+    "crop_mask",
+    "crop_points_to_bin",
+    "fit_score",
+    "refine_pose_icp",
+    "visible_model_points",
+]
+
+
+@dataclass(frozen=True)
+class IcpConfig:
+    """Parameters of :func:`refine_pose_icp` (all distances in mm).
+
+    Attributes:
+        distances_mm: max correspondence distances of the coarse-to-fine ICP stages.
+        max_iterations: ICP iterations per stage.
+        crop_margin_mm: how far outside the bin's box (initial pose) scan points are kept.
+        voxel_mm: voxel size of the scan's down-sampling (0 disables it).
+        model_points: points sampled on the bin model's surface.
+        min_points: fewer cropped scan points than this and ICP is not attempted.
+        score_distance_mm: ``tau`` of :func:`fit_score`; None uses the finest stage's.
+        min_relative_gain: accept only when ``cost < initial_cost * (1 - gain)``.
+        robust_kernel_mm: width of an optional Tukey robust kernel (mm); each stage uses
+            ``min(stage distance, robust_kernel_mm)``. 0 (the default) disables it.
+        pyramid_ratio: a stage of distance ``d`` runs on the crop down-sampled to
+            ``max(voxel_mm, pyramid_ratio * d)`` (coarse stages are cheaper); 0 disables it.
+        seed: seed of the model sampling (results are deterministic).
+    """
+
+    distances_mm: tuple[float, ...] = (100.0, 50.0, 20.0, 8.0)
+    max_iterations: int = 30
+    crop_margin_mm: float = 100.0
+    voxel_mm: float = 5.0
+    model_points: int = 20000
+    min_points: int = 200
+    score_distance_mm: float | None = None
+    min_relative_gain: float = 0.01
+    robust_kernel_mm: float = 0.0
+    pyramid_ratio: float = 0.25
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        d = tuple(float(x) for x in self.distances_mm)
+        if not d or any(not np.isfinite(x) or x <= 0 for x in d):
+            raise ValueError(f"distances_mm must be positive, got {self.distances_mm}")
+        object.__setattr__(self, "distances_mm", d)
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.crop_margin_mm < 0 or self.voxel_mm < 0:
+            raise ValueError("crop_margin_mm and voxel_mm must be >= 0")
+        if not 0 <= self.min_relative_gain < 1:
+            raise ValueError(f"min_relative_gain must be in [0, 1), got {self.min_relative_gain}")
+
+    @property
+    def tau_mm(self) -> float:
+        """The distance at which fits are scored (mm)."""
+        return float(self.score_distance_mm or self.distances_mm[-1])
+
+
+@dataclass(frozen=True)
+class FitScore:
+    """How well a pose explains the cropped scan points (see :func:`fit_score`).
+
+    Attributes:
+        fitness: share of crop points within ``tau_mm`` of the model, in [0, 1].
+        rmse_mm: RMS distance of those inlier points (mm); 0 when there is none.
+        cost_mm2: truncated least-squares cost ``fitness * rmse² + (1 - fitness) * tau²``.
+        tau_mm: the truncation distance (mm).
+    """
+
+    fitness: float
+    rmse_mm: float
+    cost_mm2: float
+    tau_mm: float
+
+
+@dataclass(frozen=True)
+class RefineResult:
+    """The outcome of :func:`refine_pose_icp`.
+
+    Attributes:
+        T_cam_bin: (4, 4) float64, the refined pose when ``accepted``, else the initial one.
+        accepted: whether the ICP result replaced the initial pose.
+        initial: the initial pose's :class:`FitScore`.
+        refined: the best ICP result's :class:`FitScore` (None when ICP did not run).
+        symmetry_index: which symmetric start the best ICP result came from (0 = as given).
+        n_points: cropped (and down-sampled) scan points ICP used.
+        reason: a short human-readable account of the decision.
+        time_ms: wall time of the whole refinement, ms.
+    """
+
+    T_cam_bin: np.ndarray
+    accepted: bool
+    initial: FitScore | None
+    refined: FitScore | None = None
+    symmetry_index: int = 0
+    n_points: int = 0
+    reason: str = ""
+    time_ms: float = 0.0
+    candidates: list[FitScore] = field(default_factory=list)
+
+    @property
+    def fitness(self) -> float | None:
+        """Fitness of the returned pose."""
+        s = self.refined if self.accepted else self.initial
+        return None if s is None else s.fitness
+
+    @property
+    def rmse_mm(self) -> float | None:
+        """Inlier RMSE of the returned pose (mm)."""
+        s = self.refined if self.accepted else self.initial
+        return None if s is None else s.rmse_mm
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able diagnostics (without the pose itself)."""
+        return {
+            "accepted": bool(self.accepted),
+            "reason": self.reason,
+            "fitness": self.fitness,
+            "rmse_mm": self.rmse_mm,
+            "initial": None if self.initial is None else asdict(self.initial),
+            "refined": None if self.refined is None else asdict(self.refined),
+            "symmetry_index": int(self.symmetry_index),
+            "n_points": int(self.n_points),
+            "time_ms": float(self.time_ms),
+        }
+
+
+def _check_T(T: np.ndarray, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} must be a finite (4, 4) transform, got shape {T.shape}")
+    return T
+
+
+def _invert(T: np.ndarray) -> np.ndarray:
+    R, t = T[:3, :3], T[:3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ t
+    return out
+
+
+def crop_mask(
+    points_cam: np.ndarray, T_cam_bin: np.ndarray, bounds_mm: np.ndarray, margin_mm: float
+) -> np.ndarray:
+    """Which points lie in the bin's box, expanded by a margin, in the bin frame of a pose.
+
+    Args:
+        points_cam: (N, 3) points, camera frame, mm.
+        T_cam_bin: (4, 4) pose, bin -> camera, mm.
+        bounds_mm: (2, 3) ``[min, max]`` of the bin model in its frame, mm.
+        margin_mm: expansion of the box on every side, mm.
+
+    Returns:
+        (N,) bool mask.
+    """
+    points_cam = np.asarray(points_cam, dtype=np.float64)
+    if points_cam.ndim != 2 or points_cam.shape[1] != 3:
+        raise ValueError(f"points_cam must be (N, 3), got {points_cam.shape}")
+    T = _check_T(T_cam_bin, "T_cam_bin")
+    b = np.asarray(bounds_mm, dtype=np.float64)
+    if b.shape != (2, 3):
+        raise ValueError(f"bounds_mm must be (2, 3) [min, max], got {b.shape}")
+    p_bin = (points_cam - T[:3, 3]) @ T[:3, :3]  # R^T (p - t), row form
+    return np.all((p_bin >= b[0] - margin_mm) & (p_bin <= b[1] + margin_mm), axis=1)
+
+
+def crop_points_to_bin(
+    points_cam: np.ndarray, T_cam_bin: np.ndarray, bounds_mm: np.ndarray, margin_mm: float
+) -> np.ndarray:
+    """The points of :func:`crop_mask`: (M, 3) float64, camera frame, mm."""
+    points_cam = np.asarray(points_cam, dtype=np.float64)
+    return points_cam[crop_mask(points_cam, T_cam_bin, bounds_mm, margin_mm)]
+
+
+def visible_model_points(
+    model: BinModel, T_cam_bin: np.ndarray, points_bin: np.ndarray, tol_mm: float = 1.0
+) -> np.ndarray:
+    """Which model points a camera at the origin sees when the bin stands at ``T_cam_bin``.
+
+    A ray is cast from the camera centre towards each point through the posed mesh (open3d
+    ``RaycastingScene``); the point is visible when nothing of the bin lies in front of it
+    (the first hit is within ``tol_mm`` of it). This removes the outer bottom, the far side
+    of the outer walls and the parts of the inside hidden behind the near wall, whatever
+    the mesh's triangle winding.
+
+    Args:
+        model: the bin mesh (bin frame, mm).
+        T_cam_bin: (4, 4) the bin's pose, bin -> camera, mm.
+        points_bin: (N, 3) points on the model's surface, bin frame, mm.
+        tol_mm: how far in front of a point a hit may lie and still count as the point.
+
+    Returns:
+        (N,) bool mask of the visible points.
+    """
+    from binpose._deps import import_open3d
+
+    o3d = import_open3d()
+    T = _check_T(T_cam_bin, "T_cam_bin")
+    v_cam = model.vertices @ T[:3, :3].T + T[:3, 3]
+    p_cam = np.asarray(points_bin, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
+    dist = np.linalg.norm(p_cam, axis=1)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(v_cam.astype(np.float32)),
+        o3d.core.Tensor(model.triangles.astype(np.uint32)),
+    )
+    rays = np.zeros((len(p_cam), 6), dtype=np.float32)
+    rays[:, 3:] = p_cam / np.maximum(dist, 1e-9)[:, None]
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+    return (t_hit >= dist - tol_mm) & (dist > 0)
+
+
+def accept_refinement(initial: FitScore, refined: FitScore, min_relative_gain: float) -> bool:
+    """The acceptance rule: the refined truncated least-squares cost must be lower.
+
+    Args:
+        initial: score of the initial pose.
+        refined: score of the ICP result, at the same ``tau`` on the same points.
+        min_relative_gain: required relative drop of the cost, in [0, 1).
+
+    Returns:
+        True when ``refined.cost_mm2 < initial.cost_mm2 * (1 - min_relative_gain)``.
+    """
+    if not np.isclose(initial.tau_mm, refined.tau_mm):
+        raise ValueError(f"scores at different tau: {initial.tau_mm} vs {refined.tau_mm}")
+    return bool(refined.cost_mm2 < initial.cost_mm2 * (1.0 - min_relative_gain))
+
+
+def _pcd(o3d: Any, points: np.ndarray, normals: np.ndarray | None = None) -> Any:
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=np.float64))
+    if normals is not None:
+        pcd.normals = o3d.utility.Vector3dVector(np.ascontiguousarray(normals, dtype=np.float64))
+    return pcd
+
+
+def _score(o3d: Any, source: Any, target: Any, T_target_source: np.ndarray, tau: float) -> FitScore:
+    reg = o3d.pipelines.registration
+    ev = reg.evaluate_registration(source, target, tau, T_target_source)
+    fitness = float(ev.fitness)
+    rmse = float(ev.inlier_rmse) if fitness > 0 else 0.0
+    return FitScore(
+        fitness=fitness,
+        rmse_mm=rmse,
+        cost_mm2=fitness * rmse**2 + (1.0 - fitness) * tau**2,
+        tau_mm=tau,
+    )
+
+
+def fit_score(
+    points_cam: np.ndarray,
+    T_cam_bin: np.ndarray,
+    model: BinModel,
+    tau_mm: float,
+    model_points: int = 20000,
+    seed: int = 0,
+) -> FitScore:
+    """Score how well ``T_cam_bin`` places the bin model on the given scan points.
+
+    Args:
+        points_cam: (N, 3) scan points, camera frame, mm (usually already cropped).
+        T_cam_bin: (4, 4) pose to score, bin -> camera, mm.
+        model: the bin model.
+        tau_mm: truncation distance, mm.
+        model_points: points sampled on the model.
+        seed: sampling seed.
+
+    Returns:
+        The :class:`FitScore` (fitness, inlier RMSE, truncated least-squares cost).
+    """
+    from binpose._deps import import_open3d
+
+    o3d = import_open3d()
+    mp, mn = sample_bin_model(model, model_points, seed)
+    T = _check_T(T_cam_bin, "T_cam_bin")
+    return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), _invert(T), float(tau_mm))
+
+
+def refine_pose_icp(
+    points_cam: np.ndarray,
+    T_init: np.ndarray,
+    model: BinModel,
+    config: IcpConfig | None = None,
+    symmetry: SymmetryGroup = BIN_SYMMETRY,
+) -> RefineResult:
+    """Refine a bin pose with coarse-to-fine point-to-plane ICP, symmetry-aware.
+
+    Args:
+        points_cam: (N, 3) valid scan points, camera frame, mm (e.g. ``scan.xyz[scan.valid]``).
+        T_init: (4, 4) initial pose ``T_cam_bin`` (bin -> camera, mm), e.g. the network's.
+        model: the bin model (mesh in the bin frame, mm).
+        config: ICP parameters (defaults: :class:`IcpConfig`).
+        symmetry: the bin's symmetry group; ICP starts from ``R @ S`` for each element.
+
+    Returns:
+        A :class:`RefineResult`: the refined pose when it lowers the fit cost, otherwise the
+        initial pose, with fitness / RMSE / cost before and after.
+    """
+    from binpose._deps import import_open3d
+
+    t0 = time.perf_counter()
+    cfg = config or IcpConfig()
+    T_init = _check_T(T_init, "T_init")
+    pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1) & np.any(pts != 0, axis=1)]
+
+    def done(**kw: Any) -> RefineResult:
+        return RefineResult(time_ms=(time.perf_counter() - t0) * 1e3, **kw)
+
+    starts = []
+    for S in symmetry.elements:
+        T_start = T_init.copy()
+        T_start[:3, :3] = T_init[:3, :3] @ S
+        starts.append(T_start)
+    keep = np.zeros(len(pts), dtype=bool)
+    for T_start in starts:
+        keep |= crop_mask(pts, T_start, model.bounds, cfg.crop_margin_mm)
+    crop = pts[keep]
+    o3d = import_open3d()
+    reg = o3d.pipelines.registration
+    source = _pcd(o3d, crop)
+    if cfg.voxel_mm > 0 and len(crop) > 0:
+        source = source.voxel_down_sample(cfg.voxel_mm)
+    n = len(source.points)
+    if n < cfg.min_points:
+        return done(
+            T_cam_bin=T_init.copy(),
+            accepted=False,
+            initial=None,
+            n_points=n,
+            reason=f"only {n} scan points near the bin (< {cfg.min_points}); ICP not run",
+        )
+
+    mp, mn = sample_bin_model(model, cfg.model_points, cfg.seed)
+    full_target = _pcd(o3d, mp, mn)
+    tau = cfg.tau_mm
+    initial = _score(o3d, source, full_target, _invert(T_init), tau)
+
+    # coarse stages work on a coarser copy of the crop (a voxel pyramid): a stage with
+    # correspondence distance d needs no finer detail than about d / 4
+    pyramid = {}
+    for dist in cfg.distances_mm:
+        v = max(cfg.voxel_mm, dist * cfg.pyramid_ratio) if cfg.pyramid_ratio > 0 else 0.0
+        if v <= cfg.voxel_mm:
+            pyramid[dist] = source
+        else:
+            coarse = source.voxel_down_sample(v)
+            pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
+
+    best: tuple[FitScore, np.ndarray, int] | None = None
+    candidates: list[FitScore] = []
+    criteria = reg.ICPConvergenceCriteria(
+        relative_fitness=1e-5, relative_rmse=1e-5, max_iteration=cfg.max_iterations
+    )
+    for k, T_start in enumerate(starts):
+        # the model points the scanner could see from this start (self-occlusion)
+        visible = visible_model_points(model, T_start, mp)
+        target = _pcd(o3d, mp[visible], mn[visible]) if visible.sum() >= 3 else full_target
+        T_bin_cam = _invert(T_start)
+        for dist in cfg.distances_mm:
+            if cfg.robust_kernel_mm > 0:
+                kernel = reg.TukeyLoss(k=min(dist, cfg.robust_kernel_mm))
+                est = reg.TransformationEstimationPointToPlane(kernel)
+            else:
+                est = reg.TransformationEstimationPointToPlane()
+            res = reg.registration_icp(pyramid[dist], target, dist, T_bin_cam, est, criteria)
+            if np.all(np.isfinite(res.transformation)):
+                T_bin_cam = np.asarray(res.transformation, dtype=np.float64)
+        score = _score(o3d, source, full_target, T_bin_cam, tau)
+        candidates.append(score)
+        if best is None or score.cost_mm2 < best[0].cost_mm2:
+            best = (score, _invert(T_bin_cam), k)
+
+    assert best is not None
+    score, T_ref, k = best
+    # re-orthonormalise (ICP's transforms are rigid up to round-off)
+    U, _, Vt = np.linalg.svd(T_ref[:3, :3])
+    T_ref[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+    if accept_refinement(initial, score, cfg.min_relative_gain):
+        return done(
+            T_cam_bin=T_ref,
+            accepted=True,
+            initial=initial,
+            refined=score,
+            symmetry_index=k,
+            n_points=n,
+            reason=(
+                f"accepted: cost {initial.cost_mm2:.1f} -> {score.cost_mm2:.1f} mm² "
+                f"(fitness {initial.fitness:.3f} -> {score.fitness:.3f}, "
+                f"rmse {initial.rmse_mm:.2f} -> {score.rmse_mm:.2f} mm)"
+            ),
+            candidates=candidates,
+        )
+    return done(
+        T_cam_bin=T_init.copy(),
+        accepted=False,
+        initial=initial,
+        refined=score,
+        symmetry_index=k,
+        n_points=n,
+        reason=(
+            f"rejected: ICP cost {score.cost_mm2:.1f} mm² does not improve on the initial "
+            f"{initial.cost_mm2:.1f} mm² by {cfg.min_relative_gain:.0%}"
+        ),
+        candidates=candidates,
+    )

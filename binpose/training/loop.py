@@ -1,0 +1,548 @@
+"""The training loop: epochs of Adam steps, a validation pass after each, checkpoints.
+
+:func:`fit` trains one model on any pair of datasets whose items are dicts with
+``"input"`` (C, H, W) float32, ``"R"`` (3, 3) float32 canonical ``R_cam_obj``, optionally
+``"t"`` (3,) float32 mm and ``"index"`` (int) — :class:`binpose.data.BinScanDataset`
+yields exactly that. After every epoch it measures the symmetry-aware rotation error
+(mean, median, mAA@5/10/20, degrees) and the translation error (mm) on the validation
+set, writes ``best.pt`` (lowest validation mean rotation error so far), ``last.pt``
+(resumable: optimiser, epoch, RNG states), ``metrics.csv`` and ``curves.png``.
+
+Resume: ``fit(..., resume=True)`` reloads ``last.pt`` and continues; the sampler order,
+the augmentation and the worker seeds are functions of (seed, epoch) and the global RNG
+states are restored, so the result equals an uninterrupted run bit for bit (same device,
+same thread count).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, DistributedSampler
+
+from binpose.errors import BinposeError, CheckpointError
+from binpose.training.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
+from binpose.training.distributed import DistInfo, all_gather_objects, barrier
+from binpose.training.metrics_log import plot_curves, write_metrics_csv
+from binpose.training.rng import capture_rng_state, restore_rng_state
+
+__all__ = ["FitResult", "FitSettings", "autocast_context", "fit", "validate"]
+
+BEST_NAME = "best.pt"
+LAST_NAME = "last.pt"
+PLOT_EVERY_S = 30.0
+"""``curves.png`` is redrawn after an epoch when this many seconds passed since the last."""
+
+
+@dataclass
+class FitSettings:
+    """How to train (resolved values; the CLI resolves ``auto`` choices before).
+
+    Attributes:
+        epochs: total number of epochs (a resumed run continues up to it).
+        batch_size: samples per step and process.
+        lr: Adam learning rate (the paper: 1e-3).
+        workers: DataLoader worker processes (0 = load in the training process).
+        device: ``"cpu"`` or ``"cuda"`` / ``"cuda:N"``.
+        precision: ``"fp32"`` or ``"bf16"`` (autocast for the forward pass).
+        channels_last: use the channels-last memory format (faster convolutions on some
+            CPUs/GPUs).
+        seed: the run's seed (sampler order, augmentation, worker seeds).
+        translation_weight: weight of the translation L1 loss (normalised units).
+        progress: show a tqdm progress bar (main process only).
+    """
+
+    epochs: int = 200
+    batch_size: int = 16
+    lr: float = 1e-3
+    workers: int = 0
+    device: str = "cpu"
+    precision: str = "fp32"
+    channels_last: bool = False
+    seed: int = 0
+    translation_weight: float = 1.0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not (self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.workers < 0:
+            raise ValueError(f"workers must be >= 0, got {self.workers}")
+        if self.precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+
+
+@dataclass
+class FitResult:
+    """What one training run produced (errors in degrees / mm)."""
+
+    out_dir: Path
+    best_epoch: int
+    best: dict[str, Any]
+    last: dict[str, Any]
+    history: list[dict[str, Any]]
+    epochs_run: int
+    resumed_from: int | None = None
+    seconds: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def best_path(self) -> Path:
+        return self.out_dir / BEST_NAME
+
+    @property
+    def last_path(self) -> Path:
+        return self.out_dir / LAST_NAME
+
+
+def autocast_context(device: str, precision: str) -> contextlib.AbstractContextManager:
+    """``torch.autocast`` for bf16 on ``device``'s type, or a no-op for fp32."""
+    if precision == "bf16":
+        return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def _set_epoch(ds: Any, epoch: int) -> None:
+    """Tell a dataset (or the dataset inside a Subset) which epoch it is (augmentation)."""
+    target = ds
+    while target is not None:
+        fn = getattr(target, "set_epoch", None)
+        if callable(fn):
+            fn(epoch)
+            return
+        target = getattr(target, "dataset", None)
+
+
+def _loader(
+    ds: Any, settings: FitSettings, dist: DistInfo, *, shuffle: bool, drop_last_one: bool
+) -> tuple[DataLoader, DistributedSampler]:
+    sampler: DistributedSampler = DistributedSampler(
+        ds,
+        num_replicas=dist.world_size,
+        rank=dist.rank,
+        shuffle=shuffle,
+        seed=settings.seed,
+        drop_last=False,
+    )
+    per_rank = len(sampler)
+    # BatchNorm cannot normalise a batch of one sample after the 1x1 global pool of the
+    # full trunk at tiny sizes; a final batch of exactly one is dropped in training.
+    drop_last = (
+        drop_last_one and per_rank > settings.batch_size and (per_rank % settings.batch_size == 1)
+    )
+    cuda = torch.device(settings.device).type == "cuda"
+    loader = DataLoader(
+        ds,
+        batch_size=settings.batch_size,
+        sampler=sampler,
+        num_workers=settings.workers,
+        pin_memory=cuda,
+        drop_last=drop_last,
+        generator=torch.Generator(),
+    )
+    return loader, sampler
+
+
+def _to_device(batch: dict[str, Any], device: str, channels_last: bool) -> dict[str, Any]:
+    out = {}
+    for k, v in batch.items():
+        if isinstance(v, torch.Tensor):
+            v = v.to(device, non_blocking=True)
+            if k == "input" and channels_last:
+                v = v.contiguous(memory_format=torch.channels_last)
+        out[k] = v
+    return out
+
+
+def _rotation_errors(config: Any, raw: torch.Tensor, R_gt: torch.Tensor, symmetry: Any):
+    """Symmetry-aware geodesic errors (N,) float64 degrees of raw head outputs."""
+    from binpose.metrics import rotation_error_deg
+
+    R_pred = config.representation.decode(raw.detach().float())
+    err = rotation_error_deg(R_pred.double().cpu(), R_gt.double().cpu(), symmetry)
+    return np.asarray(err.numpy() if isinstance(err, torch.Tensor) else err, dtype=np.float64)
+
+
+def validate(
+    model: Any,
+    loader: DataLoader,
+    config: Any,
+    symmetry: Any,
+    settings: FitSettings,
+    dist: DistInfo | None = None,
+) -> dict[str, Any]:
+    """Validation metrics of ``model`` over ``loader`` (all ranks' shards combined).
+
+    Returns:
+        ``{"n", "mean", "median", "maa5", "maa10", "maa20"}`` (degrees / fractions,
+        symmetry-aware) and ``"t_mean_mm"``, ``"t_median_mm"`` (None without a translation
+        head or label); ``"rot_errors"`` / ``"t_errors"`` per sample (index order).
+    """
+    from binpose.metrics import summarize_rotation_errors, translation_error_mm
+
+    dist = dist or DistInfo()
+    net = unwrap_model(model)
+    was_training = net.training
+    net.eval()
+    idx_l, rot_l, t_l = [], [], []
+    with torch.no_grad(), autocast_context(settings.device, settings.precision):
+        for batch in loader:
+            b = _to_device(batch, settings.device, settings.channels_last)
+            out = net(b["input"])
+            rot_l.append(_rotation_errors(config, out["rotation"], b["R"], symmetry))
+            if "translation" in out and "t" in b:
+                te = translation_error_mm(out["translation"].double().cpu(), b["t"].double().cpu())
+                t_l.append(np.asarray(te, dtype=np.float64))
+            if "index" in b:
+                idx_l.append(np.asarray(torch.as_tensor(b["index"]).cpu(), dtype=np.int64))
+            else:
+                idx_l.append(np.full(len(rot_l[-1]), -1, dtype=np.int64))
+    net.train(was_training)
+    local = (
+        np.concatenate(idx_l) if idx_l else np.zeros(0, np.int64),
+        np.concatenate(rot_l) if rot_l else np.zeros(0),
+        np.concatenate(t_l) if t_l else None,
+    )
+    parts = all_gather_objects(dist, local)
+    idx = np.concatenate([p[0] for p in parts])
+    rot = np.concatenate([p[1] for p in parts])
+    t_err = None if any(p[2] is None for p in parts) else np.concatenate([p[2] for p in parts])
+    if dist.enabled and (idx >= 0).all():  # the sampler pads shards with repeats: dedupe
+        idx, first = np.unique(idx, return_index=True)
+        rot = rot[first]
+        t_err = None if t_err is None else t_err[first]
+    if rot.size == 0:
+        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
+    summary = {k: float(v) for k, v in summarize_rotation_errors(rot).items()}
+    result: dict[str, Any] = {"n": int(rot.size), **summary}
+    result["t_mean_mm"] = None if t_err is None else float(np.mean(t_err))
+    result["t_median_mm"] = None if t_err is None else float(np.median(t_err))
+    result["rot_errors"] = rot
+    result["t_errors"] = t_err
+    return result
+
+
+def _public(val: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in val.items() if k not in ("rot_errors", "t_errors")}
+
+
+def _check_resumable(ckpt: Any, config: Any, net: Any, input_spec: Any, meta: dict) -> None:
+    stored = ckpt.data
+    problems = []
+    if stored["config"]["name"] != config.name:
+        problems.append(f"rotation config {stored['config']['name']!r} != {config.name!r}")
+    if stored["model_kwargs"] != net.model_kwargs:
+        problems.append(f"model {stored['model_kwargs']} != {net.model_kwargs}")
+    spec_d = input_spec.to_dict() if hasattr(input_spec, "to_dict") else dict(input_spec)
+    if stored["input_spec"] != spec_d:
+        problems.append("input spec (size, channels or normalisation) differs")
+    fp_old = stored["meta"].get("data_fingerprint")
+    fp_new = meta.get("data_fingerprint")
+    if fp_old is not None and fp_new is not None and fp_old != fp_new:
+        problems.append(f"training data changed (fingerprint {fp_old} != {fp_new})")
+    if ckpt.optimizer_state is None or ckpt.epoch is None or ckpt.rng_state is None:
+        problems.append("it holds no optimiser/epoch/RNG state (not a last.pt)")
+    if problems:
+        raise BinposeError(
+            f"{ckpt.path}: cannot resume this run: "
+            + "; ".join(problems)
+            + " (train into a new --out folder instead)"
+        )
+
+
+def train_epoch(
+    model: Any,
+    loader: Any,
+    optimizer: Any,
+    config: Any,
+    symmetry: Any,
+    settings: FitSettings,
+    *,
+    desc: str = "",
+    progress: bool = False,
+    max_steps: int | None = None,
+) -> dict[str, float]:
+    """One pass of Adam steps over ``loader`` (the training pipeline's inner loop).
+
+    The rotation loss is ``config.loss`` on the float32 head output; with a translation
+    head, plus ``translation_weight`` times the L1 loss on the normalised translation
+    (the bin paper's). Losses and raw outputs are kept on the device and read once at the
+    end (no per-step synchronisation on a GPU).
+
+    Args:
+        model: the PoseNet, or its DistributedDataParallel wrapper.
+        loader: batches of ``{"input" (B, C, H, W), "R" (B, 3, 3), "t" (B, 3) mm}``.
+        optimizer: the optimiser over the model's parameters.
+        config: the ``RotationConfig``.
+        symmetry: ``SymmetryGroup`` for the training rotation error.
+        settings: device, precision, channels_last, translation_weight.
+        desc: progress-bar label.
+        progress: show a tqdm bar with the running loss.
+        max_steps: stop after this many steps (benchmarks).
+
+    Returns:
+        Sums over the samples: ``loss``, ``rot`` (rotation loss), ``t`` (translation loss),
+        ``err`` (training rotation error, degrees, symmetry-aware) and ``n`` (samples).
+
+    Raises:
+        BinposeError: when the loss is not finite.
+    """
+    from tqdm import tqdm
+
+    net = unwrap_model(model)
+    has_t = net.has_translation
+    model.train()
+    loss_sum = torch.zeros((), device=settings.device)
+    rot_sum = torch.zeros((), device=settings.device)
+    t_sum = torch.zeros((), device=settings.device)
+    raws, Rs = [], []
+    n = 0
+    bar = tqdm(
+        loader, desc=desc, leave=False, disable=not progress, dynamic_ncols=True, mininterval=0.5
+    )
+    for step, batch in enumerate(bar):
+        if max_steps is not None and step >= max_steps:
+            break
+        b = _to_device(batch, settings.device, settings.channels_last)
+        with autocast_context(settings.device, settings.precision):
+            out = model(b["input"])
+        loss_rot = config.loss(out["rotation"].float(), b["R"].float())
+        loss = loss_rot
+        if has_t:
+            loss_t = torch.nn.functional.l1_loss(
+                net.translation_mm_to_normalized(out["translation"]),
+                net.translation_mm_to_normalized(b["t"].float()),
+            )
+            loss = loss + settings.translation_weight * loss_t
+            t_sum += loss_t.detach() * b["input"].shape[0]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        bs = int(b["input"].shape[0])
+        loss_sum += loss.detach() * bs
+        rot_sum += loss_rot.detach() * bs
+        raws.append(out["rotation"].detach())
+        Rs.append(b["R"])
+        n += bs
+        if progress and (not str(settings.device).startswith("cuda") or step % 20 == 0):
+            bar.set_postfix(loss=f"{float(loss_sum) / n:.4f}")  # a sync on a GPU: throttled
+    bar.close()
+    total = float(loss_sum)
+    if not math.isfinite(total):
+        raise BinposeError(
+            f"{desc}: the training loss became {total} (try --precision fp32 or a smaller "
+            "learning rate)"
+        )
+    err = 0.0
+    if raws:
+        err = float(_rotation_errors(config, torch.cat(raws), torch.cat(Rs), symmetry).sum())
+    return {"loss": total, "rot": float(rot_sum), "t": float(t_sum), "err": err, "n": n}
+
+
+def fit(
+    model: Any,
+    config: Any,
+    train_ds: Any,
+    val_ds: Any,
+    out_dir: str | Path,
+    settings: FitSettings,
+    *,
+    input_spec: Any,
+    symmetry: Any,
+    meta: dict[str, Any],
+    dist: DistInfo | None = None,
+    resume: bool = False,
+    log: Callable[[str], None] = print,
+    name: str = "",
+) -> FitResult:
+    """Train ``model`` with ``config``'s loss; validate, checkpoint and log every epoch.
+
+    Args:
+        model: a PoseNet from :func:`binpose.model.build_model` (on the CPU; moved here).
+        config: the ``RotationConfig`` (its ``loss`` and ``representation.decode``).
+        train_ds: training dataset (augmenting; ``set_epoch(epoch)`` is called if present).
+        val_ds: validation dataset (no augmentation).
+        out_dir: run folder: ``best.pt``, ``last.pt``, ``metrics.csv``, ``curves.png``.
+        settings: :class:`FitSettings`.
+        input_spec: the ``InputSpec`` the datasets use (stored in checkpoints).
+        symmetry: the ``SymmetryGroup`` for the errors (stored in checkpoints).
+        meta: JSON-able run description stored in checkpoints (args, data fingerprint ...).
+        dist: the DDP process info (only rank 0 writes files).
+        resume: continue from ``out_dir/last.pt`` when it exists.
+        log: where epoch summaries go (rank 0 only).
+        name: label for the progress bar and log lines.
+
+    Returns:
+        :class:`FitResult` (best epoch and metrics, history).
+
+    Raises:
+        BinposeError: an unusable resume checkpoint, an empty dataset, or a NaN loss.
+    """
+    from torch.nn.parallel import DistributedDataParallel
+
+    dist = dist or DistInfo()
+    out_dir = Path(out_dir)
+    t_start = time.perf_counter()
+    if len(train_ds) == 0:
+        raise BinposeError("the training set is empty")
+    net = unwrap_model(model).to(settings.device)
+    if settings.channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    history: list[dict[str, Any]] = []
+    start_epoch = 0
+    resumed_from = None
+    best_epoch, best_val = 0, None
+    opt_state = None
+    rng_state = None
+    last_path = out_dir / LAST_NAME
+    if resume and last_path.exists():
+        try:
+            ckpt = load_checkpoint(last_path)
+        except CheckpointError as exc:
+            raise BinposeError(f"cannot resume: {exc}") from exc
+        _check_resumable(ckpt, config, net, input_spec, meta)
+        net.load_state_dict(ckpt.state_dict)
+        opt_state = ckpt.optimizer_state
+        start_epoch = int(ckpt.epoch or 0)
+        resumed_from = start_epoch
+        rng_state = ckpt.rng_state
+        history = list(ckpt.metrics.get("history", []))
+        best_epoch = int(ckpt.metrics.get("best_epoch", 0))
+        best_val = ckpt.metrics.get("best_val")
+        if dist.is_main:
+            log(f"{name}: resuming from {last_path} after epoch {start_epoch}")
+    elif resume and dist.is_main:
+        log(f"{name}: no {last_path} to resume from; starting at epoch 1")
+    if dist.enabled:
+        dev = torch.device(settings.device)
+        ids = [dev.index or 0] if dev.type == "cuda" else None
+        train_model: Any = DistributedDataParallel(net, device_ids=ids)
+    else:
+        train_model = net
+    optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
+    if opt_state is not None:
+        optimizer.load_state_dict(opt_state)
+    if rng_state is not None:
+        restore_rng_state(rng_state)
+
+    train_loader, train_sampler = _loader(
+        train_ds, settings, dist, shuffle=True, drop_last_one=True
+    )
+    val_loader, _ = _loader(val_ds, settings, dist, shuffle=False, drop_last_one=False)
+    if len(val_ds) == 0:
+        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
+    has_t = net.has_translation
+    spec_d = input_spec.to_dict() if hasattr(input_spec, "to_dict") else dict(input_spec)
+    show = settings.progress and dist.is_main
+    last_plot = time.perf_counter()
+
+    for epoch in range(start_epoch + 1, settings.epochs + 1):
+        t0 = time.perf_counter()
+        train_sampler.set_epoch(epoch)
+        train_loader.generator.manual_seed(settings.seed * 1_000_003 + epoch)
+        _set_epoch(train_ds, epoch)
+        sums = train_epoch(
+            train_model,
+            train_loader,
+            optimizer,
+            config,
+            symmetry,
+            settings,
+            desc=f"{name} epoch {epoch}/{settings.epochs}".strip(),
+            progress=show,
+        )
+        all_sums = all_gather_objects(dist, sums)
+        tot = {k: sum(s[k] for s in all_sums) for k in sums}
+        train_seconds = time.perf_counter() - t0
+        val = validate(net, val_loader, config, symmetry, settings, dist)
+        seconds = time.perf_counter() - t0
+        nn_ = max(tot["n"], 1)
+        is_best = best_val is None or val["mean"] < best_val["mean"]
+        row = {
+            "epoch": epoch,
+            "train_loss": tot["loss"] / nn_,
+            "train_rot_loss": tot["rot"] / nn_,
+            "train_t_loss": tot["t"] / nn_ if has_t else None,
+            "train_rot_mean_deg": tot["err"] / nn_,
+            "val_rot_mean_deg": val["mean"],
+            "val_rot_median_deg": val["median"],
+            "val_maa5": val["maa5"],
+            "val_maa10": val["maa10"],
+            "val_maa20": val["maa20"],
+            "val_t_mean_mm": val["t_mean_mm"],
+            "val_t_median_mm": val["t_median_mm"],
+            "lr": optimizer.param_groups[0]["lr"],
+            "seconds": seconds,
+            "train_images_per_s": tot["n"] / train_seconds if train_seconds > 0 else None,
+            "train_samples": int(tot["n"]),
+            "best": bool(is_best),
+        }
+        history.append(row)
+        if is_best:
+            best_epoch, best_val = epoch, _public(val)
+        metrics = {
+            "epoch": epoch,
+            "best_epoch": best_epoch,
+            "best_val": best_val,
+            "val": _public(val),
+            "history": history,
+        }
+        rng_now = capture_rng_state()
+        if dist.is_main:
+            common = {
+                "config": config,
+                "input_spec": spec_d,
+                "symmetry": symmetry,
+                "meta": meta,
+            }
+            if is_best:
+                save_checkpoint(out_dir / BEST_NAME, net, metrics=metrics, epoch=epoch, **common)
+            save_checkpoint(
+                last_path,
+                net,
+                metrics=metrics,
+                optimizer=optimizer,
+                epoch=epoch,
+                rng_state=rng_now,
+                **common,
+            )
+            write_metrics_csv(out_dir / "metrics.csv", history)
+            # the plot costs ~0.2 s: redraw at most every PLOT_EVERY_S, and at the end
+            if epoch == settings.epochs or time.perf_counter() - last_plot > PLOT_EVERY_S:
+                plot_curves(out_dir / "curves.png", history, title=name)
+                last_plot = time.perf_counter()
+            t_txt = "" if val["t_mean_mm"] is None else f"  t {val['t_mean_mm']:.1f} mm"
+            log(
+                f"{name} epoch {epoch}/{settings.epochs}  loss {row['train_loss']:.4f}  "
+                f"train {row['train_rot_mean_deg']:.2f}°  val mean {val['mean']:.2f}° "
+                f"median {val['median']:.2f}°  mAA@5/10/20 {val['maa5']:.2f}/"
+                f"{val['maa10']:.2f}/{val['maa20']:.2f}{t_txt}  {seconds:.1f} s"
+                + ("  *best" if is_best else "")
+            )
+        barrier(dist)
+
+    if not history:
+        raise BinposeError(f"{out_dir}: no epochs recorded (epochs={settings.epochs})")
+    last_row = history[-1]
+    return FitResult(
+        out_dir=out_dir,
+        best_epoch=best_epoch,
+        best=best_val or {},
+        last=last_row,
+        history=history,
+        epochs_run=max(0, settings.epochs - start_epoch),
+        resumed_from=resumed_from,
+        seconds=time.perf_counter() - t_start,
+    )

@@ -1,0 +1,378 @@
+"""``binpose train`` as a library call: several heads and seeds, one model each.
+
+Layout of the output folder::
+
+    OUT/<config-name>/{best.pt,last.pt,metrics.csv,curves.png}          (--seeds 1)
+    OUT/<config-name>/seed<S>/{best.pt,last.pt,metrics.csv,curves.png}  (--seeds K > 1)
+    OUT/summary.csv, OUT/summary.json   best-validation metrics per run, mean ± std per head
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from binpose.errors import BinposeError
+
+__all__ = [
+    "DEFAULT_HEADS",
+    "TrainOptions",
+    "resolve_device",
+    "resolve_heads",
+    "resolve_precision",
+    "train_runs",
+]
+
+DEFAULT_HEADS = ("11", "15", "18", "19", "20")
+"""The paper's five best heads (A-A 4D L2, Stereo 5D e_RE, GS 6D e_RE / L2+L2 / e_TE+e_TE)."""
+
+RUN_FILES = ("best.pt", "last.pt", "metrics.csv", "curves.png")
+
+
+@dataclass
+class TrainOptions:
+    """Every choice of one ``binpose train`` call (the CLI flags, with their defaults).
+
+    See ``binpose train --help`` for the meaning of each; ``auto`` values are resolved by
+    :func:`train_runs`.
+    """
+
+    train_roots: list[str]
+    out: str = "runs/train"
+    heads: list[str] = field(default_factory=lambda: list(DEFAULT_HEADS))
+    real_only: bool = False
+    epochs: int = 200
+    width: int = 256
+    height: int = 192
+    channels: str = "auto"
+    batch_size: int = 16
+    lr: float = 1e-3
+    seed: int = 0
+    seeds: int = 1
+    resume: bool = False
+    overwrite: bool = False
+    weights: str | None = None
+    trunk: str = "layer3"
+    head_type: str = "linear"
+    translation: bool = True
+    translation_weight: float = 1.0
+    augment: bool = True
+    workers: int = 0
+    precision: str = "auto"
+    device: str = "auto"
+    progress: bool = True
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def resolve_device(device: str, local_rank: int = 0) -> str:
+    """``auto`` -> ``cuda`` when a GPU is visible, else ``cpu``; ranks get their own GPU."""
+    import torch
+
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda":
+        if not torch.cuda.is_available():
+            raise BinposeError("--device cuda: no CUDA GPU is visible to torch")
+        device = f"cuda:{local_rank % torch.cuda.device_count()}"
+    elif device != "cpu" and not device.startswith("cuda:"):
+        raise BinposeError(f"--device must be auto, cpu or cuda, got {device!r}")
+    return device
+
+
+def bf16_supported(device: str) -> bool:
+    """Whether bf16 runs natively on ``device``: an Ampere+ GPU, or a CPU with AVX512-BF16
+    or AMX (oneDNN then uses bf16 instructions; elsewhere bf16 is emulated and slow)."""
+    import torch
+
+    if device.startswith("cuda"):
+        return bool(torch.cuda.is_bf16_supported())
+    cpu = getattr(torch, "cpu", None)
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    try:
+        return any(bool(getattr(cpu, name)()) for name in checks if hasattr(cpu, name))
+    except RuntimeError:  # pragma: no cover - exotic builds
+        return False
+
+
+def resolve_precision(precision: str, device: str) -> str:
+    """``auto`` -> bf16 autocast where bf16 is native (see :func:`bf16_supported`), else fp32.
+
+    Measured on the development CPU (AMX): bf16 + channels-last trains 2-3.9x faster than
+    fp32 per CPU second with no loss of validation accuracy on a small run
+    (docs/bench/training.md); ``--precision fp32`` opts out.
+    """
+    if precision not in ("auto", "fp32", "bf16"):
+        raise BinposeError(f"--precision must be auto, fp32 or bf16, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if bf16_supported(device) else "fp32"
+    return precision
+
+
+def resolve_heads(heads: Sequence[str | int]) -> list[Any]:
+    """Rotation configs for paper ids or names (``18``, ``gs6d-ere``), duplicates dropped.
+
+    Raises:
+        BinposeError: an unknown id or name, listing the known ones.
+    """
+    from binpose.rotations import CONFIGS, get_config
+
+    out, seen = [], set()
+    for h in heads:
+        try:
+            cfg = get_config(h)
+        except (KeyError, ValueError) as exc:
+            known = ", ".join(f"{c.id} {c.name}" for c in CONFIGS.values())
+            raise BinposeError(f"unknown head {h!r}; choose a paper id or name: {known}") from exc
+        if cfg.id not in seen:
+            seen.add(cfg.id)
+            out.append(cfg)
+    if not out:
+        raise BinposeError("no head to train (give --head ID|NAME ...)")
+    return out
+
+
+def _fmt_stat(values: list[float], fmt: str) -> str:
+    vals = [v for v in values if v is not None and not math.isnan(v)]
+    if not vals:
+        return "-"
+    if len(vals) == 1:
+        return format(vals[0], fmt)
+    mean = sum(vals) / len(vals)
+    std = math.sqrt(sum((v - mean) ** 2 for v in vals) / (len(vals) - 1))
+    return f"{format(mean, fmt)} ± {format(std, fmt)}"
+
+
+SUMMARY_KEYS = (
+    ("mean", "Mean", ".2f"),
+    ("median", "Median", ".2f"),
+    ("maa5", "mAA(5°)", ".2f"),
+    ("maa10", "mAA(10°)", ".2f"),
+    ("maa20", "mAA(20°)", ".2f"),
+    ("t_mean_mm", "t mean mm", ".1f"),
+)
+
+
+def summary_table(rows: list[dict[str, Any]]) -> str:
+    """The paper's table over the runs' best-validation metrics (mean ± std over seeds)."""
+    by_head: dict[int, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_head.setdefault(r["config_id"], []).append(r)
+    header = ["Id", "Representation", "Loss", "Seeds", "Best ep."] + [k[1] for k in SUMMARY_KEYS]
+    lines = []
+    for _cid, rs in by_head.items():
+        first = rs[0]
+        cells = [
+            str(first["config_id"]),
+            first["representation"],
+            first["loss_label"],
+            str(len(rs)),
+            _fmt_stat([float(r["best_epoch"]) for r in rs], ".0f"),
+        ]
+        for key, _, fmt in SUMMARY_KEYS:
+            cells.append(_fmt_stat([r["best_val"].get(key) for r in rs], fmt))
+        lines.append(cells)
+    widths = [max(len(h), *(len(c[i]) for c in lines)) for i, h in enumerate(header)]
+    out = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
+    out.append("  ".join("-" * w for w in widths))
+    out += ["  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) for cells in lines]
+    return "\n".join(out)
+
+
+def _write_summary(out: Path, rows: list[dict[str, Any]]) -> None:
+    import csv
+    import io
+
+    from binpose.io_utils import atomic_write_text
+
+    atomic_write_text(out / "summary.json", json.dumps(rows, indent=2) + "\n")
+    buf = io.StringIO()
+    cols = ["config_id", "config", "representation", "loss_label", "seed", "best_epoch"]
+    cols += [k[0] for k in SUMMARY_KEYS] + ["t_median_mm", "epochs", "seconds", "run_dir"]
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+    for r in rows:
+        v = {**r, **r["best_val"]}
+        w.writerow(["" if v.get(c) is None else v.get(c) for c in cols])
+    atomic_write_text(out / "summary.csv", buf.getvalue())
+
+
+def _prepare_run_dir(run_dir: Path, opts: TrainOptions) -> None:
+    """Refuse to mix a new run into an old one unless --resume or --overwrite says how."""
+    present = [f for f in RUN_FILES if (run_dir / f).exists()]
+    if opts.resume or not present:
+        return
+    if not opts.overwrite:
+        raise BinposeError(
+            f"{run_dir} already holds a training run ({', '.join(present)}); pass --resume "
+            "to continue it, --overwrite to start it again, or choose another --out"
+        )
+    for f in present:
+        (run_dir / f).unlink()
+
+
+def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+    """Train every (head, seed) of ``opts``; returns one summary row per run.
+
+    Rows: ``config_id``, ``config``, ``representation``, ``loss_label``, ``seed``,
+    ``best_epoch``, ``best_val`` (mean/median/mAA/t errors), ``run_dir``, ``best_path``.
+
+    Raises:
+        BinposeError: bad options, missing data, unknown heads, an unresumable run.
+    """
+    import torch
+
+    from binpose.data import AugmentConfig
+    from binpose.model import build_model
+    from binpose.symmetry import BIN_SYMMETRY
+    from binpose.training.distributed import init_distributed, shutdown, torchrun_env
+    from binpose.training.loop import FitSettings, fit
+
+    if opts.seeds < 1:
+        raise BinposeError(f"--seeds must be >= 1, got {opts.seeds}")
+    if opts.epochs < 1 or opts.batch_size < 1 or opts.width < 8 or opts.height < 8:
+        raise BinposeError(
+            "--epochs and --batch-size must be >= 1, --width/--height >= 8 px "
+            f"(got {opts.epochs}, {opts.batch_size}, {opts.width}x{opts.height})"
+        )
+    if opts.channels not in ("auto", "xyz", "xyzi"):
+        raise BinposeError(f"--channels must be auto, xyz or xyzi, got {opts.channels!r}")
+    configs = resolve_heads(opts.heads)
+    if opts.weights is not None and not Path(opts.weights).is_file():
+        raise BinposeError(f"{opts.weights}: no such weights file (--weights)")
+    local_rank = int(os.environ.get("LOCAL_RANK", "0")) if torchrun_env() else 0
+    device = resolve_device(opts.device, local_rank)
+    precision = resolve_precision(opts.precision, device)
+    dist = init_distributed(device)
+    main = dist.is_main
+    say = log if main else (lambda _msg: None)
+    if device.startswith("cuda"):
+        torch.backends.cudnn.benchmark = True
+    try:
+        from binpose.training.data_setup import prepare_training_data
+
+        t0 = time.perf_counter()
+        data = prepare_training_data(
+            opts.train_roots,
+            width=opts.width,
+            height=opts.height,
+            channels=opts.channels,
+            real_only=opts.real_only,
+            progress=opts.progress and main,
+        )
+        s = data.summary
+        say(
+            f"data: {s['n_train']} training + {s['n_val']} validation scans "
+            f"({'real only' if opts.real_only else 'real + synthetic'}, "
+            f"{s['n_synthetic_train']} synthetic in training) from {', '.join(s['train_roots'])}; "
+            f"input {opts.width}x{opts.height} {data.spec.channels}; "
+            f"read in {time.perf_counter() - t0:.1f} s"
+        )
+        init = f"ImageNet weights from {opts.weights}" if opts.weights else "random initialisation"
+        say(
+            f"model: ResNet18 {opts.trunk} trunk, {opts.head_type} heads, "
+            f"{data.spec.num_channels} input channels, {init}; "
+            f"translation head {'on' if opts.translation else 'off'}"
+        )
+        world = f", {dist.world_size} processes ({dist.backend})" if dist.enabled else ""
+        say(f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g}")
+        augment = AugmentConfig() if opts.augment else None
+        out = Path(opts.out)
+        seeds = [opts.seed + k for k in range(opts.seeds)]
+        rows: list[dict[str, Any]] = []
+        for cfg in configs:
+            for seed in seeds:
+                run_dir = out / cfg.name if opts.seeds == 1 else out / cfg.name / f"seed{seed}"
+                label = cfg.name if opts.seeds == 1 else f"{cfg.name}/seed{seed}"
+                if main:
+                    _prepare_run_dir(run_dir, opts)
+                from binpose.training.distributed import barrier
+
+                barrier(dist)
+                from binpose.training.rng import seed_everything
+
+                seed_everything(seed)
+                model = build_model(
+                    cfg,
+                    data.spec.num_channels,
+                    trunk=opts.trunk,
+                    head=opts.head_type,
+                    translation=opts.translation,
+                    weights_path=opts.weights,
+                    t_mean=data.t_mean,
+                    t_std=data.t_std,
+                )
+                train_ds, val_ds = data.datasets(augment, seed)
+                settings = FitSettings(
+                    epochs=opts.epochs,
+                    batch_size=opts.batch_size,
+                    lr=opts.lr,
+                    workers=opts.workers,
+                    device=device,
+                    precision=precision,
+                    # channels-last pays off with bf16 (oneDNN/AMX, tensor cores), not fp32
+                    channels_last=precision == "bf16",
+                    seed=seed,
+                    translation_weight=opts.translation_weight,
+                    progress=opts.progress,
+                )
+                meta = {
+                    "args": opts.to_dict(),
+                    "seed": seed,
+                    "device": device,
+                    "precision": precision,
+                    "world_size": dist.world_size,
+                    "init": "imagenet" if opts.weights else "random",
+                    "augment": None if augment is None else augment.to_dict(),
+                    "data": data.summary,
+                    "data_fingerprint": data.fingerprint,
+                    "torch": torch.__version__,
+                }
+                result = fit(
+                    model,
+                    cfg,
+                    train_ds,
+                    val_ds,
+                    run_dir,
+                    settings,
+                    input_spec=data.spec,
+                    symmetry=BIN_SYMMETRY,
+                    meta=meta,
+                    dist=dist,
+                    resume=opts.resume,
+                    log=say,
+                    name=label,
+                )
+                row = {
+                    "config_id": cfg.id,
+                    "config": cfg.name,
+                    "representation": cfg.representation.label,
+                    "loss_label": cfg.loss_label,
+                    "seed": seed,
+                    "best_epoch": result.best_epoch,
+                    "best_val": result.best,
+                    "epochs": len(result.history),
+                    "seconds": round(result.seconds, 2),
+                    "run_dir": str(run_dir),
+                    "best_path": str(result.best_path),
+                }
+                rows.append(row)
+                say(
+                    f"{label}: best epoch {result.best_epoch} (val mean "
+                    f"{result.best.get('mean', float('nan')):.2f}°) -> {result.best_path}"
+                )
+        if main:
+            _write_summary(out, rows)
+            say("\nbest validation epoch per run (symmetry-aware rotation error, degrees):")
+            say(summary_table(rows))
+            say(f"\nsummary: {out / 'summary.csv'}  checkpoints: {out}/<config>/best.pt")
+        return rows
+    finally:
+        shutdown(dist)

@@ -1,0 +1,228 @@
+"""The paper's results table from a benchmark folder: Markdown and CSV, best values marked.
+
+Columns as in the paper: Id, Representation, Loss function, Mean, Median (e_RE in
+degrees), mAA(5°), mAA(10°), mAA(20°) (threshold-mean mAA, ``binpose.metrics.maa``). With
+several seeds each cell is mean ± standard deviation over the seeds, and the best value
+(lowest error, highest mAA, compared on the seed means) of each column is bold.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from binpose.io_utils import atomic_write, atomic_write_text
+from synthetic.paper_results import PAPER_COLUMNS, PAPER_RESULTS
+
+__all__ = [
+    "METRICS",
+    "TableRow",
+    "aggregate",
+    "collect_runs",
+    "markdown_table",
+    "paper_comparison_markdown",
+    "spearman",
+    "write_tables",
+]
+
+METRICS = ("mean", "median", "maa5", "maa10", "maa20")
+HEADERS = ("Mean", "Median", "mAA(5°)", "mAA(10°)", "mAA(20°)")
+LOWER_IS_BETTER = {"mean": True, "median": True, "maa5": False, "maa10": False, "maa20": False}
+
+
+@dataclass
+class TableRow:
+    """One configuration's results over its seeds.
+
+    Attributes:
+        id: configuration id.
+        name: configuration name.
+        representation: the paper's representation label.
+        loss: the paper's loss label.
+        mean: metric -> mean over seeds.
+        std: metric -> standard deviation over seeds (0 for one seed).
+        seeds: number of seeds.
+        train_seconds: mean training time per seed.
+        run_dirs: the seed folders.
+    """
+
+    id: int
+    name: str
+    representation: str
+    loss: str
+    mean: dict[str, float]
+    std: dict[str, float]
+    seeds: int
+    train_seconds: float
+    run_dirs: list[Path]
+
+
+def collect_runs(results_dir: str | Path) -> dict[int, list[dict[str, Any]]]:
+    """Completed runs under ``results_dir/runs``: config id -> results (one per seed).
+
+    Each result is the run's ``result.json`` with ``"run_dir"`` added.
+    """
+    runs: dict[int, list[dict[str, Any]]] = {}
+    for path in sorted(Path(results_dir).glob("runs/*/seed*/result.json")):
+        result = json.loads(path.read_text(encoding="utf-8"))
+        if result.get("complete"):
+            result["run_dir"] = path.parent
+            runs.setdefault(int(result["config"]["id"]), []).append(result)
+    return dict(sorted(runs.items()))
+
+
+def aggregate(runs: dict[int, list[dict[str, Any]]]) -> list[TableRow]:
+    """One :class:`TableRow` per configuration, ordered by id."""
+    rows = []
+    for cid, results in sorted(runs.items()):
+        values = {m: np.array([r["metrics"][m] for r in results]) for m in METRICS}
+        c = results[0]["config"]
+        rows.append(
+            TableRow(
+                id=cid,
+                name=c["name"],
+                representation=c["representation_label"],
+                loss=c["loss"],
+                mean={m: float(v.mean()) for m, v in values.items()},
+                std={m: float(v.std(ddof=1)) if len(v) > 1 else 0.0 for m, v in values.items()},
+                seeds=len(results),
+                train_seconds=float(np.mean([r["train_seconds"] for r in results])),
+                run_dirs=[Path(r["run_dir"]) for r in results],
+            )
+        )
+    return rows
+
+
+def _best(rows: list[TableRow], metric: str) -> float:
+    vals = [r.mean[metric] for r in rows]
+    return min(vals) if LOWER_IS_BETTER[metric] else max(vals)
+
+
+def _cell(row: TableRow, metric: str, best: float | None, with_std: bool) -> str:
+    text = f"{row.mean[metric]:.2f}"
+    if with_std:
+        text += f" ± {row.std[metric]:.2f}"
+    return f"**{text}**" if best is not None and round(row.mean[metric], 6) == best else text
+
+
+def markdown_table(rows: list[TableRow]) -> str:
+    """The paper's table in Markdown; best value of each column in bold."""
+    if not rows:
+        return "(no completed configurations yet)\n"
+    with_std = any(r.seeds > 1 for r in rows)
+    best: dict[str, float | None] = {}
+    for m in METRICS:  # no mark where every row ties (e.g. all mAA 0.00)
+        vals = {round(r.mean[m], 6) for r in rows}
+        best[m] = round(_best(rows, m), 6) if len(vals) > 1 else None
+    lines = [
+        "| Id | Representation | Loss function | " + " | ".join(HEADERS) + " |",
+        "|---:|---|---|" + "---:|" * len(HEADERS),
+    ]
+    for r in rows:
+        cells = [_cell(r, m, best[m], with_std) for m in METRICS]
+        lines.append(f"| {r.id} | {r.representation} | {r.loss} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation of two equally long sequences (average ranks for ties)."""
+
+    def ranks(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=np.float64)
+        order = np.argsort(x, kind="stable")
+        r = np.empty(len(x))
+        r[order] = np.arange(len(x))
+        for v in np.unique(x):  # average the ranks of ties
+            r[x == v] = r[x == v].mean()
+        return r
+
+    ra, rb = ranks(a), ranks(b)
+    if len(ra) < 2 or ra.std() == 0 or rb.std() == 0:
+        return float("nan")
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
+    """Our numbers beside the paper's for the same dataset, with ranks by mean error.
+
+    Args:
+        rows: our aggregated results.
+        dataset: the dataset name (a key of :data:`synthetic.paper_results.PAPER_RESULTS`).
+
+    Returns:
+        Markdown: a table of the configurations the paper has (ids 1..20) and the Spearman
+        rank correlation of the mean errors; an explanatory line when there is none.
+    """
+    paper = PAPER_RESULTS.get(dataset)
+    common = [r for r in rows if paper is not None and r.id in paper]
+    if not common:
+        return f"(no paper results to compare for dataset {dataset!r})\n"
+    assert paper is not None
+    ours = np.array([r.mean["mean"] for r in common])
+    theirs = np.array([paper[r.id][0] for r in common])
+    rank_ours = np.argsort(np.argsort(ours)) + 1
+    rank_theirs = np.argsort(np.argsort(theirs)) + 1
+    i_mean, i_med, i_m10 = (PAPER_COLUMNS.index(c) for c in ("mean", "median", "maa10"))
+    lines = [
+        f"Dataset `{dataset}`: ours | paper.",
+        "",
+        "| Id | Representation | Loss | Mean | Mean (paper) | Median | Median (paper) "
+        "| mAA(10°) | mAA(10°) (paper) | Rank | Rank (paper) |",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for k, r in enumerate(common):
+        p = paper[r.id]
+        lines.append(
+            f"| {r.id} | {r.representation} | {r.loss} | {r.mean['mean']:.2f} | {p[i_mean]:.2f} "
+            f"| {r.mean['median']:.2f} | {p[i_med]:.2f} | {r.mean['maa10']:.2f} | {p[i_m10]:.2f} "
+            f"| {rank_ours[k]} | {rank_theirs[k]} |"
+        )
+    rho = spearman(ours, theirs)
+    lines += [
+        "",
+        f"Spearman rank correlation of the mean errors over {len(common)} "
+        f"configurations: {rho:.2f}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[TableRow]:
+    """Write ``table.md``, ``table.csv`` (and ``table_vs_paper.md``) into ``results_dir``.
+
+    Args:
+        results_dir: the benchmark folder.
+        dataset: dataset name for the paper comparison (None: skip it).
+
+    Returns:
+        The aggregated rows.
+    """
+    results_dir = Path(results_dir)
+    rows = aggregate(collect_runs(results_dir))
+    seeds = max((r.seeds for r in rows), default=0)
+    title = f"Test-set results{f' on dataset `{dataset}`' if dataset else ''}"
+    note = f" (mean ± std over {seeds} seeds)" if seeds > 1 else ""
+    atomic_write_text(
+        results_dir / "table.md",
+        f"{title}{note}; e_RE in degrees, best of each column in bold.\n\n{markdown_table(rows)}",
+    )
+    cols = ["id", "name", "representation", "loss", "seeds"]
+    cols += [x for m in METRICS for x in (m, f"{m}_std")] + ["train_seconds"]
+    with atomic_write(results_dir / "table.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow(
+                [r.id, r.name, r.representation, r.loss, r.seeds]
+                + [f"{x:.6f}" for m in METRICS for x in (r.mean[m], r.std[m])]
+                + [f"{r.train_seconds:.1f}"]
+            )
+    if dataset is not None:
+        atomic_write_text(
+            results_dir / "table_vs_paper.md", paper_comparison_markdown(rows, dataset)
+        )
+    return rows

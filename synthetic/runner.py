@@ -1,0 +1,331 @@
+"""``python -m synthetic benchmark``: train and compare the configurations on one dataset.
+
+Layout of ``--out`` (one folder per dataset)::
+
+    RESULTS/
+      benchmark.json              protocol, data, configurations, seeds (fixed at the start)
+      runs/<id>-<name>/seed<k>/   one run: result.json, history.csv, test_predictions.csv
+                                  (last.pt while it trains: the resume point)
+      table.md table.csv          the paper's table (best values bold; mean ± std if seeds > 1)
+      table_vs_paper.md           ours beside the paper's numbers for the same dataset
+      accuracy_curves.png training_curves.png error_vs_distance.png
+
+Resumable: a finished run (``result.json``) is skipped, an interrupted one continues from
+its last epoch; the protocol is fixed by ``benchmark.json`` so that runs of different
+protocols never mix in one table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from binpose.errors import BinposeError
+from binpose.io_utils import atomic_write_text
+
+__all__ = ["parse_configs", "register", "run_benchmark", "write_report"]
+
+
+def parse_configs(spec: str, beyond: bool = False) -> list[int]:
+    """Configuration ids from ``"1-20"``, ``"1,5,18-20"`` or names (``"gs6d-ere"``).
+
+    Args:
+        spec: comma-separated ids, ranges ``a-b`` of ids, or configuration names.
+        beyond: add the beyond-the-paper configurations (21..23).
+
+    Returns:
+        Sorted unique ids.
+
+    Raises:
+        ValueError: an unknown id or name (the message lists the valid ones).
+    """
+    from binpose.rotations import BEYOND, get_config
+
+    ids: set[int] = set()
+    for part in (p.strip() for p in spec.split(",")):
+        if not part:
+            continue
+        a, sep, b = part.partition("-")
+        if sep and a.strip().isdigit() and b.strip().isdigit():
+            lo, hi = int(a), int(b)
+            if lo > hi:
+                raise ValueError(f"--configs: empty range {part!r}")
+            ids.update(get_config(i).id for i in range(lo, hi + 1))
+        else:
+            ids.add(get_config(part).id)
+    if beyond:
+        ids.update(BEYOND)
+    if not ids:
+        raise ValueError(f"--configs {spec!r} selects no configuration")
+    return sorted(ids)
+
+
+def _check_plan(out: Path, plan: dict[str, Any]) -> None:
+    path = out / "benchmark.json"
+    if not path.is_file():
+        return
+    old = json.loads(path.read_text(encoding="utf-8"))
+    for key in ("protocol", "data", "pretrained"):
+        if old.get(key) != plan.get(key):
+            raise BinposeError(
+                f"{path}: this folder holds a benchmark with another {key} "
+                f"({old.get(key)!r}, now {plan.get(key)!r}); use another --out"
+            )
+
+
+def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[Any]:
+    """Tables (and figures) from the completed runs under ``out``."""
+    from synthetic.report import write_tables
+
+    out = Path(out)
+    rows = write_tables(out, dataset)
+    if plots and rows:
+        from synthetic.plots import (
+            plot_accuracy_curves,
+            plot_error_vs_distance,
+            plot_training_curves,
+        )
+
+        label = f" ({dataset})" if dataset else ""
+        plot_accuracy_curves(rows, out / "accuracy_curves.png", f"accuracy curves{label}")
+        plot_training_curves(rows, out / "training_curves.png", f"mean e_RE per epoch{label}")
+        plot_error_vs_distance(rows, out / "error_vs_distance.png", top=min(6, len(rows)))
+    return rows
+
+
+def run_benchmark(
+    data: str | Path,
+    out: str | Path,
+    config_ids: Sequence[int],
+    protocol: Any,
+    seeds: int = 1,
+    device: str = "auto",
+    weights_path: str | Path | None = None,
+    progress: bool = True,
+    plots: bool = True,
+    jobs: int = 1,
+    threads: int = 0,
+) -> list[Any]:
+    """Train every configuration for every seed (skipping finished runs), then report.
+
+    Args:
+        data: dataset folder from ``python -m synthetic generate``.
+        out: results folder.
+        config_ids: configuration ids.
+        protocol: a :class:`synthetic.training.Protocol`.
+        seeds: seeds 0..seeds-1.
+        device: ``auto`` (CUDA if available), ``cpu`` or ``cuda[:N]``.
+        weights_path: optional ImageNet ``resnet18`` state-dict for the trunk.
+        progress: progress bars.
+        plots: write the PNG figures.
+        jobs: configurations trained at the same time, each in its own process (> 1: the
+            data are loaded once per process, progress bars are off).
+        threads: torch threads per job process (0: 1 when ``jobs`` > 1).
+
+    Returns:
+        The table rows (``synthetic.report.TableRow``).
+    """
+    import torch
+
+    from binpose.rotations import get_config
+    from synthetic.training import load_bench_data, train_config
+
+    if seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {seeds}")
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    out = Path(out)
+    plan = {
+        "data": str(Path(data).resolve()),
+        "protocol": asdict(protocol),
+        "pretrained": weights_path is not None,
+        "configs": list(config_ids),
+        "seeds": seeds,
+        "device": device,
+    }
+    _check_plan(out, plan)
+    bench = load_bench_data(data, protocol, progress=progress)
+    out.mkdir(parents=True, exist_ok=True)
+    plan["dataset"] = bench.name
+    plan["sizes"] = {k: len(v) for k, v in bench.rotations.items()}
+    plan["zeta_deg"] = bench.zeta_deg
+    atomic_write_text(out / "benchmark.json", json.dumps(plan, indent=2) + "\n")
+
+    tasks = [
+        (
+            seed,
+            cid,
+            out / "runs" / f"{get_config(cid).id:02d}-{get_config(cid).name}" / f"seed{seed}",
+        )
+        for seed in range(seeds)
+        for cid in config_ids
+    ]
+    kwargs: dict[str, Any] = {"device": device, "weights_path": weights_path}
+
+    def report(k: int, seed: int, cid: int, run_dir: Path, result: dict[str, Any]) -> None:
+        m, cfg = result["metrics"], get_config(cid)
+        print(
+            f"[{k}/{len(tasks)}] {cfg.id:>2} {cfg.name:<16} seed {seed}: mean {m['mean']:6.2f}°  "
+            f"median {m['median']:6.2f}°  mAA(10°) {m['maa10']:.2f}  "
+            f"({result['train_seconds']:.0f} s training)",
+            flush=True,
+        )
+        write_report(out, bench.name, plots=False)
+
+    if jobs <= 1:
+        for k, (seed, cid, run_dir) in enumerate(tasks, start=1):
+            result = train_config(
+                get_config(cid), bench, protocol, run_dir, seed=seed, progress=progress, **kwargs
+            )
+            assert result is not None  # no epoch budget: always trained to the end
+            report(k, seed, cid, run_dir, result)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # Separate processes, one torch thread each: on a small, shared CPU this beats one
+        # process with several threads (OpenMP threads spin when the cores are busy).
+        with ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=mp.get_context("spawn"),
+            initializer=_job_init,
+            initargs=(str(data), protocol, threads or 1),
+        ) as pool:
+            futures = {
+                pool.submit(_job_run, cid, seed, str(run_dir), kwargs): (seed, cid, run_dir)
+                for seed, cid, run_dir in tasks
+            }
+            for k, fut in enumerate(as_completed(futures), start=1):
+                seed, cid, run_dir = futures[fut]
+                report(k, seed, cid, run_dir, fut.result())
+    return write_report(out, bench.name, plots=plots)
+
+
+_JOB_DATA: Any = None
+
+
+def _job_init(data: str, protocol: Any, threads: int) -> None:
+    global _JOB_DATA
+    import torch
+
+    from synthetic.training import load_bench_data
+
+    torch.set_num_threads(threads)
+    _JOB_DATA = (load_bench_data(data, protocol, progress=False), protocol)
+
+
+def _job_run(cid: int, seed: int, run_dir: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    from binpose.rotations import get_config
+    from synthetic.training import train_config
+
+    bench, protocol = _JOB_DATA
+    result = train_config(
+        get_config(cid), bench, protocol, run_dir, seed=seed, progress=False, **kwargs
+    )
+    assert result is not None
+    return result
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from synthetic.training import PROFILES, with_overrides
+
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    protocol = with_overrides(
+        PROFILES[args.profile],
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        image_size=args.image_size,
+        lr=args.lr,
+        max_train=args.max_train,
+        bf16=args.bf16,
+    )
+    if args.report_only:
+        plan = json.loads((Path(args.out) / "benchmark.json").read_text(encoding="utf-8"))
+        rows = write_report(args.out, plan.get("dataset"))
+    else:
+        if not args.data:
+            raise ValueError("--data is required (the dataset folder to train on)")
+        configs = parse_configs(args.configs, beyond=args.beyond)
+        rows = run_benchmark(
+            args.data,
+            args.out,
+            configs,
+            protocol,
+            seeds=args.seeds,
+            device=args.device,
+            weights_path=args.weights,
+            progress=not args.no_progress,
+            jobs=args.jobs,
+            threads=args.threads,
+        )
+    print(f"\n{len(rows)} configurations in {args.out}/table.md:\n")
+    print((Path(args.out) / "table.md").read_text(encoding="utf-8"))
+    return 0
+
+
+PROFILE_HELP = """\
+paper: the paper's protocol (ResNet18 cut after layer3, Adam 1e-3, batch 128, 100 epochs,
+256x256 input, the last epoch reported), for a GPU. cpu-small: 64x64 input, the first 4000
+train / 1000 val images and all test images, batch 64, 20 epochs, bf16 autocast (for 2 CPU
+cores with --jobs 2: generate the data with --size 64)."""
+
+
+def register(sub: Any) -> None:
+    """Add the ``benchmark`` subcommand to ``python -m synthetic``."""
+    p = sub.add_parser(
+        "benchmark",
+        help="train and compare the rotation configurations on a dataset",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Train each configuration (binpose.rotations CONFIGS) on a generated "
+        "dataset, evaluate the model after the last epoch on its test split and write the "
+        "paper's table (Markdown, CSV) and figures. Resumable: re-run the same command.",
+    )
+    p.add_argument("--data", help="dataset folder (python -m synthetic generate)")
+    p.add_argument("--out", required=True, help="results folder (one per dataset)")
+    p.add_argument(
+        "--configs", default="1-20", help="ids, ranges or names, e.g. 1-20 or 11,15,18-20"
+    )
+    p.add_argument("--beyond", action="store_true", help="add configurations 21-23 (SVD 9D, 10D)")
+    p.add_argument(
+        "--profile", choices=("paper", "cpu-small"), default="cpu-small", help=PROFILE_HELP
+    )
+    p.add_argument("--epochs", type=int, help="override the profile's epochs")
+    p.add_argument("--batch-size", type=int, help="override the profile's batch size")
+    p.add_argument("--image-size", type=int, help="override the profile's input size")
+    p.add_argument("--lr", type=float, help="override the profile's learning rate")
+    p.add_argument("--max-train", type=int, help="override the profile's training-set limit")
+    p.add_argument(
+        "--bf16",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="bfloat16 autocast (default: the profile's, off)",
+    )
+    p.add_argument("--seeds", type=int, default=1, help="seeds per configuration (mean ± std)")
+    p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="configurations trained in parallel processes (2 on a 2-core CPU)",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="torch CPU threads per job (0: torch's default with --jobs 1, else 1)",
+    )
+    p.add_argument(
+        "--weights",
+        help="ImageNet resnet18 state-dict for the trunk (the paper's "
+        "start); without it the trunk starts from random weights",
+    )
+    p.add_argument("--report-only", action="store_true", help="only rewrite tables and figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (for logs)")
+    p.set_defaults(func=_cmd_benchmark)

@@ -1,0 +1,427 @@
+"""Train and evaluate one rotation configuration on a generated cube dataset.
+
+The paper's protocol (``cube-benchmark.md``): ResNet18 cut after ``layer3`` with global
+average pooling and one linear head (``binpose.model.build_model``), the image scaled to
+[0, 1] as pixel / 256 (no ImageNet normalisation), Adam with learning rate 1e-3, batch
+128, 100 epochs, the model after the last epoch evaluated on the test set. A
+:class:`Protocol` holds these numbers; :data:`PROFILES` has the paper's and a smaller one
+for CPUs.
+
+Fair comparison: for one seed every configuration starts from the same trunk weights
+(``torch.manual_seed(seed)`` just before ``build_model``) and sees the same batches in
+the same order (one ``torch.Generator`` seeded with ``seed`` shuffles each epoch).
+
+Resumable: after every epoch the model, optimiser, generator state and history are saved
+to ``last.pt`` (atomically); a re-run continues from there, and a configuration whose
+``result.json`` exists is skipped.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from binpose.errors import BinposeError
+from binpose.io_utils import atomic_path, atomic_write, atomic_write_text
+from synthetic.sampling import nearest_rotation_deg
+from synthetic.storage import image_path, read_labels, read_manifest
+
+__all__ = ["PROFILES", "BenchData", "Protocol", "load_bench_data", "train_config"]
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """The training protocol of a benchmark run.
+
+    Attributes:
+        name: profile name.
+        image_size: network input side in pixels (images are resized with area averaging
+            when the dataset's differ).
+        batch_size: training batch size.
+        epochs: training epochs; the model after the last one is evaluated.
+        lr: Adam learning rate.
+        max_train: use at most this many training images (the first ones; None = all).
+        max_val: at most this many validation images.
+        max_test: at most this many test images.
+        bf16: bfloat16 autocast for the forward pass (the loss is computed in float32).
+        trunk: ``layer3`` (the paper) or ``full``.
+        head: ``linear`` (the paper) or ``mlp``.
+    """
+
+    name: str
+    image_size: int = 256
+    batch_size: int = 128
+    epochs: int = 100
+    lr: float = 1e-3
+    max_train: int | None = None
+    max_val: int | None = None
+    max_test: int | None = None
+    bf16: bool = False
+    trunk: str = "layer3"
+    head: str = "linear"
+
+
+PROFILES: dict[str, Protocol] = {
+    # The paper's protocol, for a machine with a GPU (about 10 minutes per configuration
+    # on a modern GPU at 8,000 x 256² images).
+    "paper": Protocol("paper"),
+    # A smaller protocol that runs all 20 configurations of one dataset on 2 CPU cores in
+    # a few hours (``--jobs 2``, one thread each): 64 x 64 input, the first 4,000 training
+    # and 1,000 validation images and the whole test split of a dataset generated with
+    # ``--size 64``, batch 64, 20 epochs, bf16 autocast (1.3-1.6x faster on a CPU with AMX
+    # and the same accuracy in a 6-epoch check: mean e_RE 22.2° against 23.1° in float32).
+    "cpu-small": Protocol(
+        "cpu-small",
+        image_size=64,
+        batch_size=64,
+        epochs=20,
+        max_train=4000,
+        max_val=1000,
+        bf16=True,
+    ),
+}
+
+
+@dataclass
+class BenchData:
+    """A dataset loaded for training (all images in memory as uint8).
+
+    Attributes:
+        root: the dataset folder.
+        name: the dataset name from its manifest (``random``, ``big-hole``, ...).
+        images: split -> (N, 3, S, S) uint8 torch tensor, RGB.
+        rotations: split -> (N, 3, 3) float64 numpy object -> world rotations.
+        ids: split -> (N,) int64 ids (image file names).
+        test_distance_deg: (N_test,) float64 geodesic distance of each test rotation to
+            the nearest rotation of the training images used.
+    """
+
+    root: Path
+    name: str
+    images: dict[str, Any]
+    rotations: dict[str, np.ndarray]
+    ids: dict[str, np.ndarray]
+    test_distance_deg: np.ndarray
+
+    @property
+    def zeta_deg(self) -> float:
+        """ζ of the data actually used (median test distance to the used training set)."""
+        return float(np.median(self.test_distance_deg))
+
+
+def load_bench_data(root: str | Path, protocol: Protocol, progress: bool = True) -> BenchData:
+    """Load a generated dataset's images and labels, resized to the protocol's input size.
+
+    Args:
+        root: a folder written by ``python -m synthetic generate``.
+        protocol: gives the input size and the split limits.
+        progress: show a progress bar.
+
+    Returns:
+        The :class:`BenchData`.
+
+    Raises:
+        BinposeError: missing or incomplete dataset, unreadable image.
+    """
+    import torch
+    from tqdm import tqdm
+
+    from binpose._deps import import_cv2
+
+    cv2 = import_cv2()
+    root = Path(root)
+    manifest = read_manifest(root)
+    if manifest.get("status") != "complete":
+        raise BinposeError(
+            f"{root}: dataset generation is not complete (status {manifest.get('status')!r}); "
+            "re-run the same `python -m synthetic generate` command to finish it"
+        )
+    limits = {"train": protocol.max_train, "val": protocol.max_val, "test": protocol.max_test}
+    images, rotations, ids = {}, {}, {}
+    s = protocol.image_size
+    for split in ("train", "val", "test"):
+        split_ids, R = read_labels(root / f"{split}.csv")
+        limit = limits[split]
+        n = len(split_ids) if limit is None else min(len(split_ids), limit)
+        split_ids, R = split_ids[:n], R[:n]
+        arr = np.empty((n, s, s, 3), dtype=np.uint8)
+        for k, i in enumerate(tqdm(split_ids, desc=f"load {split}", disable=not progress)):
+            path = image_path(root, split, i)
+            img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if img is None:
+                raise BinposeError(f"{path}: missing or not a readable image")
+            if img.shape[:2] != (s, s):
+                img = cv2.resize(img, (s, s), interpolation=cv2.INTER_AREA)
+            arr[k] = img[..., ::-1]
+        images[split] = torch.from_numpy(arr).permute(0, 3, 1, 2).contiguous()
+        rotations[split], ids[split] = R, split_ids
+    dist, _ = nearest_rotation_deg(rotations["test"], rotations["train"])
+    return BenchData(root, str(manifest["settings"]["dataset"]), images, rotations, ids, dist)
+
+
+def _to_input(batch_uint8, device):
+    """(N, 3, S, S) uint8 -> float32 network input pixel / 256 on ``device``.
+
+    Channels-last layout: oneDNN's (CPU) and cuDNN's fastest convolutions use it; on the
+    reference CPU it made a training step 1.3x (float32) to 2.3x (with bf16) faster.
+    """
+    import torch
+
+    x = batch_uint8.to(device, non_blocking=True).float().div_(256.0)
+    return x.contiguous(memory_format=torch.channels_last)
+
+
+def _predict(model, images, cfg, batch_size: int, device, bf16: bool) -> np.ndarray:
+    """Decoded rotations (N, 3, 3) float64 for uint8 images (N, 3, S, S), eval mode."""
+    import torch
+
+    model.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(images), batch_size):
+            x = _to_input(images[i : i + batch_size], device)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                raw = model(x)["rotation"]
+            out.append(cfg.representation.decode(raw.float()).double().cpu().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 3, 3))
+
+
+def _result_path(run_dir: Path) -> Path:
+    return run_dir / "result.json"
+
+
+def train_config(
+    cfg: Any,
+    data: BenchData,
+    protocol: Protocol,
+    run_dir: str | Path,
+    seed: int = 0,
+    device: str = "cpu",
+    weights_path: str | Path | None = None,
+    progress: bool = True,
+    epoch_budget: int | None = None,
+) -> dict[str, Any] | None:
+    """Train one configuration, evaluate it on the test set, write its results.
+
+    Writes into ``run_dir``: ``history.csv`` (per epoch: train loss, train and validation
+    mean/median e_RE in degrees, skipped steps, seconds), ``test_predictions.csv`` (per
+    test image: id, e_RE °, distance to the training set °, the predicted matrix
+    row-major) and ``result.json`` (the metrics of :func:`binpose.metrics.
+    summarize_rotation_errors`, protocol, seed, timing). A completed run is skipped.
+
+    Args:
+        cfg: a ``binpose.rotations.RotationConfig``.
+        data: the loaded dataset.
+        protocol: the training protocol.
+        run_dir: the configuration's folder.
+        seed: the seed (initial weights and batch order).
+        device: ``cpu`` or ``cuda`` (or ``cuda:N``).
+        weights_path: optional torchvision ImageNet ``resnet18`` state-dict (the paper used
+            ImageNet weights; without it the trunk starts from random weights).
+        progress: show a progress bar.
+        epoch_budget: train at most this many epochs in this call and return None if the
+            protocol's epochs are not reached yet (a later call continues from
+            ``last.pt``); None trains to the end.
+
+    Returns:
+        The contents of ``result.json``, or None when ``epoch_budget`` stopped it early.
+    """
+    import torch
+    from tqdm import tqdm
+
+    from binpose.metrics import rotation_error_deg, summarize_rotation_errors
+    from binpose.model import build_model
+
+    run_dir = Path(run_dir)
+    done = _result_path(run_dir)
+    if done.is_file():
+        result = json.loads(done.read_text(encoding="utf-8"))
+        if result.get("complete"):
+            return result
+    run_dir.mkdir(parents=True, exist_ok=True)
+    dev = torch.device(device)
+    torch.manual_seed(seed)
+    model = build_model(
+        cfg,
+        3,
+        trunk=protocol.trunk,
+        head=protocol.head,
+        translation=False,
+        weights_path=weights_path,
+    ).to(dev, memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=protocol.lr)
+    gen = torch.Generator().manual_seed(seed)
+    history: list[dict[str, float]] = []
+    start_epoch, train_seconds = 0, 0.0
+    ckpt = run_dir / "last.pt"
+    if ckpt.is_file():  # resume an interrupted configuration
+        state = torch.load(ckpt, map_location=dev, weights_only=True)
+        if state.get("protocol") == asdict(protocol) and state.get("seed") == seed:
+            model.load_state_dict(state["model"])
+            opt.load_state_dict(state["optimizer"])
+            gen.set_state(state["generator"])
+            history, start_epoch = state["history"], state["epoch"]
+            train_seconds = state["train_seconds"]
+
+    images, R_train = data.images["train"], torch.as_tensor(data.rotations["train"]).float()
+    n = len(images)
+    steps = math.ceil(n / protocol.batch_size)
+    stop = (
+        protocol.epochs
+        if epoch_budget is None
+        else min(protocol.epochs, start_epoch + epoch_budget)
+    )
+    for epoch in range(start_epoch, stop):
+        t0 = time.perf_counter()
+        model.train()
+        perm = torch.randperm(n, generator=gen)
+        loss_sum, used, skipped, train_err = 0.0, 0, 0, []
+        bar = tqdm(
+            range(steps),
+            desc=f"{cfg.id:>2} {cfg.name} epoch {epoch + 1}/{protocol.epochs}",
+            leave=False,
+            disable=not progress,
+        )
+        for b in bar:
+            idx = perm[b * protocol.batch_size : (b + 1) * protocol.batch_size]
+            x, R = _to_input(images[idx], dev), R_train[idx].to(dev)
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=protocol.bf16):
+                raw = model(x)["rotation"]
+            loss = cfg.loss(raw.float(), R)
+            opt.zero_grad(set_to_none=True)
+            if not torch.isfinite(loss):
+                skipped += 1  # never step on a NaN/inf loss
+                continue
+            loss.backward()
+            opt.step()
+            loss_sum += float(loss.detach()) * len(idx)
+            used += len(idx)
+            with torch.no_grad():
+                decoded = cfg.representation.decode(raw.detach().float())
+            train_err.append(rotation_error_deg(decoded, R))
+        train_seconds += time.perf_counter() - t0
+        val_pred = _predict(model, data.images["val"], cfg, 256, dev, protocol.bf16)
+        val_err = rotation_error_deg(val_pred, data.rotations["val"])
+        tr = np.concatenate(train_err) if train_err else np.array([np.nan])
+        history.append(
+            {
+                "epoch": epoch + 1,
+                "train_loss": loss_sum / used if used else float("nan"),
+                "train_mean_deg": float(np.mean(tr)),
+                "train_median_deg": float(np.median(tr)),
+                "val_mean_deg": float(np.mean(val_err)),
+                "val_median_deg": float(np.median(val_err)),
+                "skipped_steps": skipped,
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        with atomic_path(ckpt) as tmp:
+            torch.save(
+                {
+                    "model": model.state_dict(),
+                    "optimizer": opt.state_dict(),
+                    "generator": gen.get_state(),
+                    "history": history,
+                    "epoch": epoch + 1,
+                    "train_seconds": train_seconds,
+                    "protocol": asdict(protocol),
+                    "seed": seed,
+                },
+                tmp,
+            )
+
+    if stop < protocol.epochs:
+        return None
+    t0 = time.perf_counter()
+    pred = _predict(model, data.images["test"], cfg, 256, dev, protocol.bf16)
+    errors = rotation_error_deg(pred, data.rotations["test"])
+    test_seconds = time.perf_counter() - t0
+    _write_history(run_dir / "history.csv", history)
+    _write_predictions(run_dir / "test_predictions.csv", data, errors, pred)
+    result = {
+        "complete": True,
+        "config": {
+            "id": cfg.id,
+            "name": cfg.name,
+            "representation": cfg.representation.name,
+            "representation_label": cfg.representation.label,
+            "loss": cfg.loss_label,
+        },
+        "dataset": data.name,
+        "data": str(data.root),
+        "sizes": {k: len(v) for k, v in data.rotations.items()},
+        "zeta_deg": data.zeta_deg,
+        "protocol": asdict(protocol),
+        "seed": seed,
+        "device": str(dev),
+        "pretrained": weights_path is not None,
+        "metrics": summarize_rotation_errors(errors),
+        "final_val_mean_deg": history[-1]["val_mean_deg"] if history else None,
+        "skipped_steps": int(sum(h["skipped_steps"] for h in history)),
+        "train_seconds": round(train_seconds, 2),
+        "test_seconds": round(test_seconds, 2),
+    }
+    atomic_write_text(done, json.dumps(result, indent=2) + "\n")
+    ckpt.unlink(missing_ok=True)
+    return result
+
+
+def _write_history(path: Path, history: list[dict[str, float]]) -> None:
+    cols = [
+        "epoch",
+        "train_loss",
+        "train_mean_deg",
+        "train_median_deg",
+        "val_mean_deg",
+        "val_median_deg",
+        "skipped_steps",
+        "seconds",
+    ]
+    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for row in history:
+            w.writerow({k: row[k] for k in cols})
+
+
+def _write_predictions(path: Path, data: BenchData, errors: np.ndarray, pred: np.ndarray) -> None:
+    with atomic_write(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            [
+                "id",
+                "error_deg",
+                "distance_to_train_deg",
+                *(f"p{r}{c}" for r in "123" for c in "123"),
+            ]
+        )
+        for i, e, d, P in zip(data.ids["test"], errors, data.test_distance_deg, pred, strict=True):
+            w.writerow([int(i), f"{e:.6f}", f"{d:.6f}", *(f"{x:.9f}" for x in P.ravel())])
+
+
+def read_history(run_dir: str | Path) -> list[dict[str, float]]:
+    """The per-epoch history of a finished run (``history.csv``)."""
+    with open(Path(run_dir) / "history.csv", newline="", encoding="utf-8") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def read_predictions(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(errors °, distances to the training set °) of a finished run's test images."""
+    with open(Path(run_dir) / "test_predictions.csv", newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    return (
+        np.array([float(r["error_deg"]) for r in rows]),
+        np.array([float(r["distance_to_train_deg"]) for r in rows]),
+    )
+
+
+def with_overrides(protocol: Protocol, **overrides: Any) -> Protocol:
+    """``protocol`` with the non-None ``overrides`` applied (CLI flags)."""
+    return replace(protocol, **{k: v for k, v in overrides.items() if v is not None})

@@ -1,0 +1,131 @@
+"""The benchmark runner end to end on a tiny dataset: training, resuming, tables, figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+import torch
+
+from synthetic.cli import main
+from synthetic.generate import GenerateSettings, generate_dataset
+from synthetic.report import markdown_table, spearman
+from synthetic.runner import parse_configs
+from synthetic.training import Protocol, load_bench_data, read_history, train_config
+
+TINY = Protocol("tiny", image_size=16, batch_size=8, epochs=2, max_train=24, max_val=8, max_test=6)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cube") / "random"
+    # 32 / 8 / 4 images at 24 px, downscaled to the protocol's 16 px when loaded.
+    generate_dataset(root, GenerateSettings("big-hole", scale=0.004, size=24), workers=1,
+                     progress=False, plot=False)  # fmt: skip
+    return root
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_parse_configs():
+    assert parse_configs("1-20") == list(range(1, 21))
+    assert parse_configs("18, 4,gs6d-l2l2") == [4, 18, 19]
+    assert parse_configs("11", beyond=True) == [11, 21, 22, 23]
+    for bad in ("0", "5-2", "nope", ""):
+        with pytest.raises(ValueError):
+            parse_configs(bad)
+
+
+def test_two_configurations_end_to_end_via_the_cli(dataset, tmp_path, capsys):
+    out = tmp_path / "results"
+    args = ["benchmark", "--data", str(dataset), "--configs", "4,18", "--out", str(out),
+            "--profile", "cpu-small", "--epochs", "2", "--image-size", "16", "--batch-size", "8",
+            "--device", "cpu", "--no-progress"]  # fmt: skip
+    assert main([*args, "--jobs", "2"]) == 0  # two processes, one configuration each
+    printed = capsys.readouterr().out
+    assert re.search(r"\[[12]/2\]  4 euler_bin-ce\s+seed 0: mean", printed)
+    assert re.search(r"\[[12]/2\] 18 gs6d-ere\s+seed 0: mean", printed)
+
+    # The paper's table: header, separator, one row per configuration, numbers that parse.
+    lines = (out / "table.md").read_text().splitlines()
+    header = next(i for i, line in enumerate(lines) if line.startswith("| Id"))
+    assert lines[header] == (
+        "| Id | Representation | Loss function | Mean | Median | mAA(5°) | mAA(10°) | mAA(20°) |"
+    )
+    rows = [line.split("|")[1:-1] for line in lines[header + 2 :] if line.startswith("|")]
+    assert [r[:3] for r in rows] == [[" 4 ", " Euler bin ", " CE "], [" 18 ", " GS 6D ", " e_RE "]]
+    values = np.array([[float(c.strip(" *")) for c in r[3:]] for r in rows])
+    assert values.shape == (2, 5)
+    assert (values[:, :2] >= 0).all() and (values[:, :2] <= 180).all()
+    assert (values[:, 2:] >= 0).all() and (values[:, 2:] <= 1).all()
+    assert "**" in (out / "table.md").read_text()  # the best of a column is marked
+
+    with open(out / "table.csv", newline="") as fh:
+        table = list(csv.DictReader(fh))
+    assert [t["name"] for t in table] == ["euler_bin-ce", "gs6d-ere"]
+    result = json.loads((out / "runs/18-gs6d-ere/seed0/result.json").read_text())
+    assert result["complete"] and result["sizes"] == {"train": 32, "val": 8, "test": 4}
+    assert float(table[1]["mean"]) == pytest.approx(result["metrics"]["mean"], abs=1e-6)
+    assert result["protocol"]["epochs"] == 2 and result["protocol"]["image_size"] == 16
+    assert len(read_history(out / "runs/18-gs6d-ere/seed0")) == 2
+    assert not (out / "runs/18-gs6d-ere/seed0/last.pt").exists()
+    for png in ("accuracy_curves.png", "training_curves.png", "error_vs_distance.png"):
+        assert (out / png).stat().st_size > 5000
+    assert "Mean (paper)" in (out / "table_vs_paper.md").read_text()
+
+    # Re-running (in one process now) skips the finished runs; another protocol is refused.
+    stamp = (out / "runs/04-euler_bin-ce/seed0/result.json").stat().st_mtime_ns
+    assert main(args) == 0
+    assert "[1/2]  4 euler_bin-ce" in capsys.readouterr().out
+    assert (out / "runs/04-euler_bin-ce/seed0/result.json").stat().st_mtime_ns == stamp
+    assert main([*args[:-1], "--epochs", "3", "--no-progress"]) == 2
+    assert "another protocol" in capsys.readouterr().err
+
+
+def test_interrupted_run_resumes_to_the_same_result(dataset, tmp_path):
+    from binpose.rotations import get_config
+
+    data = load_bench_data(dataset, TINY, progress=False)
+    assert (
+        data.images["train"].shape == (24, 3, 16, 16) and data.images["train"].dtype == torch.uint8
+    )
+    cfg = get_config(19)
+    straight = train_config(cfg, data, TINY, tmp_path / "a", seed=3, progress=False)
+    assert (
+        train_config(cfg, data, TINY, tmp_path / "b", seed=3, progress=False, epoch_budget=1)
+        is None
+    )
+    assert (tmp_path / "b" / "last.pt").is_file() and not (tmp_path / "b" / "result.json").exists()
+    resumed = train_config(cfg, data, TINY, tmp_path / "b", seed=3, progress=False)
+    assert resumed["metrics"] == straight["metrics"]
+
+    def losses(d):
+        return [{k: v for k, v in h.items() if k != "seconds"} for h in read_history(d)]
+
+    assert losses(tmp_path / "b") == losses(tmp_path / "a")
+    other_seed = train_config(cfg, data, TINY, tmp_path / "c", seed=4, progress=False)
+    assert other_seed["metrics"] != straight["metrics"]
+
+
+def test_table_marks_best_and_reports_seed_spread():
+    from synthetic.report import TableRow
+
+    def row(i, mean, maa, std=0.0, seeds=1):
+        m = {"mean": mean, "median": mean, "maa5": maa, "maa10": maa, "maa20": maa}
+        return TableRow(i, f"c{i}", "GS 6D", "e_RE", m, dict.fromkeys(m, std), seeds, 1.0, [])
+
+    text = markdown_table([row(1, 2.5, 0.5), row(2, 1.5, 0.7)])
+    assert "| 2 | GS 6D | e_RE | **1.50** | **1.50** | **0.70** |" in text
+    assert "| 1 | GS 6D | e_RE | 2.50 | 2.50 | 0.50 |" in text
+    text = markdown_table([row(1, 2.5, 0.5, 0.25, 3), row(2, 1.5, 0.7, 0.1, 3)])
+    assert "**1.50 ± 0.10**" in text and "2.50 ± 0.25" in text
+    assert spearman(np.array([1, 2, 3.0]), np.array([10, 30, 20.0])) == pytest.approx(0.5)

@@ -1,0 +1,193 @@
+"""The Predictor (one path: prepare_input -> forward -> decode) and ``binpose predict``."""
+
+from __future__ import annotations
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import torch
+
+from binpose.cli import main
+from binpose.errors import CheckpointError, ScanFormatError
+from binpose.predictor import MIN_VALID_POINTS, Predictor
+from binpose.scans import read_annotation, read_scan
+from binpose.scans.types import Scan
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    """One real-like scene, 2 scans at 129 x 97 (bin.stl beside them), seed 31."""
+    from data_tools.simulator import simulate_dataset
+
+    out = tmp_path_factory.mktemp("pred") / "sim"
+    simulate_dataset(
+        out,
+        scenes=1,
+        scans_per_scene=2,
+        width=129,
+        height=97,
+        seed=31,
+        synthetic_share=0.0,
+        left_handed_share=0.0,
+        bad_share=0.0,
+        progress=False,
+    )
+    return out
+
+
+@pytest.fixture(scope="module")
+def ckpt_path(tmp_path_factory):
+    """An untrained (seeded) GS 6D network saved with the checkpoint API."""
+    from binpose.data import InputSpec
+    from binpose.model import build_model
+    from binpose.rotations import get_config
+    from binpose.symmetry import BIN_SYMMETRY
+    from binpose.training.checkpoint import save_checkpoint
+
+    cfg = get_config(18)
+    spec = InputSpec(32, 24, "xyzi", mean=(0, 0, 1200, 0.4), std=(250, 200, 300, 0.25))
+    torch.manual_seed(0)
+    model = build_model(cfg, spec.num_channels, t_mean=[0, 0, 1200], t_std=[100, 100, 200])
+    return save_checkpoint(
+        tmp_path_factory.mktemp("ck") / "best.pt",
+        model.eval(),
+        config=cfg,
+        input_spec=spec,
+        symmetry=BIN_SYMMETRY,
+        metrics={},
+        meta={"bin_box_mm": [[-300, 300], [-200, 200], [-42, 68]]},
+    )
+
+
+def _scans(root):
+    return [read_scan(p) for p in sorted(root.glob("*/scan_*.txt"))]
+
+
+def test_predictor_is_prepare_input_forward_decode(root, ckpt_path):
+    from binpose.data import prepare_input
+    from binpose.training.checkpoint import load_checkpoint
+
+    scan = _scans(root)[0]
+    pose = Predictor.from_checkpoint(ckpt_path).predict(scan)
+
+    ckpt = load_checkpoint(ckpt_path)
+    model = ckpt.build_model()
+    x = torch.as_tensor(prepare_input(scan, ckpt.input_spec))[None]
+    with torch.no_grad():
+        out = model(x)
+    R = ckpt.config.representation.decode(out["rotation"])[0].double().numpy()
+    t = out["translation"][0].double().numpy()
+    np.testing.assert_allclose(pose.R_cam_bin, R, atol=1e-6)
+    np.testing.assert_allclose(pose.t_cam_bin_mm, t, atol=1e-3)
+    assert not pose.refined and pose.refinement is None
+    np.testing.assert_array_equal(pose.R_network, pose.R_cam_bin)
+
+
+def test_pose_fields(root, ckpt_path):
+    from scipy.spatial.transform import Rotation
+
+    pose = Predictor.from_checkpoint(ckpt_path).predict(_scans(root)[0])
+    R = pose.R_cam_bin
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0
+    q_ref = Rotation.from_matrix(R).as_quat()  # scipy: (x, y, z, w)
+    q_ref = q_ref if q_ref[3] >= 0 else -q_ref
+    np.testing.assert_allclose(pose.quaternion_xyzw, q_ref, atol=1e-9)
+    np.testing.assert_allclose(pose.symmetric_equivalent, R @ np.diag([-1.0, -1.0, 1.0]))
+    np.testing.assert_allclose(pose.T_cam_bin[:3, :3], R)
+    np.testing.assert_allclose(pose.T_cam_bin[:3, 3], pose.t_cam_bin_mm)
+    assert pose.confidence is None  # GS 6D has no confidence
+    assert set(pose.timing_ms) == {"preprocess", "inference", "refine", "total"}
+    assert 0.0 < pose.valid_pixel_fraction <= 1.0
+    d = json.loads(json.dumps(pose.to_dict()))
+    assert {"rotation_matrix", "quaternion_xyzw", "translation_mm"} <= set(d)
+    assert d["config"] == "gs6d-ere"
+
+
+def test_batch_equals_single_and_threads_agree(root, ckpt_path):
+    p = Predictor.from_checkpoint(ckpt_path)
+    scans = _scans(root)
+    single = [p.predict(s) for s in scans]
+    batch = p.predict_batch(scans)
+    for a, b in zip(single, batch, strict=True):
+        np.testing.assert_allclose(a.R_cam_bin, b.R_cam_bin, atol=1e-5)
+        np.testing.assert_allclose(a.t_cam_bin_mm, b.t_cam_bin_mm, atol=1e-3)
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(p.predict, scans * 4))
+    for i, pose in enumerate(threaded):
+        np.testing.assert_array_equal(pose.R_cam_bin, single[i % len(scans)].R_cam_bin)
+
+
+def test_too_few_valid_points_is_a_scan_format_error(ckpt_path):
+    xyz = np.zeros((97, 129, 3), np.float32)
+    valid = np.zeros((97, 129), bool)
+    valid[:5, :10] = True  # 50 points < 100
+    xyz[valid] = [0.0, 0.0, 1000.0]
+    scan = Scan(path="x/scan_000.txt", xyz=xyz, valid=valid, intensity=np.zeros((97, 129), "f4"))
+    with pytest.raises(ScanFormatError, match=f"only 50 valid points.*{MIN_VALID_POINTS}"):
+        Predictor.from_checkpoint(ckpt_path).predict(scan)
+
+
+def test_icp_refinement_uses_the_scenes_bin_model(root, ckpt_path):
+    p = Predictor.from_checkpoint(ckpt_path, refine="icp")
+    scan = _scans(root)[0]
+    model = p.bin_model_for(scan)
+    assert model.source.endswith("bin.stl")
+    # the untrained network's pose is poor: this checks the wiring (the algorithm itself
+    # is tested in tests/refine), i.e. before/after kept apart and the decision honoured
+    pose = p.predict(scan)
+    plain = p.predict(scan, refine="none")
+    np.testing.assert_array_equal(pose.R_network, plain.R_cam_bin)
+    assert pose.refinement is not None and pose.timing_ms["refine"] > 0
+    assert pose.refined == pose.refinement["accepted"]
+    if not pose.refined:
+        np.testing.assert_array_equal(pose.R_cam_bin, pose.R_network)
+    # without bin.stl the box from the checkpoint's meta is the fallback
+    orphan = Scan(path="/nowhere/scan_000.txt", xyz=scan.xyz, valid=scan.valid)
+    assert p.bin_model_for(orphan).source.startswith("box [[-300.0, 300.0]")
+
+
+def test_predict_cli_writes_files_the_reader_parses_back(root, ckpt_path, capsys):
+    scans = sorted(root.glob("*/scan_*.txt"))
+    assert main(["predict", str(ckpt_path), *map(str, scans), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert [r["path"] for r in res] == [str(s) for s in scans]
+    for r, s in zip(res, scans, strict=True):
+        assert {"path", "rotation_matrix", "quaternion_xyzw", "translation_mm"} <= set(r)
+        written = s.parent / f"prediction_{s.name}"
+        assert r["prediction_path"] == str(written) and written.is_file()
+        T = read_annotation(written).T_cam_bin
+        np.testing.assert_allclose(T[:3, :3], np.array(r["rotation_matrix"]), atol=1e-6)
+        np.testing.assert_allclose(T[:3, 3], np.array(r["translation_mm"]), atol=1e-4)
+        written.unlink()
+
+    exr = scans[0].parent / "scan_000_positions.exr"
+    assert main(["predict", str(ckpt_path), str(exr), "--no-write"]) == 0
+    text = capsys.readouterr().out
+    assert "quaternion (x y z w)" in text and "translation (mm)" in text
+    assert not list(root.glob("*/prediction_*"))
+
+
+def test_predict_cli_errors_are_one_line(tmp_path, root, ckpt_path, capsys):
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(ckpt_path.read_bytes()[:4000])
+    with pytest.raises(CheckpointError):
+        Predictor.from_checkpoint(bad)
+    scan = next(root.glob("*/scan_000.txt"))
+    for argv, needle in (
+        (["predict", str(bad), str(scan)], "corrupt.pt"),
+        (["predict", str(ckpt_path), str(tmp_path / "scan_000.txt")], "scan_000.txt"),
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and needle in err, err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
