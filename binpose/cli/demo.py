@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = _step("1/4 simulating scans (binpose data simulate)")
     sim = ["--scans-per-scene", str(args.scans_per_scene), "--width", "516", "--height", "386"]
-    sim += ["--overwrite", "--quiet"]
+    sim += ["--overwrite"]
     if (
         cli(
             [
