@@ -60,6 +60,8 @@ def test_options_override_env_and_reach_the_factory(monkeypatch, checkpoint: Pat
     settings = resolve_settings(_args(["--port", "9100", "--refine", "icp", "--rerun", rrd]))
     assert settings.port == 9100 and settings.max_queue == 5 and settings.refine == "icp"
     assert settings.checkpoint == checkpoint.resolve() and settings.rerun == rrd
+    for name in settings.model_dump():  # let monkeypatch undo every variable _export sets,
+        monkeypatch.setenv(f"BINPOSE_{name.upper()}", "")  # or later servers inherit them
     _export(settings)
     assert Settings() == settings  # what uvicorn's factory (each worker) rebuilds
 
