@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -115,7 +115,6 @@ class Pose:
     path: str | None = None
     config: str = ""
     translation_source: str = "network"
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def T_cam_bin(self) -> np.ndarray:

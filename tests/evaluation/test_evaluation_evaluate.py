@@ -108,7 +108,8 @@ def test_cli_json_table_and_files(sim_root, tiny_ckpts, tmp_path, capsys):
     assert float(np.mean(errs)) == pytest.approx(res[0]["mean"], abs=1e-9)
 
     # the Markdown table goes to stdout without --json
-    assert main(["evaluate", str(tiny_ckpts[0]), "--data", str(sim_root), "--out", str(out)]) == 0
+    argv = ["evaluate", str(tiny_ckpts[0]), "--data", str(sim_root), "--split", "val"]
+    assert main([*argv, "--out", str(tmp_path / "val")]) == 0
     text = capsys.readouterr().out
     assert "| 18 | GS 6D |" in text
 

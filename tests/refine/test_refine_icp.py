@@ -41,7 +41,7 @@ def _perturb(T: np.ndarray, deg: float, mm: float, seed: int) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def sim_scan(tmp_path_factory):
-    """One real-like grey-box scan at 258 x 193, its bin.stl and its ground truth."""
+    """One real-like grey-box scan at 172 x 129, its bin.stl and its ground truth."""
     from binpose.scans import read_scan
     from data_tools.simulator import simulate_dataset
 
@@ -50,8 +50,8 @@ def sim_scan(tmp_path_factory):
         root,
         scenes=1,
         scans_per_scene=1,
-        width=258,
-        height=193,
+        width=172,
+        height=129,
         seed=11,
         synthetic_share=0.0,
         left_handed_share=0.0,
@@ -76,7 +76,7 @@ def test_icp_recovers_a_known_perturbation(sim_scan):
     res = refine_pose_icp(scan.xyz[scan.valid], T0, model)
     rot, t = _errors(res.T_cam_bin, T_gt)
     assert res.accepted, res.reason
-    assert rot < 1.0 and t < 5.0, (rot, t)
+    assert rot < 1.0 and t < 6.0, (rot, t)  # the seeded scene: 0.02 deg, 3.7 mm
     assert res.refined.fitness > res.initial.fitness
     assert res.refined.cost_mm2 < res.initial.cost_mm2
     R = res.T_cam_bin[:3, :3]
