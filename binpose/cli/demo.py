@@ -14,12 +14,12 @@ from pathlib import Path
 
 DEFAULTS = {
     "out": "demo_out",
-    "scenes": 8,
-    "test_scenes": 3,
-    "scans_per_scene": 12,
-    "width": 128,
-    "height": 96,
-    "epochs": 12,
+    "scenes": 6,
+    "test_scenes": 2,
+    "scans_per_scene": 10,
+    "width": 96,
+    "height": 72,
+    "epochs": 8,
     "seed": 0,
 }
 
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     t_all = time.perf_counter()
 
     t0 = _step("1/4 simulating scans (binpose data simulate)")
-    sim = ["--scans-per-scene", str(args.scans_per_scene), "--width", "516", "--height", "386"]
+    sim = ["--scans-per-scene", str(args.scans_per_scene), "--width", "258", "--height", "193"]
     sim += ["--overwrite"]
     if (
         cli(
