@@ -44,6 +44,34 @@ def quiet_opencv() -> Iterator[None]:
         logging.setLogLevel(previous)
 
 
+def decode_image_bytes(data: object, name: str, what: str) -> tuple[bytes, np.ndarray | None]:
+    """Decode an uploaded image file's bytes with OpenCV, unchanged (any depth/channels).
+
+    Args:
+        data: the file's bytes (bytes, bytearray or memoryview).
+        name: the upload's name for error messages (e.g. the form field).
+        what: what the file should be, for error messages (e.g. "positions EXR").
+
+    Returns:
+        ``(raw, img)``: the bytes and OpenCV's array (None when OpenCV could not decode).
+
+    Raises:
+        ScanFormatError: not bytes, empty, or OpenCV raised while decoding.
+    """
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise ScanFormatError(name, f"expected the {what} file's bytes, got {type(data).__name__}")
+    raw = bytes(data)
+    if not raw:
+        raise ScanFormatError(name, "empty upload (0 bytes)")
+    cv2 = import_cv2()
+    try:
+        with quiet_opencv():
+            img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise ScanFormatError(name, f"unreadable {what} ({exc})") from None
+    return raw, img
+
+
 def positions_to_valid(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Clean a positions image and compute its validity mask.
 
@@ -130,17 +158,7 @@ def decode_positions_exr(data: bytes, name: str = "positions") -> tuple[np.ndarr
     Raises:
         ScanFormatError: empty, not an EXR, truncated/corrupt, not 3 float channels.
     """
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise ScanFormatError(name, f"expected the EXR file's bytes, got {type(data).__name__}")
-    raw = bytes(data)
-    if not raw:
-        raise ScanFormatError(name, "empty upload (0 bytes)")
-    cv2 = import_cv2()
-    try:
-        with quiet_opencv():
-            img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    except cv2.error as exc:
-        raise ScanFormatError(name, f"unreadable positions EXR ({exc})") from None
+    raw, img = decode_image_bytes(data, name, "positions EXR")
     img = _check_decoded(img, name, raw)
     return positions_to_valid(img)
 

@@ -10,7 +10,7 @@ import numpy as np
 from binpose._deps import import_cv2
 from binpose.errors import ScanFormatError
 from binpose.io_utils import atomic_path
-from binpose.scans.exr import quiet_opencv
+from binpose.scans.exr import decode_image_bytes, quiet_opencv
 
 __all__ = [
     "decode_intensity_png",
@@ -72,17 +72,7 @@ def decode_intensity_png(data: bytes, name: str = "intensity") -> np.ndarray:
     Raises:
         ScanFormatError: empty or not a decodable 8/16-bit image.
     """
-    if not isinstance(data, (bytes, bytearray, memoryview)):
-        raise ScanFormatError(name, f"expected the PNG file's bytes, got {type(data).__name__}")
-    raw = bytes(data)
-    if not raw:
-        raise ScanFormatError(name, "empty upload (0 bytes)")
-    cv2 = import_cv2()
-    try:
-        with quiet_opencv():
-            img = cv2.imdecode(np.frombuffer(raw, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    except cv2.error as exc:
-        raise ScanFormatError(name, f"unreadable intensity image ({exc})") from None
+    _, img = decode_image_bytes(data, name, "intensity image")
     return _image_to_gray(img, name)
 
 
