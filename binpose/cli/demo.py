@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
-DEFAULTS = {
+DEFAULTS: dict[str, Any] = {
     "out": "demo_out",
     "scenes": 6,
     "test_scenes": 2,

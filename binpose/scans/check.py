@@ -277,7 +277,7 @@ def check_scan(
 
 def check_roots(
     train_roots: Path | str | list[Path | str],
-    test_roots: Path | str | list[Path | str] = (),
+    test_roots: Path | str | list[Path | str] | tuple[()] = (),
     real_only: bool = False,
     progress: bool | None = False,
 ) -> CheckReport:
