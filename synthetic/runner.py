@@ -247,7 +247,10 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         bf16=args.bf16,
     )
     if args.report_only:
-        plan = json.loads((Path(args.out) / "benchmark.json").read_text(encoding="utf-8"))
+        plan_path = Path(args.out) / "benchmark.json"
+        if not plan_path.is_file():
+            raise BinposeError(f"{plan_path}: not found; --report-only needs a benchmark folder")
+        plan = json.loads(plan_path.read_text(encoding="utf-8"))
         rows = write_report(args.out, plan.get("dataset"))
     else:
         if not args.data:
