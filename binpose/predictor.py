@@ -36,6 +36,7 @@ import numpy as np
 
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
+from binpose.transforms import rt_to_transform
 
 __all__ = [
     "MIN_VALID_FRACTION",
@@ -119,18 +120,12 @@ class Pose:
     @property
     def T_cam_bin(self) -> np.ndarray:
         """(4, 4) float64 homogeneous transform, bin -> camera, mm."""
-        T = np.eye(4)
-        T[:3, :3] = self.R_cam_bin
-        T[:3, 3] = self.t_cam_bin_mm
-        return T
+        return rt_to_transform(self.R_cam_bin, self.t_cam_bin_mm)
 
     @property
     def T_network(self) -> np.ndarray:
         """(4, 4) the network's pose before refinement."""
-        T = np.eye(4)
-        T[:3, :3] = self.R_network
-        T[:3, 3] = self.t_network_mm
-        return T
+        return rt_to_transform(self.R_network, self.t_network_mm)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able dict (lists of floats; keys as in the CLI's ``--json``)."""

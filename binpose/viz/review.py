@@ -34,6 +34,7 @@ import numpy as np
 
 from binpose.io_utils import atomic_write_text
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+from binpose.transforms import rt_to_transform
 
 __all__ = [
     "PoseErrors",
@@ -99,10 +100,7 @@ class PoseEstimate:
     @property
     def T_cam_bin(self) -> np.ndarray:
         """(4, 4) float64 bin -> camera transform (mm)."""
-        T = np.eye(4)
-        T[:3, :3] = self.R_cam_bin
-        T[:3, 3] = self.t_cam_bin_mm
-        return T
+        return rt_to_transform(self.R_cam_bin, self.t_cam_bin_mm)
 
 
 @dataclass(frozen=True)
