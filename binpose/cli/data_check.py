@@ -28,13 +28,8 @@ Split: entry i of a training root (sorted order) is validation when i % 5 == 0; 
 are used whole; --real-only drops synthetic scenes after the split is assigned."""
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "check",
-        help="check dataset roots and report every problem (exit 1 when any)",
-        description=CHECK_DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def _add_roots(p: argparse.ArgumentParser) -> None:
+    """The dataset-root arguments ``check`` and ``index`` share."""
     p.add_argument("roots", nargs="+", type=Path, metavar="ROOT", help="training root(s)")
     p.add_argument(
         "--test-root",
@@ -44,6 +39,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="ROOT",
         help="a root used whole as the test split (repeatable; default: none)",
     )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="check dataset roots and report every problem (exit 1 when any)",
+        description=CHECK_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    _add_roots(p)
     p.add_argument(
         "--real-only",
         action="store_true",
@@ -58,15 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=INDEX_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    q.add_argument("roots", nargs="+", type=Path, metavar="ROOT", help="training root(s)")
-    q.add_argument(
-        "--test-root",
-        action="append",
-        type=Path,
-        default=[],
-        metavar="ROOT",
-        help="a root used whole as the test split (repeatable; default: none)",
-    )
+    _add_roots(q)
     q.add_argument(
         "--real-only", action="store_true", help="leave out synthetic scenes (default: keep)"
     )
