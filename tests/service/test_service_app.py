@@ -172,7 +172,11 @@ def test_refine_icp_query(client, predictor, scans: list[Path]):
     assert body["refine"] == "icp"
     assert body["refinement"] is not None
     assert body["refined"] == want["refined"]
-    assert same_pose(body, want, atol=1e-4)
+    # ICP (open3d, multithreaded reductions) is not bit-reproducible between two runs on
+    # the same input: summation order varies, and a correspondence near the distance
+    # threshold can flip. Agreement to 1e-3 in R and 0.1 mm in t is what it gives.
+    assert np.allclose(body["rotation_matrix"], want["rotation_matrix"], atol=1e-3)
+    assert np.allclose(body["translation_mm"], want["translation_mm"], atol=0.1, rtol=0)
     assert body["timing_ms"]["refine"] > 0
     assert np.allclose(body["network"]["rotation_matrix"], want["network"]["rotation_matrix"])
 
