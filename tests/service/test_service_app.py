@@ -174,9 +174,10 @@ def test_refine_icp_query(client, predictor, scans: list[Path]):
     assert body["refined"] == want["refined"]
     # ICP (open3d, multithreaded reductions) is not bit-reproducible between two runs on
     # the same input: summation order varies, and a correspondence near the distance
-    # threshold can flip. Agreement to 1e-3 in R and 0.1 mm in t is what it gives.
+    # threshold can flip. Measured: two outcomes about 0.11 mm apart; 1e-3 in R and
+    # 0.5 mm in t cover them.
     assert np.allclose(body["rotation_matrix"], want["rotation_matrix"], atol=1e-3)
-    assert np.allclose(body["translation_mm"], want["translation_mm"], atol=0.1, rtol=0)
+    assert np.allclose(body["translation_mm"], want["translation_mm"], atol=0.5, rtol=0)
     assert body["timing_ms"]["refine"] > 0
     assert np.allclose(body["network"]["rotation_matrix"], want["network"]["rotation_matrix"])
 
