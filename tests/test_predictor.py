@@ -8,20 +8,13 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import torch
+from testkit import save_tiny_checkpoint
 
 from binpose.cli import main
 from binpose.errors import CheckpointError, ScanFormatError
 from binpose.predictor import MIN_VALID_POINTS, Predictor
 from binpose.scans import read_annotation, read_scan
 from binpose.scans.types import Scan
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")
@@ -48,23 +41,9 @@ def root(tmp_path_factory):
 @pytest.fixture(scope="module")
 def ckpt_path(tmp_path_factory):
     """An untrained (seeded) GS 6D network saved with the checkpoint API."""
-    from binpose.data import InputSpec
-    from binpose.model import build_model
-    from binpose.rotations import get_config
-    from binpose.symmetry import BIN_SYMMETRY
-    from binpose.training.checkpoint import save_checkpoint
-
-    cfg = get_config(18)
-    spec = InputSpec(32, 24, "xyzi", mean=(0, 0, 1200, 0.4), std=(250, 200, 300, 0.25))
-    torch.manual_seed(0)
-    model = build_model(cfg, spec.num_channels, t_mean=[0, 0, 1200], t_std=[100, 100, 200])
-    return save_checkpoint(
+    return save_tiny_checkpoint(
         tmp_path_factory.mktemp("ck") / "best.pt",
-        model.eval(),
-        config=cfg,
-        input_spec=spec,
-        symmetry=BIN_SYMMETRY,
-        metrics={},
+        18,
         meta={"bin_box_mm": [[-300, 300], [-200, 200], [-42, 68]]},
     )
 

@@ -3,41 +3,15 @@
 from __future__ import annotations
 
 import pytest
-import torch
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+from testkit import save_tiny_checkpoint
 
 
 def make_checkpoint(path, config_id: int, seed: int = 0):
-    """An untrained (randomly initialised, seeded) network saved with F1's checkpoint API."""
-    from binpose.data import InputSpec
-    from binpose.model import build_model
-    from binpose.rotations import get_config
-    from binpose.symmetry import BIN_SYMMETRY
-    from binpose.training.checkpoint import save_checkpoint
-
-    cfg = get_config(config_id)
-    spec = InputSpec(
-        width=32,
-        height=24,
-        channels="xyzi",
-        mean=(0.0, 0.0, 1200.0, 0.4),
-        std=(250.0, 200.0, 300.0, 0.25),
-    )
-    torch.manual_seed(seed)
-    model = build_model(cfg, spec.num_channels, t_mean=[0, 0, 1200], t_std=[100, 100, 200])
-    return save_checkpoint(
+    """An untrained (randomly initialised, seeded) network saved with the checkpoint API."""
+    return save_tiny_checkpoint(
         path,
-        model.eval(),
-        config=cfg,
-        input_spec=spec,
-        symmetry=BIN_SYMMETRY,
+        config_id,
+        seed=seed,
         metrics={"best_epoch": 0},
         meta={"args": {"note": "untrained test checkpoint"}},
     )

@@ -18,12 +18,3 @@ def rotations(dtype):
     """(N, 3, 3) random + special rotations as a tensor of the parametrised dtype."""
     R = np.concatenate((random_rotations(256, seed=0), special_rotations()))
     return torch.as_tensor(R, dtype=dtype)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Small tensors: one thread is faster and does not fight the other test processes."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)

@@ -8,11 +8,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from testkit import corners_for
 
 from binpose.scans import write_scan
-from binpose.scans.stl import box_corners
-
-GREY_BOX = (np.array([-300.0, -200.0, -42.0]), np.array([300.0, 200.0, 68.0]))
 
 
 def rotation(seed: int) -> np.ndarray:
@@ -39,26 +37,6 @@ def scan_arrays(seed: int, h: int = 6, w: int = 8) -> tuple[np.ndarray, np.ndarr
     xyz[0, :2] = 0.0
     gray = rng.integers(0, 256, size=(h, w), dtype=np.uint8)
     return xyz, gray
-
-
-def corners_for(T: np.ndarray, bounds=GREY_BOX) -> np.ndarray:
-    """(8, 3) camera-frame corners of the bin box mapped by T."""
-    return box_corners(*bounds) @ T[:3, :3].T + T[:3, 3]
-
-
-def write_binary_stl(path: Path, lo: np.ndarray, hi: np.ndarray) -> None:
-    """A closed box as a binary STL (12 triangles), in mm."""
-    c = box_corners(lo, hi)
-    faces = [
-        (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
-        (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
-    ]  # fmt: skip
-    rec = np.zeros(len(faces), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
-    rec["v"] = c[np.array(faces)]
-    with open(path, "wb") as fh:
-        fh.write(b"binpose test box".ljust(80, b" "))
-        fh.write(np.uint32(len(faces)).tobytes())
-        fh.write(rec.tobytes())
 
 
 def write_scene(

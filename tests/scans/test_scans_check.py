@@ -6,14 +6,8 @@ import json
 
 import numpy as np
 import pytest
-from scans_helpers import (
-    GREY_BOX,
-    corners_for,
-    scan_arrays,
-    transform,
-    write_binary_stl,
-    write_scene,
-)
+from scans_helpers import scan_arrays, transform, write_scene
+from testkit import GREY_BOX, corners_for, write_binary_stl
 
 from binpose._deps import import_cv2
 from binpose.cli import main

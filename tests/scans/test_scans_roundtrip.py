@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scans_helpers import corners_for, scan_arrays, transform
+from scans_helpers import scan_arrays, transform
+from testkit import corners_for
 
 from binpose._deps import import_cv2
 from binpose.errors import ScanFormatError

@@ -7,14 +7,12 @@ service tests need: the service must give exactly the Predictor's answer for a s
 
 from __future__ import annotations
 
-import contextlib
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import torch
 
 sys.path.insert(0, str(Path(__file__).parent))  # svc_helpers
 
@@ -27,6 +25,7 @@ from svc_helpers import (
     wait_ready,
     write_scans,
 )
+from testkit import one_torch_thread, save_tiny_checkpoint
 
 N_SCANS = 25
 
@@ -36,42 +35,17 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("filterwarnings", "ignore:Using `httpx` with `starlette.testclient`")
 
 
-@contextlib.contextmanager
-def one_torch_thread() -> Iterator[None]:
-    """A tiny network runs faster (and reproducibly) on one thread."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(n)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread() -> Iterator[None]:
-    with one_torch_thread():
-        yield
-
-
 def _save_checkpoint(path: Path, config_id: int, channels: str = "xyzi") -> Path:
-    from binpose.data import InputSpec
-    from binpose.model import build_model
-    from binpose.rotations import get_config
-    from binpose.symmetry import BIN_SYMMETRY
-    from binpose.training.checkpoint import save_checkpoint
-
-    torch.manual_seed(config_id)
-    cfg = get_config(config_id)
-    mean = (0.0, 0.0, 1200.0, 0.5)[: len(channels)]
-    std = (200.0, 150.0, 300.0, 0.25)[: len(channels)]
-    model = build_model(
-        cfg, in_channels=len(channels), t_mean=[0.0, 0.0, 1200.0], t_std=[100.0, 100.0, 100.0]
-    )
-    spec = InputSpec(32, 24, channels, mean=mean, std=std)
-    metrics = {"best_epoch": 3, "val": {"rot_err_mean_deg": 12.5, "maa10": 0.4}}
-    meta = {"args": {"epochs": 3, "note": "service test"}}
-    return save_checkpoint(
-        path, model, config=cfg, input_spec=spec, symmetry=BIN_SYMMETRY, metrics=metrics, meta=meta
+    return save_tiny_checkpoint(
+        path,
+        config_id,
+        seed=config_id,
+        channels=channels,
+        mean=(0.0, 0.0, 1200.0, 0.5),
+        std=(200.0, 150.0, 300.0, 0.25),
+        t_std=(100.0, 100.0, 100.0),
+        metrics={"best_epoch": 3, "val": {"rot_err_mean_deg": 12.5, "maa10": 0.4}},
+        meta={"args": {"epochs": 3, "note": "service test"}},
     )
 
 

@@ -22,27 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from testkit import bin_pose
 
 REPO = Path(__file__).resolve().parents[2]
 PYTHON = sys.executable
-
-
-def rot(axis: str, deg: float) -> np.ndarray:
-    a = np.radians(deg)
-    c, s = np.cos(a), np.sin(a)
-    if axis == "x":
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def bin_pose(yaw_deg: float, tilt_deg: float = 12.0, t=(15.0, -10.0, 1200.0)) -> np.ndarray:
-    """(4, 4) T_cam_bin: a bin facing the camera (its z towards it), at ``t`` mm."""
-    T = np.eye(4)
-    T[:3, :3] = rot("x", 180.0 + tilt_deg) @ rot("z", yaw_deg)
-    T[:3, 3] = t
-    return T
 
 
 def render_scan(T: np.ndarray, width: int = 32, height: int = 24, seed: int = 0):

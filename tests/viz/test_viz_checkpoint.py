@@ -17,15 +17,6 @@ from vizdata import ReviewData, Rrd
 from binpose.cli import main
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """A tiny network runs faster (and reproducibly) on one thread."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 @pytest.fixture
 def checkpoint(tmp_path: Path) -> Path:
     from binpose.data import InputSpec

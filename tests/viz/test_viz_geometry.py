@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from vizdata import GREY_BOX, corners_for, pose
+from testkit import GREY_BOX, corners_for
+from vizdata import pose
 
 from binpose.viz.geometry import (
     bounds_from_corners,

@@ -15,35 +15,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from testkit import GREY_BOX, bin_pose, corners_for, rot, write_binary_stl
 
 from binpose.scans import write_prediction, write_scan
-from binpose.scans.stl import box_corners
 
-GREY_BOX = (np.array([-300.0, -200.0, -42.0]), np.array([300.0, 200.0, 68.0]))
 H, W = 24, 32
-
-
-def rot(axis: str, deg: float) -> np.ndarray:
-    a = np.radians(deg)
-    c, s = np.cos(a), np.sin(a)
-    if axis == "x":
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 def pose(yaw_deg: float, tilt_deg: float = 10.0, t=(20.0, -15.0, 1200.0)) -> np.ndarray:
     """A bin facing the camera (z towards it), at ``t`` mm: (4, 4) T_cam_bin."""
-    T = np.eye(4)
-    T[:3, :3] = rot("x", 180.0 + tilt_deg) @ rot("z", yaw_deg)
-    T[:3, 3] = t
-    return T
-
-
-def corners_for(T: np.ndarray, bounds=GREY_BOX) -> np.ndarray:
-    """(8, 3) camera-frame corners of the box ``bounds`` mapped by T (any handedness)."""
-    return box_corners(*bounds) @ T[:3, :3].T + T[:3, 3]
+    return bin_pose(yaw_deg, tilt_deg, t)
 
 
 def scan_arrays(T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -57,21 +38,6 @@ def scan_arrays(T: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     xyz[:2, :5] = 0.0  # invalid pixels
     gray = rng.uniform(0.1, 0.9, size=(H, W)).astype(np.float32)
     return xyz, gray
-
-
-def write_binary_stl(path: Path, lo: np.ndarray, hi: np.ndarray) -> None:
-    """A closed box as a binary STL (12 triangles), mm."""
-    c = box_corners(lo, hi)
-    faces = [
-        (0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
-        (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3),
-    ]  # fmt: skip
-    rec = np.zeros(len(faces), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
-    rec["v"] = c[np.array(faces)]
-    with open(path, "wb") as fh:
-        fh.write(b"binpose viz test box".ljust(80, b" "))
-        fh.write(np.uint32(len(faces)).tobytes())
-        fh.write(rec.tobytes())
 
 
 @dataclass
