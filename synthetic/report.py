@@ -155,8 +155,10 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
         dataset: the dataset name (a key of :data:`synthetic.paper_results.PAPER_RESULTS`).
 
     Returns:
-        Markdown: a table of the configurations the paper has (ids 1..20) and the Spearman
-        rank correlation of the mean errors; an explanatory line when there is none.
+        Markdown: one table with every metric as "ours | paper" for the configurations the
+        paper has (ids 1..20), the ranks by mean error, the Spearman rank correlation of
+        the mean errors, and our rows for configurations the paper lacks (21..23); an
+        explanatory line when there is nothing to compare.
     """
     paper = PAPER_RESULTS.get(dataset)
     common = [r for r in rows if paper is not None and r.id in paper]
@@ -165,21 +167,20 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     assert paper is not None
     ours = np.array([r.mean["mean"] for r in common])
     theirs = np.array([paper[r.id][0] for r in common])
-    rank_ours = np.argsort(np.argsort(ours)) + 1
-    rank_theirs = np.argsort(np.argsort(theirs)) + 1
-    i_mean, i_med, i_m10 = (PAPER_COLUMNS.index(c) for c in ("mean", "median", "maa10"))
+    rank_ours = np.argsort(np.argsort(ours, kind="stable"), kind="stable") + 1
+    rank_theirs = np.argsort(np.argsort(theirs, kind="stable"), kind="stable") + 1
+    head = " | ".join(f"{h} | {h} (paper)" for h in HEADERS)
     lines = [
-        f"Dataset `{dataset}`: ours | paper.",
+        f"Dataset `{dataset}`: ours beside the paper's; e_RE in degrees.",
         "",
-        "| Id | Representation | Loss | Mean | Mean (paper) | Median | Median (paper) "
-        "| mAA(10°) | mAA(10°) (paper) | Rank | Rank (paper) |",
-        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"| Id | Representation | Loss | {head} | Rank | Rank (paper) |",
+        "|---:|---|---|" + "---:|" * (2 * len(HEADERS) + 2),
     ]
     for k, r in enumerate(common):
-        p = paper[r.id]
+        p = dict(zip(PAPER_COLUMNS, paper[r.id], strict=True))
+        cells = " | ".join(f"{r.mean[m]:.2f} | {p[m]:.2f}" for m in METRICS)
         lines.append(
-            f"| {r.id} | {r.representation} | {r.loss} | {r.mean['mean']:.2f} | {p[i_mean]:.2f} "
-            f"| {r.mean['median']:.2f} | {p[i_med]:.2f} | {r.mean['maa10']:.2f} | {p[i_m10]:.2f} "
+            f"| {r.id} | {r.representation} | {r.loss} | {cells} "
             f"| {rank_ours[k]} | {rank_theirs[k]} |"
         )
     rho = spearman(ours, theirs)
@@ -188,6 +189,18 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
         f"Spearman rank correlation of the mean errors over {len(common)} "
         f"configurations: {rho:.2f}",
     ]
+    extra = [r for r in rows if paper is None or r.id not in paper]
+    if extra:
+        lines += [
+            "",
+            "Configurations beyond the paper (ours only):",
+            "",
+            "| Id | Representation | Loss | " + " | ".join(HEADERS) + " |",
+            "|---:|---|---|" + "---:|" * len(HEADERS),
+        ]
+        for r in extra:
+            cells = " | ".join(f"{r.mean[m]:.2f}" for m in METRICS)
+            lines.append(f"| {r.id} | {r.representation} | {r.loss} | {cells} |")
     return "\n".join(lines) + "\n"
 
 

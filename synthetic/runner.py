@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -193,7 +194,7 @@ def run_benchmark(
             max_workers=jobs,
             mp_context=mp.get_context("spawn"),
             initializer=_job_init,
-            initargs=(str(data), protocol, threads or 1),
+            initargs=(str(data), protocol, threads or 1, os.getpid()),
         ) as pool:
             futures = {
                 pool.submit(_job_run, cid, seed, str(run_dir), kwargs): (seed, cid, run_dir)
@@ -208,12 +209,33 @@ def run_benchmark(
 _JOB_DATA: Any = None
 
 
-def _job_init(data: str, protocol: Any, threads: int) -> None:
+def _exit_with_parent(parent_pid: int, interval_s: float = 1.0) -> None:
+    """End this worker process as soon as the benchmark process that started it is gone.
+
+    A parent killed without the chance to stop its pool (SIGKILL, SIGTERM, a closed
+    terminal) would otherwise leave its workers training on, writing into a results folder
+    the user may already have removed or restarted. A daemon thread polls the parent pid
+    (the worker is re-parented when the parent dies) and exits the process; the run's
+    ``last.pt`` is written atomically, so a re-run resumes from the last finished epoch.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(interval_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _job_init(data: str, protocol: Any, threads: int, parent_pid: int) -> None:
     global _JOB_DATA
     import torch
 
     from synthetic.training import load_bench_data
 
+    _exit_with_parent(parent_pid)
     torch.set_num_threads(threads)
     _JOB_DATA = (load_bench_data(data, protocol, progress=False), protocol)
 

@@ -28,14 +28,6 @@ def dataset(tmp_path_factory):
     return root
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def test_parse_configs():
     assert parse_configs("1-20") == list(range(1, 21))
     assert parse_configs("18, 4,gs6d-l2l2") == [4, 18, 19]
@@ -129,3 +121,89 @@ def test_table_marks_best_and_reports_seed_spread():
     text = markdown_table([row(1, 2.5, 0.5, 0.25, 3), row(2, 1.5, 0.7, 0.1, 3)])
     assert "**1.50 ± 0.10**" in text and "2.50 ± 0.25" in text
     assert spearman(np.array([1, 2, 3.0]), np.array([10, 30, 20.0])) == pytest.approx(0.5)
+
+
+def test_paper_comparison_puts_every_metric_beside_the_papers():
+    from synthetic.paper_results import PAPER_RESULTS
+    from synthetic.report import TableRow, paper_comparison_markdown
+
+    def row(i, mean):
+        m = {"mean": mean, "median": mean / 2, "maa5": 0.1, "maa10": 0.2, "maa20": 0.3}
+        return TableRow(i, f"c{i}", "R", "L", m, dict.fromkeys(m, 0.0), 1, 1.0, [])
+
+    # ours ranks 19 ahead of 3 (as the paper does) and adds a configuration it lacks (21)
+    text = paper_comparison_markdown([row(3, 40.0), row(19, 2.0), row(21, 1.0)], "random")
+    p3, p19 = PAPER_RESULTS["random"][3], PAPER_RESULTS["random"][19]
+    ours3 = (40, 20, 0.1, 0.2, 0.3)
+    cells3 = " | ".join(f"{a:.2f} | {b:.2f}" for a, b in zip(ours3, p3, strict=True))
+    assert f"| 3 | R | L | {cells3} | 2 | 2 |" in text
+    assert f"| 19 | R | L | 2.00 | {p19[0]:.2f} |" in text
+    assert "Spearman rank correlation of the mean errors over 2 configurations: 1.00" in text
+    assert "beyond the paper" in text
+    assert "| 21 | R | L | 1.00 | 0.50 | 0.10 | 0.20 | 0.30 |" in text
+    assert "no paper results" in paper_comparison_markdown([row(21, 1.0)], "random")
+
+
+def _children(pid: int) -> list[int]:
+    """Pids whose parent is ``pid`` (Linux /proc)."""
+    from pathlib import Path
+
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+        with open(f"/proc/{pid}/stat") as fh:
+            state = fh.read().rsplit(")", 1)[1].split()[0]
+    except (ProcessLookupError, FileNotFoundError):
+        return False
+    return state != "Z"  # a zombie has stopped running
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_workers_stop_when_the_benchmark_process_is_killed(dataset, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "results"
+    cmd = [sys.executable, "-m", "synthetic", "benchmark", "--data", str(dataset),
+           "--configs", "4,18", "--out", str(out), "--profile", "cpu-small",
+           "--epochs", "100000", "--image-size", "16", "--batch-size", "8", "--device", "cpu",
+           "--jobs", "2", "--no-progress"]  # fmt: skip
+    parent = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 240
+        while len(list(out.glob("runs/*/seed0/last.pt"))) < 2:  # both workers are training
+            assert parent.poll() is None, parent.stderr.read().decode()
+            assert time.monotonic() < deadline, "the workers never saved an epoch"
+            time.sleep(0.2)
+        workers = _children(parent.pid)
+        assert workers
+        parent.send_signal(signal.SIGKILL)  # no chance to shut its pool down
+        parent.wait()
+        deadline = time.monotonic() + 60
+        while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers), "orphaned workers kept training"
+    finally:
+        for w in workers or _children(parent.pid):
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
