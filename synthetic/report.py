@@ -24,6 +24,7 @@ __all__ = [
     "TableRow",
     "aggregate",
     "collect_runs",
+    "late_epoch_markdown",
     "markdown_table",
     "paper_comparison_markdown",
     "spearman",
@@ -204,6 +205,49 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def late_epoch_markdown(rows: list[TableRow], window: int = 4) -> str:
+    """How much the reported (last-epoch) model's validation error moves near the end.
+
+    The paper reports the model after the last epoch. On a short protocol the validation
+    error can still swing from one epoch to the next (Adam at a constant rate, batch-norm
+    statistics that lag the weights), and this table says how far, per configuration:
+    the last epoch's validation mean e_RE and the lowest and highest of the last
+    ``window`` epochs (over seeds: their means).
+
+    Args:
+        rows: aggregated rows (their ``run_dirs`` hold ``history.csv``).
+        window: how many final epochs to look at.
+
+    Returns:
+        Markdown (a line saying so when no run has a history).
+    """
+    lines = [
+        f"| Id | Representation | Loss | Val mean, last epoch | Val mean, min of last {window} "
+        f"| Val mean, max of last {window} | Test mean |",
+        "|---:|---|---|---:|---:|---:|---:|",
+    ]
+    n = 0
+    for r in rows:
+        last, lo, hi = [], [], []
+        for d in r.run_dirs:
+            path = Path(d) / "history.csv"
+            if not path.is_file():
+                continue
+            with open(path, newline="", encoding="utf-8") as fh:
+                val = [float(h["val_mean_deg"]) for h in csv.DictReader(fh)]
+            if val:
+                last.append(val[-1])
+                lo.append(min(val[-window:]))
+                hi.append(max(val[-window:]))
+        if last:
+            n += 1
+            lines.append(
+                f"| {r.id} | {r.representation} | {r.loss} | {np.mean(last):.2f} "
+                f"| {np.mean(lo):.2f} | {np.mean(hi):.2f} | {r.mean['mean']:.2f} |"
+            )
+    return "\n".join(lines) + "\n" if n else "(no training histories)\n"
+
+
 def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[TableRow]:
     """Write ``table.md``, ``table.csv`` (and ``table_vs_paper.md``) into ``results_dir``.
 
@@ -221,7 +265,10 @@ def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[Ta
     note = f" (mean ± std over {seeds} seeds)" if seeds > 1 else ""
     atomic_write_text(
         results_dir / "table.md",
-        f"{title}{note}; e_RE in degrees, best of each column in bold.\n\n{markdown_table(rows)}",
+        f"{title}{note}; e_RE in degrees, best of each column in bold.\n\n{markdown_table(rows)}"
+        "\nValidation mean e_RE (degrees) near the end of training: the reported model is "
+        "the last epoch's, so this is how much that choice can move the figures.\n\n"
+        f"{late_epoch_markdown(rows)}",
     )
     cols = ["id", "name", "representation", "loss", "seeds"]
     cols += [x for m in METRICS for x in (m, f"{m}_std")] + ["train_seconds"]

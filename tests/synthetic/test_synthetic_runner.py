@@ -53,7 +53,8 @@ def test_two_configurations_end_to_end_via_the_cli(dataset, tmp_path, capsys):
     assert lines[header] == (
         "| Id | Representation | Loss function | Mean | Median | mAA(5°) | mAA(10°) | mAA(20°) |"
     )
-    rows = [line.split("|")[1:-1] for line in lines[header + 2 :] if line.startswith("|")]
+    end = lines.index("", header)  # the paper's table ends at the first blank line
+    rows = [line.split("|")[1:-1] for line in lines[header + 2 : end]]
     assert [r[:3] for r in rows] == [[" 4 ", " Euler bin ", " CE "], [" 18 ", " GS 6D ", " e_RE "]]
     values = np.array([[float(c.strip(" *")) for c in r[3:]] for r in rows])
     assert values.shape == (2, 5)
@@ -68,7 +69,12 @@ def test_two_configurations_end_to_end_via_the_cli(dataset, tmp_path, capsys):
     assert result["complete"] and result["sizes"] == {"train": 32, "val": 8, "test": 4}
     assert float(table[1]["mean"]) == pytest.approx(result["metrics"]["mean"], abs=1e-6)
     assert result["protocol"]["epochs"] == 2 and result["protocol"]["image_size"] == 16
-    assert len(read_history(out / "runs/18-gs6d-ere/seed0")) == 2
+    history = read_history(out / "runs/18-gs6d-ere/seed0")
+    assert len(history) == 2
+    # the late-epoch table: last, min and max validation mean of the (2) last epochs
+    val = [h["val_mean_deg"] for h in history]
+    late = f"| 18 | GS 6D | e_RE | {val[-1]:.2f} | {min(val):.2f} | {max(val):.2f} |"
+    assert late in "\n".join(lines[end:])
     assert not (out / "runs/18-gs6d-ere/seed0/last.pt").exists()
     for png in ("accuracy_curves.png", "training_curves.png", "error_vs_distance.png"):
         assert (out / png).stat().st_size > 5000
