@@ -20,6 +20,10 @@ folder); all = every entry. --real-only drops synthetic scenes.
 With --refine icp each pose is also refined by ICP against the bin model (the scene's
 bin.stl, else the checkpoint's box, else the grey-box dimensions) and both the network's
 and the refined numbers are reported (JSON: under "icp").
+
+A scan that cannot be used (unreadable or corrupt files, a malformed annotation, too few
+valid points) is skipped with a warning and listed at the end of table.md and under
+"skipped" in results.json; --strict stops at the first one instead.
 """
 
 EPILOG = """\
@@ -61,6 +65,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--batch-size", type=int, default=8, help="scans per forward (default: 8)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="stop at the first bad scan instead of skipping and listing it",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(func=run)
 
@@ -85,7 +94,21 @@ def run(args: argparse.Namespace) -> int:
         device=args.device,
         batch_size=args.batch_size,
         progress=not args.no_progress and sys.stderr.isatty(),
+        skip_bad=not args.strict,
     )
+    skipped = evals[0].skipped
+    if skipped and not evals[0].results:
+        raise BinposeError(
+            f"{args.data}: none of the {len(skipped)} scans in split {args.split!r} could be "
+            f"evaluated; the first: {skipped[0].path}: {skipped[0].reason}"
+        )
+    if skipped:
+        print(
+            f"warning: skipped {len(skipped)} of {len(entries)} scans that could not be "
+            f"evaluated (the first: {skipped[0].path}: {skipped[0].reason}); all are listed "
+            "in table.md and results.json",
+            file=sys.stderr,
+        )
     out = args.out if args.out is not None else args.checkpoints[0].parent / f"eval_{args.split}"
     title = f"{args.data} ({args.split}{', real only' if args.real_only else ''})"
     paths = write_reports(evals, out, title=title)

@@ -39,6 +39,7 @@ __all__ = [
     "SPLIT_CHOICES",
     "CheckpointEvaluation",
     "ScanResult",
+    "SkippedScan",
     "evaluate_checkpoints",
     "evaluate_predictors",
     "markdown_report",
@@ -107,9 +108,22 @@ class ScanResult:
     icp_rmse_mm: float | None = None
 
 
+@dataclass(frozen=True)
+class SkippedScan:
+    """A scan left out of an evaluation, and why.
+
+    Attributes:
+        path: the annotation file (or the entry's path).
+        reason: the problem, as the reader or the Predictor's point check put it.
+    """
+
+    path: str
+    reason: str
+
+
 @dataclass
 class CheckpointEvaluation:
-    """All per-scan results of one checkpoint and their summaries."""
+    """All per-scan results of one checkpoint, the scans it skipped, and their summaries."""
 
     checkpoint: str
     config_id: int
@@ -119,6 +133,7 @@ class CheckpointEvaluation:
     fingerprint: str
     refine: str
     results: list[ScanResult] = field(default_factory=list)
+    skipped: list[SkippedScan] = field(default_factory=list)
 
     def rot_errors(self, icp: bool = False) -> np.ndarray:
         """(N,) rotation errors, degrees (after ICP when ``icp``)."""
@@ -162,6 +177,7 @@ class CheckpointEvaluation:
             **self.summary(),
             "refine": self.refine,
             "icp": None,
+            "skipped": [{"path": k.path, "reason": k.reason} for k in self.skipped],
         }
         times = [r.timing_ms for r in self.results if r.timing_ms]
         if times:
@@ -188,8 +204,15 @@ def evaluate_predictors(
     batch_size: int = 8,
     progress: bool = True,
     read: Callable[[Any], Any] | None = None,
+    skip_bad: bool = False,
 ) -> list[CheckpointEvaluation]:
     """Predict every entry with every predictor and score it against its annotation.
+
+    A bad scan is one that cannot be read (:class:`~binpose.errors.ScanFormatError`: a
+    corrupt EXR, a malformed annotation, ...), has no annotation, or has too few valid
+    points for a pose (:func:`binpose.predictor.check_enough_points`). By default the first
+    one stops the evaluation; with ``skip_bad`` it is left out of every checkpoint's
+    numbers and listed in :attr:`CheckpointEvaluation.skipped` instead.
 
     Args:
         predictors: :class:`binpose.predictor.Predictor` s (one per checkpoint).
@@ -198,16 +221,18 @@ def evaluate_predictors(
         batch_size: scans per forward pass.
         progress: show a tqdm progress bar (on stderr).
         read: how to load an entry (default: :func:`binpose.scans.read_scan` of its path).
+        skip_bad: skip and list bad scans instead of raising.
 
     Returns:
         One :class:`CheckpointEvaluation` per predictor, results in entry order.
 
     Raises:
-        ScanFormatError: a scan that cannot be read or has no annotation.
+        ScanFormatError: (without ``skip_bad``) the first bad scan.
     """
     from tqdm import tqdm
 
     from binpose.errors import ScanFormatError
+    from binpose.predictor import check_enough_points
     from binpose.scans import read_scan
 
     if batch_size < 1:
@@ -236,10 +261,27 @@ def evaluate_predictors(
     )
     try:
         for start in range(0, len(entries), batch_size):
-            scans = [read(e) for e in entries[start : start + batch_size]]
-            for scan in scans:
-                if scan.T_cam_bin is None:
-                    raise ScanFormatError(scan.path, "no annotation to evaluate against")
+            scans = []
+            for entry in entries[start : start + batch_size]:
+                try:
+                    scan = read(entry)
+                    if scan.T_cam_bin is None:
+                        raise ScanFormatError(scan.path, "no annotation to evaluate against")
+                    check_enough_points(scan)
+                except ScanFormatError as exc:
+                    if not skip_bad:
+                        raise
+                    where = Path(getattr(entry, "txt_path", entry))
+                    # name the file at fault where it is not the annotation (an EXR, a PNG)
+                    at = exc.path
+                    reason = exc.message if at in (None, where) else f"{at.name}: {exc.message}"
+                    for ev in evals:
+                        ev.skipped.append(SkippedScan(str(where), reason))
+                    bar.update(len(predictors))
+                    continue
+                scans.append(scan)
+            if not scans:
+                continue
             for p, ev in zip(predictors, evals, strict=True):
                 poses = p.predict_batch(scans, refine=refine)
                 for scan, pose in zip(scans, poses, strict=True):
@@ -275,6 +317,7 @@ def evaluate_checkpoints(
     device: str = "cpu",
     batch_size: int = 8,
     progress: bool = True,
+    skip_bad: bool = False,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`.
 
@@ -284,7 +327,7 @@ def evaluate_checkpoints(
     from binpose.predictor import Predictor
 
     predictors = [Predictor.from_checkpoint(c, device=device) for c in checkpoints]
-    return evaluate_predictors(predictors, entries, refine, batch_size, progress)
+    return evaluate_predictors(predictors, entries, refine, batch_size, progress, skip_bad=skip_bad)
 
 
 # -- reports -------------------------------------------------------------------------------
@@ -294,9 +337,11 @@ def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> s
     if title:
         parts.append(f"# {title}\n")
     n = len(evals[0].results) if evals else 0
+    skipped = evals[0].skipped if evals else []
+    note = f" ({len(skipped)} skipped, listed below)" if skipped else ""
     parts.append(
         f"Rotation errors in degrees (symmetry-aware), mAA as fractions, translation in mm; "
-        f"{n} scans.\n"
+        f"{n} scans{note}.\n"
     )
     with_icp = any(e.has_icp for e in evals)
     if with_icp:
@@ -309,7 +354,15 @@ def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> s
             f"{e.config_id}: {e.to_dict()['icp']['accepted_rate']:.0%}" for e in evals if e.has_icp
         )
         parts.append(f"\nICP accepted (per Id): {rates}\n")
+    if skipped:
+        parts.append("\n## Skipped scans\n")
+        parts.extend(f"- `{k.path}`: {k.reason}" for k in skipped[:MAX_LISTED_SKIPS])
+        if len(skipped) > MAX_LISTED_SKIPS:
+            parts.append(f"- ... and {len(skipped) - MAX_LISTED_SKIPS} more (results.json)")
     return "\n".join(parts)
+
+
+MAX_LISTED_SKIPS = 20
 
 
 PER_SCAN_FIELDS = (

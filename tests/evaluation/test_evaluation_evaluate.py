@@ -144,3 +144,55 @@ def test_cli_errors_are_one_line(tmp_path, sim_root, tiny_ckpts, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: ") and "corrupt.pt" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_bad_scans_are_skipped_listed_and_left_out_of_the_numbers(
+    sim_root, tiny_ckpts, tmp_path, capsys
+):
+    import shutil
+
+    from binpose.scans import write_scan
+
+    root = tmp_path / "root"
+    shutil.copytree(sim_root, root)
+    good = sorted(root.glob("*/scan_*.txt"))
+    corrupt_exr = good[0].with_name(good[0].stem + "_positions.exr")
+    corrupt_exr.write_bytes(corrupt_exr.read_bytes()[:300])  # a truncated EXR
+    good[1].write_text("this is not a 4x4 matrix\n")  # a malformed annotation
+    empty = read_scan(good[2])  # every pixel invalid: no pose can be estimated
+    write_scan(good[2].parent, 2, np.zeros_like(empty.xyz), empty.intensity,
+               empty.T_cam_bin, empty.corners, synthetic=empty.synthetic)  # fmt: skip
+    bad = {good[0], good[1], good[2]}
+
+    out = tmp_path / "report"
+    argv = ["evaluate", str(tiny_ckpts[0]), "--data", str(root), "--out", str(out)]
+    assert main([*argv, "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "warning: skipped 3 of 6 scans" in captured.err and "Traceback" not in captured.err
+    report = json.loads((out / "results.json").read_text())[0]
+    assert sorted(k["path"] for k in report["skipped"]) == sorted(str(p) for p in bad)
+    reasons = " ".join(k["reason"] for k in report["skipped"])
+    assert "valid points" in reasons
+    table = (out / "table.md").read_text()
+    assert "3 scans (3 skipped, listed below)" in table and "## Skipped scans" in table
+    assert all(f"`{p}`" in table for p in bad)
+
+    # the numbers are those of the three good scans alone
+    rest = [p for p in sorted(root.glob("*/scan_*.txt")) if p not in bad]
+    alone = evaluate_checkpoints([tiny_ckpts[0]], rest, progress=False)[0]
+    assert report["mean"] == pytest.approx(alone.summary()["mean"], abs=1e-9)
+    assert [r["path"] for r in csv.DictReader(io.StringIO((out / "per_scan.csv").read_text()))] \
+        == [str(p) for p in rest]  # fmt: skip
+
+    # --strict stops at the first bad scan with a one-line error naming it
+    assert main([*argv, "--strict", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(good[0].parent) in err
+    assert len(err.strip().splitlines()) == 1
+
+    # nothing usable at all is an error, not an empty table
+    for p in rest:
+        p.write_text("garbage\n")
+    assert main([*argv, "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "none of the 6 scans" in err and len(err.strip().splitlines()) == 1
