@@ -11,17 +11,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from testkit import rot
 
 W, H, F = 64, 48, 60.0
-
-
-def _rot(axis: str, a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    if axis == "x":
-        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    if axis == "y":
-        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
 def _bin_points(step: float = 12.0) -> tuple[np.ndarray, np.ndarray]:
@@ -77,11 +69,11 @@ def render(T_cam_bin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def random_pose(rng: np.random.Generator) -> np.ndarray:
     """A bin facing the camera: flipped about x, any yaw, a tilt <= 25 deg, ~1.2 m away."""
-    yaw = rng.uniform(-np.pi, np.pi)
-    tilt_axis = rng.uniform(0, 2 * np.pi)
-    tilt = np.radians(rng.uniform(0, 25))
-    R_tilt = _rot("z", tilt_axis) @ _rot("x", tilt) @ _rot("z", -tilt_axis)
-    R = R_tilt @ _rot("x", np.pi) @ _rot("z", yaw)
+    yaw = rng.uniform(-180.0, 180.0)  # degrees
+    tilt_axis = rng.uniform(0.0, 360.0)
+    tilt = rng.uniform(0.0, 25.0)
+    R_tilt = rot("z", tilt_axis) @ rot("x", tilt) @ rot("z", -tilt_axis)
+    R = R_tilt @ rot("x", 180.0) @ rot("z", yaw)
     T = np.eye(4)
     T[:3, :3] = R
     T[:3, 3] = [rng.uniform(-80, 80), rng.uniform(-60, 60), rng.uniform(1100, 1400)]
