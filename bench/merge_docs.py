@@ -20,6 +20,7 @@ ORDER = [
     "service",
     "viz",
     "renderer",
+    "cube-bn",
 ]
 HEADER = """# Benchmarks
 
