@@ -37,6 +37,7 @@ from synthetic.training import (
     _predict,
     _to_input,
     load_bench_data,
+    recompute_batchnorm_stats,
     train_config,
     with_overrides,
 )
@@ -60,22 +61,6 @@ def _batch_stats_predict(model, images, cfg, batch: int, bf16: bool) -> np.ndarr
                 raw = m(x)["rotation"]
             out.append(cfg.representation.decode(raw.float()).double().numpy())
     return np.concatenate(out)
-
-
-def _precise_bn(model, images, batch: int, bf16: bool):
-    """A copy of ``model`` whose BatchNorm statistics are the average over ``images``."""
-    m = copy.deepcopy(model)
-    for mod in m.modules():
-        if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm):
-            mod.reset_running_stats()
-            mod.momentum = None  # cumulative moving average
-    m.train()
-    with torch.no_grad():
-        for i in range(0, len(images), batch):
-            x = _to_input(images[i : i + batch], torch.device("cpu"))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                m(x)
-    return m
 
 
 def main() -> None:
@@ -123,7 +108,10 @@ def main() -> None:
                 _batch_stats_predict(model, val_images, cfg, protocol.batch_size, protocol.bf16),
                 R_val,
             ).mean()
-            pbn_model = _precise_bn(model, bn_images, protocol.batch_size, protocol.bf16)
+            pbn_model = copy.deepcopy(model)
+            recompute_batchnorm_stats(
+                pbn_model, bn_images, protocol.batch_size, torch.device("cpu"), protocol.bf16
+            )
             pbn = rotation_error_deg(
                 _predict(pbn_model, val_images, cfg, 256, torch.device("cpu"), protocol.bf16),
                 R_val,

@@ -70,6 +70,9 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     if not path.is_file():
         return
     old = json.loads(path.read_text(encoding="utf-8"))
+    from synthetic.training import protocol_dict
+
+    old["protocol"] = protocol_dict(old.get("protocol", {}))
     for key in ("protocol", "data", "pretrained"):
         if old.get(key) != plan.get(key):
             raise BinposeError(
@@ -267,7 +270,10 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         lr=args.lr,
         max_train=args.max_train,
         bf16=args.bf16,
+        precise_bn=args.precise_bn,
     )
+    if protocol.precise_bn < 0:
+        raise ValueError(f"--precise-bn must be >= 0 images, got {protocol.precise_bn}")
     if args.report_only:
         plan_path = Path(args.out) / "benchmark.json"
         if not plan_path.is_file():
@@ -299,7 +305,9 @@ PROFILE_HELP = """\
 paper: the paper's protocol (ResNet18 cut after layer3, Adam 1e-3, batch 128, 100 epochs,
 256x256 input, the last epoch reported), for a GPU. cpu-small: 64x64 input, the first 4000
 train / 1000 val images and all test images, batch 64, 20 epochs, bf16 autocast (for 2 CPU
-cores with --jobs 2: generate the data with --size 64)."""
+cores with --jobs 2: generate the data with --size 64). Short runs score better and more
+steadily with --precise-bn 1024 (docs/cube-benchmark.md); no profile turns it on, to keep
+the paper's rule."""
 
 
 def register(sub: Any) -> None:
@@ -331,6 +339,13 @@ def register(sub: Any) -> None:
         action=argparse.BooleanOptionalAction,
         default=None,
         help="bfloat16 autocast (default: the profile's, off)",
+    )
+    p.add_argument(
+        "--precise-bn",
+        type=int,
+        metavar="N",
+        help="recompute batch-norm statistics from N training images before every "
+        "evaluation (default: the profile's, 0 = the paper's running averages)",
     )
     p.add_argument("--seeds", type=int, default=1, help="seeds per configuration (mean ± std)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")

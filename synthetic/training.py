@@ -33,7 +33,15 @@ from binpose.io_utils import atomic_path, atomic_write, atomic_write_text
 from synthetic.sampling import nearest_rotation_deg
 from synthetic.storage import image_path, read_labels, read_manifest
 
-__all__ = ["PROFILES", "BenchData", "Protocol", "load_bench_data", "train_config"]
+__all__ = [
+    "PROFILES",
+    "BenchData",
+    "Protocol",
+    "load_bench_data",
+    "protocol_dict",
+    "recompute_batchnorm_stats",
+    "train_config",
+]
 
 
 @dataclass(frozen=True)
@@ -53,6 +61,11 @@ class Protocol:
         bf16: bfloat16 autocast for the forward pass (the loss is computed in float32).
         trunk: ``layer3`` (the paper) or ``full``.
         head: ``linear`` (the paper) or ``mlp``.
+        precise_bn: before every evaluation (validation after each epoch, the test set),
+            recompute the batch-norm statistics from this many training images (the first
+            ones) with the current weights; 0 keeps the running averages (the paper's
+            rule). Training itself is unchanged (train-mode batch norm uses batch
+            statistics); see ``docs/cube-benchmark.md`` for why short runs want it.
     """
 
     name: str
@@ -66,6 +79,54 @@ class Protocol:
     bf16: bool = False
     trunk: str = "layer3"
     head: str = "linear"
+    precise_bn: int = 0
+
+
+def protocol_dict(protocol: Protocol | dict[str, Any]) -> dict[str, Any]:
+    """A protocol as a dict with every field, for comparing against saved ones.
+
+    Folders and checkpoints written before a field existed lack it; they get its default,
+    which is what they were run with.
+    """
+    defaults = asdict(Protocol(""))
+    given = asdict(protocol) if isinstance(protocol, Protocol) else dict(protocol)
+    return {**defaults, **given}
+
+
+def recompute_batchnorm_stats(
+    model: Any, images: Any, batch_size: int, device: Any, bf16: bool
+) -> None:
+    """Replace every batch-norm layer's running statistics by their average over ``images``.
+
+    "Precise BN": the running averages (momentum 0.1) lag weights that still move fast;
+    statistics recomputed with the current weights make eval mode match them. The
+    weights are untouched; the model is left in eval mode.
+
+    Args:
+        model: a torch module.
+        images: (N, 3, S, S) uint8 RGB images (the network input is pixel / 256).
+        batch_size: images per forward pass.
+        device: the model's torch device.
+        bf16: bfloat16 autocast, as in training.
+    """
+    import torch
+
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    momenta = [bn.momentum for bn in bns]
+    for bn in bns:
+        bn.reset_running_stats()
+        bn.momentum = None  # cumulative average over the batches below
+    model.train()
+    try:
+        with torch.no_grad():
+            for i in range(0, len(images), batch_size):
+                x = _to_input(images[i : i + batch_size], device)
+                with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                    model(x)
+    finally:
+        for bn, m in zip(bns, momenta, strict=True):
+            bn.momentum = m
+        model.eval()
 
 
 PROFILES: dict[str, Protocol] = {
@@ -263,7 +324,8 @@ def train_config(
     ckpt = run_dir / "last.pt"
     if ckpt.is_file():  # resume an interrupted configuration
         state = torch.load(ckpt, map_location=dev, weights_only=True)
-        if state.get("protocol") == asdict(protocol) and state.get("seed") == seed:
+        same = protocol_dict(state.get("protocol", {})) == protocol_dict(protocol)
+        if same and state.get("seed") == seed:
             model.load_state_dict(state["model"])
             opt.load_state_dict(state["optimizer"])
             gen.set_state(state["generator"])
@@ -307,6 +369,9 @@ def train_config(
                 decoded = cfg.representation.decode(raw.detach().float())
             train_err.append(rotation_error_deg(decoded, R))
         train_seconds += time.perf_counter() - t0
+        if protocol.precise_bn > 0:
+            bn_images = images[: protocol.precise_bn]
+            recompute_batchnorm_stats(model, bn_images, protocol.batch_size, dev, protocol.bf16)
         val_pred = _predict(model, data.images["val"], cfg, 256, dev, protocol.bf16)
         val_err = rotation_error_deg(val_pred, data.rotations["val"])
         tr = np.concatenate(train_err) if train_err else np.array([np.nan])

@@ -213,3 +213,55 @@ def test_workers_stop_when_the_benchmark_process_is_killed(dataset, tmp_path):
         if parent.poll() is None:
             parent.kill()
             parent.wait()
+
+
+def test_precise_bn_changes_the_evaluation_not_the_training(dataset, tmp_path):
+    from dataclasses import replace
+
+    from binpose.rotations import get_config
+
+    data = load_bench_data(dataset, TINY, progress=False)
+    cfg = get_config(18)
+    plain = train_config(cfg, data, TINY, tmp_path / "a", seed=1, progress=False)
+    precise = replace(TINY, precise_bn=16)
+    pbn = train_config(cfg, data, precise, tmp_path / "b", seed=1, progress=False)
+    h_plain, h_pbn = read_history(tmp_path / "a"), read_history(tmp_path / "b")
+    # train-mode batch norm normalises by batch statistics: the same steps, the same losses
+    assert [h["train_loss"] for h in h_pbn] == [h["train_loss"] for h in h_plain]
+    assert [h["val_mean_deg"] for h in h_pbn] != [h["val_mean_deg"] for h in h_plain]
+    assert pbn["metrics"] != plain["metrics"] and pbn["protocol"]["precise_bn"] == 16
+
+
+def test_recompute_batchnorm_stats_averages_over_the_images():
+    from binpose.model import build_model
+    from binpose.rotations import get_config
+    from synthetic.training import recompute_batchnorm_stats
+
+    torch.manual_seed(0)
+    model = build_model(get_config(18), 3, translation=False)
+    images = torch.randint(0, 256, (12, 3, 16, 16), dtype=torch.uint8)
+    bn = next(m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d))
+    seen = []
+    hook = bn.register_forward_hook(lambda m, inp, out: seen.append(inp[0].detach()))
+    recompute_batchnorm_stats(model, images, 12, torch.device("cpu"), bf16=False)  # one batch
+    hook.remove()
+    x = seen[0].float()
+    torch.testing.assert_close(bn.running_mean, x.mean((0, 2, 3)))
+    torch.testing.assert_close(bn.running_var, x.var((0, 2, 3), unbiased=True))
+    assert bn.momentum == 0.1 and not model.training
+
+
+def test_results_folders_from_before_precise_bn_still_resume(tmp_path):
+    from dataclasses import asdict
+
+    from binpose.errors import BinposeError
+    from synthetic.runner import _check_plan
+
+    old = asdict(TINY)
+    del old["precise_bn"]  # written before the field existed
+    (tmp_path / "benchmark.json").write_text(json.dumps({"protocol": old, "data": "d"}))
+    _check_plan(tmp_path, {"protocol": asdict(TINY), "data": "d"})
+    with pytest.raises(BinposeError, match="another protocol"):
+        from dataclasses import replace
+
+        _check_plan(tmp_path, {"protocol": asdict(replace(TINY, precise_bn=8)), "data": "d"})
