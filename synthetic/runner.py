@@ -304,7 +304,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 PROFILE_HELP = """\
 paper: the paper's protocol (ResNet18 cut after layer3, Adam 1e-3, batch 128, 100 epochs,
 256x256 input, the last epoch reported), for a GPU. cpu-small: 64x64 input, the first 4000
-train / 1000 val images and all test images, batch 64, 20 epochs, bf16 autocast (for 2 CPU
+train / 1000 val images and all test images, batch 64, 12 epochs, bf16 autocast (for 2 CPU
 cores with --jobs 2: generate the data with --size 64). Short runs score better and more
 steadily with --precise-bn 1024 (docs/cube-benchmark.md); no profile turns it on, to keep
 the paper's rule."""

@@ -130,19 +130,19 @@ def recompute_batchnorm_stats(
 
 
 PROFILES: dict[str, Protocol] = {
-    # The paper's protocol, for a machine with a GPU (about 10 minutes per configuration
-    # on a modern GPU at 8,000 x 256² images).
+    # The paper's protocol, for a machine with a GPU (not run here: no GPU was available).
     "paper": Protocol("paper"),
-    # A smaller protocol that runs all 20 configurations of one dataset on 2 CPU cores in
-    # a few hours (``--jobs 2``, one thread each): 64 x 64 input, the first 4,000 training
-    # and 1,000 validation images and the whole test split of a dataset generated with
-    # ``--size 64``, batch 64, 20 epochs, bf16 autocast (1.3-1.6x faster on a CPU with AMX
-    # and the same accuracy in a 6-epoch check: mean e_RE 22.2° against 23.1° in float32).
+    # A smaller protocol for 2 CPU cores (``--jobs 2``, one thread each): 64 x 64 input,
+    # the first 4,000 training and 1,000 validation images and the whole test split of a
+    # dataset generated with ``--size 64``, batch 64, 12 epochs, bf16 autocast (1.3-1.6x
+    # faster on a CPU with AMX and the same accuracy in a 6-epoch check: mean e_RE 22.2°
+    # against 23.1° in float32). Measured: all 23 configurations of the random set in
+    # 68 min (docs/cube-benchmark.md).
     "cpu-small": Protocol(
         "cpu-small",
         image_size=64,
         batch_size=64,
-        epochs=20,
+        epochs=12,
         max_train=4000,
         max_val=1000,
         bf16=True,
