@@ -30,12 +30,12 @@ import numpy as np
 import torch
 
 from binpose.metrics import rotation_error_deg
+from binpose.model import build_model
 from binpose.rotations import get_config
 from synthetic.runner import parse_configs
 from synthetic.training import (
     PROFILES,
     _predict,
-    _to_input,
     load_bench_data,
     recompute_batchnorm_stats,
     train_config,
@@ -44,23 +44,18 @@ from synthetic.training import (
 
 
 def _batch_stats_predict(model, images, cfg, batch: int, bf16: bool) -> np.ndarray:
-    """Predictions with every BatchNorm normalising by the batch's own statistics."""
+    """Predictions with every BatchNorm normalising by the batch's own statistics.
+
+    A batch-norm layer without running statistics normalises by the batch's even in eval
+    mode, so the benchmark's own :func:`synthetic.training._predict` does the rest.
+    """
     m = copy.deepcopy(model)
-    m.eval()
     for mod in m.modules():
         if isinstance(mod, torch.nn.modules.batchnorm._BatchNorm):
-            mod.train()
             mod.track_running_stats = False  # use batch statistics, store nothing
             mod.running_mean = None
             mod.running_var = None
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(images), batch):
-            x = _to_input(images[i : i + batch], torch.device("cpu"))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                raw = m(x)["rotation"]
-            out.append(cfg.representation.decode(raw.float()).double().numpy())
-    return np.concatenate(out)
+    return _predict(m, images, cfg, batch, torch.device("cpu"), bf16)
 
 
 def main() -> None:
@@ -93,8 +88,6 @@ def main() -> None:
         for epoch in range(1, args.epochs + 1):
             train_config(cfg, data, protocol, run_dir, progress=False, epoch_budget=1)
             state = torch.load(run_dir / "last.pt", map_location="cpu", weights_only=True)
-            from binpose.model import build_model
-
             model = build_model(cfg, 3, trunk=protocol.trunk, head=protocol.head,
                                 translation=False)  # fmt: skip
             model.load_state_dict(state["model"])

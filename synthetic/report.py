@@ -226,15 +226,15 @@ def late_epoch_markdown(rows: list[TableRow], window: int = 4) -> str:
         f"| Val mean, max of last {window} | Test mean |",
         "|---:|---|---|---:|---:|---:|---:|",
     ]
+    from synthetic.training import read_history
+
     n = 0
     for r in rows:
         last, lo, hi = [], [], []
         for d in r.run_dirs:
-            path = Path(d) / "history.csv"
-            if not path.is_file():
+            if not (Path(d) / "history.csv").is_file():
                 continue
-            with open(path, newline="", encoding="utf-8") as fh:
-                val = [float(h["val_mean_deg"]) for h in csv.DictReader(fh)]
+            val = [h["val_mean_deg"] for h in read_history(d)]
             if val:
                 last.append(val[-1])
                 lo.append(min(val[-window:]))

@@ -331,6 +331,9 @@ def evaluate_checkpoints(
 
 
 # -- reports -------------------------------------------------------------------------------
+MAX_LISTED_SKIPS = 20  # skipped scans listed in table.md (all of them are in results.json)
+
+
 def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> str:
     """The paper's table (best values bold), plus the after-ICP table when ICP ran."""
     parts = []
@@ -360,9 +363,6 @@ def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> s
         if len(skipped) > MAX_LISTED_SKIPS:
             parts.append(f"- ... and {len(skipped) - MAX_LISTED_SKIPS} more (results.json)")
     return "\n".join(parts)
-
-
-MAX_LISTED_SKIPS = 20
 
 
 PER_SCAN_FIELDS = (
