@@ -50,13 +50,12 @@ and the problem; an unready or overloaded server answers 503 with Retry-After.
 
 def _default_factory(settings: Settings) -> PredictorFactory:
     def load() -> Any:
-        from binpose.errors import CheckpointError
         from binpose.predictor import Predictor
+        from binpose.pretrained import PRETRAINED
 
-        if settings.checkpoint is None:
-            raise CheckpointError("no checkpoint configured (set BINPOSE_CHECKPOINT)")
+        # no checkpoint configured: the pretrained model shipped with binpose
         return Predictor.from_checkpoint(
-            settings.checkpoint, device=settings.device, refine=settings.refine
+            settings.checkpoint or PRETRAINED, device=settings.device, refine=settings.refine
         )
 
     return load

@@ -125,6 +125,10 @@ class ModelInfo(_Model):
 
     status: ModelStatus
     checkpoint: str = Field(description="the checkpoint file")
+    pretrained: bool = Field(
+        description="true when it is the pretrained model shipped with binpose "
+        "(binpose/models/pretrained.pt, served when no checkpoint is configured)"
+    )
     fingerprint: str
     config: dict[str, Any] = Field(description="rotation config: id, name, representation, ...")
     representation: dict[str, Any] = Field(description="name, label, output dim, confidence")

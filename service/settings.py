@@ -27,7 +27,9 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="forbid")
 
     checkpoint: Path | None = Field(
-        default=None, description="binpose checkpoint (.pt) to serve; required to become ready"
+        default=None,
+        description="binpose checkpoint (.pt) to serve; None (or 'pretrained'): the pretrained "
+        "model shipped with binpose",
     )
     device: str = Field(default="cpu", description="torch device for inference (cpu, cuda, cuda:1)")
     refine: Literal["none", "icp"] = Field(

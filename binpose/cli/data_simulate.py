@@ -107,6 +107,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="largest angle between the bin's z axis and the view ray, < 60 (default: 40)",
     )
     p.add_argument(
+        "--distance",
+        type=float,
+        nargs=2,
+        default=(800.0, 1800.0),
+        metavar=("LO", "HI"),
+        help="range of the bin's distance from the camera, mm; drawn around 1200 mm +-20 %% "
+        "and kept inside it (default: 800 1800)",
+    )
+    p.add_argument(
+        "--noise-scale",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="multiply the scanner's random errors (depth noise, speckle dropouts, "
+        "intensity noise) by S, e.g. 1.5 for a noisier scanner than trained on (default: 1)",
+    )
+    p.add_argument(
         "--no-clutter",
         action="store_true",
         help="only floor and bin: no pallet, boxes, second bin or items (default: clutter)",
@@ -128,9 +145,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.errors import BinposeError
     from data_tools.simulator import ScannerModel, simulate_dataset
 
     scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()
+    if args.noise_scale != 1.0:
+        if args.no_noise:
+            raise BinposeError("--noise-scale and --no-noise contradict each other")
+        try:
+            scanner = scanner.with_noise_scale(args.noise_scale)
+        except ValueError as exc:
+            raise BinposeError(f"--noise-scale: {exc}") from None
     summary = simulate_dataset(
         args.out,
         scenes=args.scenes,
@@ -145,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
         bin_classes=args.bin_class,
         size_jitter=args.size_jitter,
         max_tilt_deg=args.max_tilt,
+        distance_mm=tuple(args.distance),
         scanner=scanner,
         overwrite=args.overwrite,
         progress=not (args.quiet or args.json),

@@ -8,10 +8,11 @@ import os
 from pathlib import Path
 from typing import Any
 
-from binpose.errors import BinposeError
+from binpose.errors import BinposeError, CheckpointError
 
 DESCRIPTION = """\
-Serve a checkpoint over HTTP: POST /predict takes a scan (multipart: the positions EXR as
+Serve a checkpoint (without --checkpoint: the pretrained bin model shipped with binpose)
+over HTTP: POST /predict takes a scan (multipart: the positions EXR as
 field `positions` and optionally the intensity PNG as `intensity`, or one .npy/.npz array
 as `scan`) and answers the bin's pose in the camera frame (R_cam_bin, translation in mm,
 T_cam_bin, quaternion x y z w, symmetric equivalent, timing). GET /healthz answers while
@@ -26,6 +27,7 @@ slots are busy and the queue is full the server answers 503 with Retry-After.
 
 EPILOG = """\
 examples:
+  binpose serve                                    # the pretrained model shipped with binpose
   binpose serve --checkpoint runs/exp1/gs6d-ere/best.pt
   binpose serve --checkpoint best.pt --host 0.0.0.0 --port 8080 --refine icp
   binpose serve --checkpoint best.pt --rerun served.rrd      # log every answer for review
@@ -67,7 +69,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--checkpoint",
         type=Path,
         metavar="PATH",
-        help=f"binpose .pt {_default('checkpoint', 'none')}",
+        help="binpose .pt file, or 'pretrained' for the model shipped with binpose "
+        f"{_default('checkpoint', 'pretrained')}",
     )
     p.add_argument("--host", metavar="HOST", help=f"interface {_default('host', '127.0.0.1')}")
     p.add_argument("--port", type=int, metavar="PORT", help=f"TCP port {_default('port', 8000)}")
@@ -141,9 +144,12 @@ def resolve_settings(args: argparse.Namespace) -> Any:
         first = exc.errors()[0]
         name = ".".join(str(p) for p in first["loc"]) or "settings"
         raise BinposeError(f"bad setting {name}: {first['msg']}") from None
-    if settings.checkpoint is None:
-        raise BinposeError("no checkpoint: pass --checkpoint PATH or set BINPOSE_CHECKPOINT")
-    ckpt = settings.checkpoint.expanduser().resolve()
+    from binpose.pretrained import PRETRAINED, resolve_checkpoint
+
+    try:  # no checkpoint given: the model shipped with binpose
+        ckpt = resolve_checkpoint(settings.checkpoint or PRETRAINED).expanduser().resolve()
+    except CheckpointError as exc:
+        raise BinposeError(str(exc)) from None
     if not ckpt.is_file():
         raise BinposeError(f"{settings.checkpoint}: no such checkpoint file")
     settings = settings.model_copy(update={"checkpoint": ckpt})

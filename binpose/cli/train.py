@@ -24,9 +24,11 @@ with --seeds > 1), and OUT/summary.csv / summary.json.
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.training.runs import DEFAULT_HEADS, TrainOptions
+    from binpose.data.spec import CHANNEL_SETS
+    from binpose.training.loop import SCHEDULES, SYMMETRY_LOSSES
+    from binpose.training.runs import DEFAULT_HEADS, DEFAULT_SIZE, TrainOptions
 
-    d = TrainOptions(train_roots=[])
+    d = TrainOptions(train_roots=[]).resolved()
     p = sub.add_parser(
         "train",
         help="train rotation (+ translation) heads on bin-dataset roots",
@@ -51,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=(
             "rotation heads by paper id or name; any config of binpose.rotations.CONFIGS, "
             "the beyond-the-paper 21-23 included "
-            f"(default: the five best, {' '.join(DEFAULT_HEADS)})"
+            f"(default: the five best, {' '.join(DEFAULT_HEADS)}; with --init, its head); "
+            "24 binsym9d-l2 is the bin's continuous pose-class head"
         ),
     )
     p.add_argument(
@@ -60,21 +63,59 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--epochs", type=int, default=d.epochs, help=f"epochs (default {d.epochs}, the paper's)"
     )
-    p.add_argument("--width", type=int, default=d.width, help=f"input width px (default {d.width})")
     p.add_argument(
-        "--height", type=int, default=d.height, help=f"input height px (default {d.height})"
+        "--width",
+        type=int,
+        default=None,
+        help=f"input width px (default {DEFAULT_SIZE[0]}, or the --init checkpoint's)",
+    )
+    p.add_argument(
+        "--height",
+        type=int,
+        default=None,
+        help=f"input height px (default {DEFAULT_SIZE[1]}, or the --init checkpoint's)",
     )
     p.add_argument(
         "--channels",
-        choices=("auto", "xyz", "xyzi"),
-        default=d.channels,
-        help="input channels: xyz (the paper) or xyz + intensity; auto = xyzi when every "
-        "scan has an intensity image (default auto)",
+        choices=("auto", *CHANNEL_SETS),
+        default=None,
+        help="input channels: xyz (the paper), xyz + intensity (xyzi), either + surface "
+        "normals from the organised cloud (xyzn, xyzin); auto = xyzi when every scan has an "
+        f"intensity image, else xyz (default {d.channels}, or the --init checkpoint's)",
     )
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"
     )
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate (default {d.lr:g})")
+    p.add_argument(
+        "--schedule",
+        choices=SCHEDULES,
+        default=d.schedule,
+        help="learning-rate schedule: constant (the paper) or cosine (linear warm-up, then "
+        f"cosine decay to 1%% of --lr at the last epoch) (default {d.schedule})",
+    )
+    p.add_argument(
+        "--warmup-epochs",
+        type=float,
+        default=d.warmup_epochs,
+        metavar="E",
+        help=f"linear warm-up of the cosine schedule, epochs (default {d.warmup_epochs:g})",
+    )
+    p.add_argument(
+        "--symmetry-loss",
+        choices=SYMMETRY_LOSSES,
+        default=d.symmetry_loss,
+        help="canonical: the loss against the bin paper's canonical label; min: the loss "
+        f"minimised over the bin's symmetry group (default {d.symmetry_loss})",
+    )
+    p.add_argument(
+        "--init",
+        metavar="CHECKPOINT",
+        default=None,
+        help="start from a trained model's weights: a .pt file or 'pretrained' (the model "
+        "shipped with binpose); the run keeps its head and input spec. Fine-tuning on "
+        "your real scans: binpose train REAL_ROOT --real-only --init pretrained",
+    )
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
     p.add_argument(
         "--seeds", type=int, default=d.seeds, help="runs per head with seeds S..S+K-1 (default 1)"
@@ -145,12 +186,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from binpose.training.runs import DEFAULT_HEADS, TrainOptions, train_runs
+    from binpose.training.runs import TrainOptions, train_runs
 
     opts = TrainOptions(
         train_roots=[str(r) for r in args.train_roots],
         out=str(args.out),
-        heads=[str(h) for h in (args.heads or DEFAULT_HEADS)],
+        heads=[str(h) for h in args.heads] if args.heads else None,
         real_only=args.real_only,
         epochs=args.epochs,
         width=args.width,
@@ -172,6 +213,10 @@ def run(args: argparse.Namespace) -> int:
         precision=args.precision,
         device=args.device,
         progress=args.progress,
+        schedule=args.schedule,
+        warmup_epochs=args.warmup_epochs,
+        symmetry_loss=args.symmetry_loss,
+        init=args.init,
     )
     try:
         train_runs(opts)

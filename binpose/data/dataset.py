@@ -248,7 +248,7 @@ def compute_spec(
             the same cache to :class:`BinScanDataset`).
         width: network input width in pixels.
         height: network input height in pixels.
-        channels: ``"xyz"`` or ``"xyzi"``.
+        channels: a key of ``CHANNEL_SETS`` (``"xyz"``, ``"xyzi"``, ``"xyzn"``, ``"xyzin"``).
         method: resize method.
         min_valid_fraction: resize parameter.
         max_depth_spread_mm: resize parameter.
@@ -264,9 +264,11 @@ def compute_spec(
         "max_depth_spread_mm": max_depth_spread_mm,
     }
     # Validate the parameters first (cheap), with placeholder statistics.
-    if not isinstance(channels, str) or channels not in ("xyz", "xyzi"):
-        raise ValueError(f"channels must be 'xyz' or 'xyzi', got {channels!r}")
-    n = len(channels)
+    from binpose.data.spec import CHANNEL_SETS
+
+    if not isinstance(channels, str) or channels not in CHANNEL_SETS:
+        raise ValueError(f"channels must be one of {sorted(CHANNEL_SETS)}, got {channels!r}")
+    n = len(CHANNEL_SETS[channels])
     probe = InputSpec(
         width,
         height,

@@ -34,16 +34,24 @@ MIN_STD = 1e-6
 maps to 0 everywhere, and no division blows up."""
 
 
-def points_to_channels(xyz: np.ndarray, intensity: np.ndarray | None, channels: str) -> np.ndarray:
+def points_to_channels(
+    xyz: np.ndarray,
+    intensity: np.ndarray | None,
+    channels: str,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
     """Stack the channels of ``channels`` into one channel-first array (not normalised).
 
     Args:
         xyz: (H, W, 3) camera-frame points, mm.
         intensity: (H, W) gray intensity in [0, 1]; needed when ``channels`` has ``"i"``.
-        channels: ``"xyz"`` or ``"xyzi"``.
+        channels: a key of :data:`CHANNEL_SETS` (``"xyz"``, ``"xyzi"``, ``"xyzn"``,
+            ``"xyzin"``).
+        valid: (H, W) bool, needed for the normal channels (``"n"``): the normals are taken
+            from valid neighbours only (0 where undefined).
 
     Returns:
-        (C, H, W) float32: x, y, z in mm [, intensity].
+        (C, H, W) float32: x, y, z in mm [, intensity] [, nx, ny, nz unit normal].
     """
     if channels not in CHANNEL_SETS:
         raise ValueError(f"channels must be one of {sorted(CHANNEL_SETS)}, got {channels!r}")
@@ -51,7 +59,7 @@ def points_to_channels(xyz: np.ndarray, intensity: np.ndarray | None, channels: 
     if xyz.ndim != 3 or xyz.shape[2] != 3:
         raise ValueError(f"xyz must be (H, W, 3), got shape {xyz.shape}")
     H, W = xyz.shape[:2]
-    out = np.empty((len(channels), H, W), np.float32)
+    out = np.empty((len(CHANNEL_SETS[channels]), H, W), np.float32)
     out[:3] = np.moveaxis(xyz, -1, 0)
     if "i" in channels:
         if intensity is None:
@@ -60,6 +68,13 @@ def points_to_channels(xyz: np.ndarray, intensity: np.ndarray | None, channels: 
         if intensity.shape != (H, W):
             raise ValueError(f"intensity must be (H, W) = {(H, W)}, got {intensity.shape}")
         out[3] = intensity
+    if "n" in channels:
+        from binpose.data.normals import organised_normals
+
+        if valid is None:
+            raise ValueError(f"channels {channels!r} need the valid mask to compute normals")
+        normals, _ = organised_normals(xyz, valid)
+        out[-3:] = np.moveaxis(normals, -1, 0)
     return out
 
 
@@ -103,14 +118,14 @@ class ChannelStats:
         if channels not in CHANNEL_SETS:
             raise ValueError(f"channels must be one of {sorted(CHANNEL_SETS)}, got {channels!r}")
         self.channels = channels
-        C = len(channels)
+        C = len(CHANNEL_SETS[channels])
         self.count = 0
         self.mean = np.zeros(C, np.float64)
         self.m2 = np.zeros(C, np.float64)
 
     def update(self, points: ResizedPoints) -> None:
         """Add the valid pixels of one resized scan."""
-        stack = points_to_channels(points.xyz, points.intensity, self.channels)
+        stack = points_to_channels(points.xyz, points.intensity, self.channels, points.valid)
         values = stack[:, np.asarray(points.valid, bool)].astype(np.float64)  # (C, n)
         n = values.shape[1]
         if n == 0:

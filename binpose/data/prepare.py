@@ -136,7 +136,9 @@ def points_to_input(
         raise ValueError(
             f"valid must be (H, W) = {(spec.height, spec.width)} for this spec, got {valid.shape}"
         )
-    stack = points_to_channels(xyz, intensity if spec.uses_intensity else None, spec.channels)
+    stack = points_to_channels(
+        xyz, intensity if spec.uses_intensity else None, spec.channels, valid
+    )
     return normalise_channels(stack, valid, spec.mean, spec.std)
 
 

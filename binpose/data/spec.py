@@ -18,8 +18,12 @@ __all__ = ["CHANNEL_SETS", "RESIZE_METHODS", "InputSpec"]
 CHANNEL_SETS: dict[str, tuple[str, ...]] = {
     "xyz": ("x_mm", "y_mm", "z_mm"),
     "xyzi": ("x_mm", "y_mm", "z_mm", "intensity"),
+    "xyzn": ("x_mm", "y_mm", "z_mm", "nx", "ny", "nz"),
+    "xyzin": ("x_mm", "y_mm", "z_mm", "intensity", "nx", "ny", "nz"),
 }
-"""The channel sets a network can take: the paper's XYZ, or XYZ + gray intensity."""
+"""The channel sets a network can take: the paper's XYZ, XYZ + gray intensity, and either
+with the surface normal (camera frame, unit, facing the camera) computed from the organised
+cloud (:func:`binpose.data.normals.organised_normals`)."""
 
 RESIZE_METHODS = ("area", "nearest")
 """``area``: mean of the valid pixels of each cell (with a depth-spread guard);
@@ -39,8 +43,9 @@ class InputSpec:
     Attributes:
         width: input width in pixels (the scan is resized to it).
         height: input height in pixels.
-        channels: ``"xyz"`` (the paper: camera-frame X, Y, Z in mm) or ``"xyzi"`` (XYZ and the
-            gray intensity in [0, 1]).
+        channels: ``"xyz"`` (the paper: camera-frame X, Y, Z in mm), ``"xyzi"`` (XYZ and the
+            gray intensity in [0, 1]), ``"xyzn"`` / ``"xyzin"`` (the same plus the unit
+            surface normal, camera frame).
         mean: per-channel mean over the **valid** pixels of the resized training split
             (mm for x, y, z; intensity units for i), one value per channel.
         std: per-channel standard deviation over the same pixels; every value > 0.
@@ -75,7 +80,7 @@ class InputSpec:
             raise ValueError(
                 f"InputSpec.channels must be one of {sorted(CHANNEL_SETS)}, got {self.channels!r}"
             )
-        n = len(self.channels)
+        n = len(CHANNEL_SETS[self.channels])
         for name in ("mean", "std"):
             raw = getattr(self, name)
             try:
@@ -116,7 +121,7 @@ class InputSpec:
     @property
     def num_channels(self) -> int:
         """C, the network's ``in_channels``."""
-        return len(self.channels)
+        return len(CHANNEL_SETS[self.channels])
 
     @property
     def channel_names(self) -> tuple[str, ...]:
@@ -126,6 +131,10 @@ class InputSpec:
     @property
     def uses_intensity(self) -> bool:
         return "i" in self.channels
+
+    @property
+    def uses_normals(self) -> bool:
+        return "n" in self.channels
 
     @property
     def shape(self) -> tuple[int, int, int]:

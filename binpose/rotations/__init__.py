@@ -17,6 +17,7 @@ from binpose.rotations.configs import (
     BEYOND,
     CONFIGS,
     PAPER,
+    SYMMETRIC,
     RotationConfig,
     get_config,
 )
@@ -32,6 +33,7 @@ __all__ = [
     "CONFIGS",
     "PAPER",
     "REPRESENTATIONS",
+    "SYMMETRIC",
     "Representation",
     "RotationConfig",
     "get_config",

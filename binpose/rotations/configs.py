@@ -31,6 +31,7 @@ id  name              loss        per-sample loss (t = rep.encode(R_gt))
 21  svd9d-ere         e_RE        e_RE of the SVD projection (Levinson et al. 2020)
 22  svd9d-chordal     chordal L2  ||decode(raw) - R_gt||_F^2 (SVD-Train)
 23  sym10d-ere        e_RE        (Peretroukhin et al. 2020)
+24  binsym9d-l2       L2          ||raw - (z, vech(x x^T))||^2, the bin's pose class (c2z)
 
 In the paper's axis-angle losses the axis target ``u`` is the unit axis and ``theta`` in
 [0, pi]; at theta = 0 the axis is undefined (``e_z`` is used) and at theta = pi ``u`` and
@@ -55,6 +56,7 @@ __all__ = [
     "BEYOND",
     "CONFIGS",
     "PAPER",
+    "SYMMETRIC",
     "RotationConfig",
     "get_config",
 ]
@@ -245,6 +247,7 @@ _TABLE: tuple[tuple[int, str, str, str, str, LossFn], ...] = (
     (21, "svd9d-ere", "svd9d", "e_RE", "geodesic angle of the SVD projection", _ere),
     (22, "svd9d-chordal", "svd9d", "chordal L2", "squared Frobenius distance to R_gt", _chordal),
     (23, "sym10d-ere", "sym10d", "e_RE", "geodesic angle of the decoded rotation", _ere),
+    (24, "binsym9d-l2", "binsym9d", "L2", "L2 on (z, vech(x x^T)): the bin's pose class", _l2),
 )
 
 CONFIGS: dict[int, RotationConfig] = {
@@ -268,6 +271,10 @@ BEST_FIVE: tuple[int, ...] = (11, 15, 18, 19, 20)
 
 BEYOND: tuple[int, ...] = (21, 22, 23)
 """svd9d e_RE, svd9d chordal L2, sym10d e_RE."""
+
+SYMMETRIC: tuple[int, ...] = (24,)
+"""Heads for 2-fold-symmetric objects only (the bins): binsym9d L2 (the bin's pose class,
+continuous); not part of the cube benchmark, whose cube has no symmetry."""
 
 _BY_NAME = {cfg.name: cfg for cfg in CONFIGS.values()}
 

@@ -32,6 +32,7 @@ __all__ = [
     "AxisAngle3D",
     "AxisAngle4D",
     "AxisAngleBin",
+    "BinSym9D",
     "Euler",
     "EulerBin",
     "GramSchmidt6D",
@@ -71,6 +72,10 @@ class Representation:
     dim: int = 0
     continuous: bool = False
     binned: bool = False
+    symmetric: str | None = None
+    """The name of the symmetry group it is invariant under (``"c2z"``), or None: such a
+    representation encodes a pose *class*, and ``decode(encode(R))`` is ``R`` or one of its
+    symmetric twins."""
 
     def decode(self, raw: torch.Tensor) -> torch.Tensor:
         """Raw network output (..., dim) -> (..., 3, 3) proper rotations R_cam_obj."""
@@ -351,6 +356,78 @@ class Sym10D(Representation):
         return C.symmat10d_eigengap(_tensor(raw, "sym10d raw output"))
 
 
+class BinSym9D(Representation):
+    """A continuous representation of a 2-fold-symmetric bin's pose class (9D).
+
+    ``R`` and ``R @ diag(-1, -1, 1)`` are one physical pose of a rectangular bin. Any
+    regression target that picks one of the two (the bin paper's canonical labels) jumps
+    where the rule switches; this one does not: it encodes what the two share,
+
+        ``[z, vech(x x^T)]`` = ``[z_1, z_2, z_3, x_1^2, x_2^2, x_3^2, √2 x_1 x_2, √2 x_1 x_3,
+        √2 x_2 x_3]``
+
+    with ``x = R[:, 0]`` (the long side) and ``z = R[:, 2]`` (the bin's up axis); ``x x^T``
+    is the same for ``x`` and ``-x`` (the √2 weights make the L2 loss on the 6 numbers the
+    Frobenius distance of the matrices). It is a smooth map of SO(3)/C2 into R^9, so the
+    network has a continuous function to learn.
+
+    ``decode``: ``z`` = the first 3 numbers normalised; the 6 others as a symmetric matrix
+    ``M``, restricted to the plane orthogonal to ``z``; ``x`` = its principal axis in that
+    plane (closed form, ``0.5 * atan2``; sign arbitrary: either twin is the same pose);
+    ``y = z × x``. ``decode(encode(R))`` is ``R`` or ``R @ diag(-1, -1, 1)``.
+    Only meaningful for objects with exactly this symmetry (the bins).
+    """
+
+    name, label, dim, continuous, symmetric = "binsym9d", "Bin-sym 9D", 9, True, "c2z"
+
+    def _decode(self, raw: torch.Tensor) -> torch.Tensor:
+        import torch
+
+        from binpose.rotations._numerics import any_orthogonal, safe_atan2, safe_normalize
+
+        ez = torch.tensor([0.0, 0.0, 1.0], dtype=raw.dtype, device=raw.device)
+        z = safe_normalize(raw[..., :3], ez)
+        r2 = 2.0**0.5
+        a, b, c = raw[..., 3], raw[..., 4], raw[..., 5]
+        d, e, f = raw[..., 6] / r2, raw[..., 7] / r2, raw[..., 8] / r2
+        M = torch.stack(
+            [torch.stack([a, d, e], -1), torch.stack([d, b, f], -1), torch.stack([e, f, c], -1)],
+            -2,
+        )
+        # M restricted to the plane orthogonal to z, in an in-plane basis (u, v): its
+        # principal axis is at angle 0.5 * atan2(2 m_uv, m_uu - m_vv) from u (closed form,
+        # finite gradients; the axis does not depend on the basis chosen, up to its sign)
+        u = any_orthogonal(z)
+        v = torch.linalg.cross(z, u, dim=-1)
+        Mu, Mv = (M @ u.unsqueeze(-1)).squeeze(-1), (M @ v.unsqueeze(-1)).squeeze(-1)
+        m_uu, m_uv, m_vv = (u * Mu).sum(-1), (u * Mv).sum(-1), (v * Mv).sum(-1)
+        theta = 0.5 * safe_atan2(2.0 * m_uv, m_uu - m_vv)
+        x = torch.cos(theta).unsqueeze(-1) * u + torch.sin(theta).unsqueeze(-1) * v
+        y = torch.linalg.cross(z, x, dim=-1)
+        return torch.stack([x, y, z], -1)
+
+    def _encode(self, R: torch.Tensor) -> torch.Tensor:
+        import torch
+
+        x, z = R[..., :, 0], R[..., :, 2]
+        r2 = 2.0**0.5
+        return torch.cat(
+            [
+                z,
+                x * x,
+                torch.stack(
+                    [
+                        r2 * x[..., 0] * x[..., 1],
+                        r2 * x[..., 0] * x[..., 2],
+                        r2 * x[..., 1] * x[..., 2],
+                    ],
+                    -1,
+                ),
+            ],
+            -1,
+        )
+
+
 REPRESENTATIONS: dict[str, Representation] = {
     rep.name: rep
     for rep in (
@@ -364,6 +441,7 @@ REPRESENTATIONS: dict[str, Representation] = {
         GramSchmidt6D(),
         Svd9D(),
         Sym10D(),
+        BinSym9D(),
     )
 }
 """All representations by name, the paper's eight first (its table order), then beyond."""

@@ -363,13 +363,19 @@ class Checkpoint:
 def load_checkpoint(path: str | Path) -> Checkpoint:
     """Read and validate a checkpoint without running pickled code.
 
+    Args:
+        path: a ``.pt`` file, or ``"pretrained"`` for the model shipped with binpose
+            (:func:`binpose.pretrained.resolve_checkpoint`).
+
     Raises:
         CheckpointError: naming the file when it is missing, truncated, corrupt, not a
             binpose checkpoint, or written by a newer format version.
     """
     import torch
 
-    path = Path(path)
+    from binpose.pretrained import resolve_checkpoint
+
+    path = resolve_checkpoint(path)
     if not path.exists():
         raise CheckpointError(f"{path}: no such checkpoint file")
     if not path.is_file():

@@ -106,7 +106,8 @@ def prepare_training_data(
         train_roots: one or more dataset roots in the bin dataset's layout.
         width: network input width (px).
         height: network input height (px).
-        channels: ``"xyz"``, ``"xyzi"`` or ``"auto"`` (xyzi when every scan has intensity).
+        channels: a key of ``CHANNEL_SETS`` or ``"auto"`` (xyzi when every scan has
+            intensity, else xyz).
         real_only: drop synthetic scenes (the paper's real-only experiment).
         progress: tqdm bars while reading the scans.
 
@@ -138,7 +139,7 @@ def prepare_training_data(
             "(every 5th, from the first, validates)"
         )
     channels = resolve_channels(channels, splits.train + splits.val)
-    with_i = channels == "xyzi"
+    with_i = "i" in channels
     train_cache = ResizedScans.from_items(
         splits.train, width, height, with_intensity=with_i, progress=progress
     )

@@ -36,6 +36,11 @@ from binpose.training.rng import capture_rng_state, restore_rng_state
 
 __all__ = ["FitResult", "FitSettings", "autocast_context", "fit", "validate"]
 
+SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules of :class:`FitSettings`."""
+SYMMETRY_LOSSES = ("canonical", "min")
+"""How the rotation loss treats the object's symmetry (see :class:`FitSettings`)."""
+
 BEST_NAME = "best.pt"
 LAST_NAME = "last.pt"
 PLOT_EVERY_S = 30.0
@@ -58,6 +63,15 @@ class FitSettings:
         seed: the run's seed (sampler order, augmentation, worker seeds).
         translation_weight: weight of the translation L1 loss (normalised units).
         progress: show a tqdm progress bar (main process only).
+        schedule: ``"constant"`` (the paper: ``lr`` throughout) or ``"cosine"`` (linear
+            warm-up over ``warmup_epochs``, then a cosine decay to ``lr * min_lr_ratio`` at
+            the last step). The rate is a function of the step index alone, so a resumed
+            run follows the same schedule.
+        warmup_epochs: length of the linear warm-up (``"cosine"`` only), in epochs.
+        min_lr_ratio: the final learning rate as a share of ``lr`` (``"cosine"`` only).
+        symmetry_loss: ``"canonical"`` (the bin paper: the loss against the canonical
+            label) or ``"min"`` (the loss minimised over the symmetry group: each sample's
+            loss is the smallest over the targets ``R @ S_k``).
     """
 
     epochs: int = 200
@@ -70,6 +84,10 @@ class FitSettings:
     seed: int = 0
     translation_weight: float = 1.0
     progress: bool = True
+    schedule: str = "constant"
+    warmup_epochs: float = 1.0
+    min_lr_ratio: float = 0.01
+    symmetry_loss: str = "canonical"
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -82,6 +100,34 @@ class FitSettings:
             raise ValueError(f"workers must be >= 0, got {self.workers}")
         if self.precision not in ("fp32", "bf16"):
             raise ValueError(f"precision must be 'fp32' or 'bf16', got {self.precision!r}")
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if not (self.warmup_epochs >= 0 and math.isfinite(self.warmup_epochs)):
+            raise ValueError(f"warmup_epochs must be >= 0, got {self.warmup_epochs}")
+        if not 0.0 <= self.min_lr_ratio <= 1.0:
+            raise ValueError(f"min_lr_ratio must be in [0, 1], got {self.min_lr_ratio}")
+        if self.symmetry_loss not in SYMMETRY_LOSSES:
+            raise ValueError(
+                f"symmetry_loss must be one of {SYMMETRY_LOSSES}, got {self.symmetry_loss!r}"
+            )
+
+    def lr_at(self, step: int, steps_per_epoch: int) -> float:
+        """The learning rate of optimisation step ``step`` (0-based, over the whole run).
+
+        Args:
+            step: global step index, ``(epoch - 1) * steps_per_epoch + step_in_epoch``.
+            steps_per_epoch: optimiser steps in one epoch (>= 1).
+        """
+        if self.schedule == "constant":
+            return self.lr
+        total = max(1, self.epochs * steps_per_epoch)
+        warm = self.warmup_epochs * steps_per_epoch
+        if warm > 0 and step < warm:
+            return self.lr * (step + 1) / warm
+        span = max(1.0, total - warm)
+        progress = min(1.0, max(0.0, (step - warm) / span))
+        floor = self.lr * self.min_lr_ratio
+        return floor + (self.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
 @dataclass
@@ -262,6 +308,32 @@ def _check_resumable(ckpt: Any, config: Any, net: Any, input_spec: Any, meta: di
         )
 
 
+def rotation_loss(
+    config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
+) -> torch.Tensor:
+    """The batch's rotation loss under ``settings.symmetry_loss``.
+
+    Args:
+        config: the ``RotationConfig`` (its ``loss_per_sample``).
+        raw: (B, dim) float32 head outputs.
+        R: (B, 3, 3) float32 canonical ``R_cam_obj`` labels.
+        symmetry: the ``SymmetryGroup`` (elements ``S_k`` act on the right).
+        settings: ``symmetry_loss`` = ``"canonical"`` (the loss against ``R``) or ``"min"``
+            (per sample, the smallest loss over ``R @ S_k``).
+
+    Returns:
+        The scalar batch mean.
+    """
+    if settings.symmetry_loss == "canonical" or len(symmetry) == 1:
+        return config.loss(raw, R)
+    S = torch.as_tensor(np.array(symmetry.elements), dtype=R.dtype, device=R.device)  # (K, 3, 3)
+    targets = torch.einsum("bij,kjl->kbil", R, S)  # (K, B, 3, 3)
+    K = targets.shape[0]
+    raw_k = raw.unsqueeze(0).expand(K, *raw.shape)
+    per = config.loss_per_sample(raw_k, targets)  # (K, B)
+    return per.min(dim=0).values.mean()
+
+
 def train_epoch(
     model: Any,
     loader: Any,
@@ -273,6 +345,7 @@ def train_epoch(
     desc: str = "",
     progress: bool = False,
     max_steps: int | None = None,
+    first_step: int = 0,
 ) -> dict[str, float]:
     """One pass of Adam steps over ``loader`` (the training pipeline's inner loop).
 
@@ -291,6 +364,8 @@ def train_epoch(
         desc: progress-bar label.
         progress: show a tqdm bar with the running loss.
         max_steps: stop after this many steps (benchmarks).
+        first_step: global index of this epoch's first step (the learning-rate schedule,
+            :meth:`FitSettings.lr_at`).
 
     Returns:
         Sums over the samples: ``loss``, ``rot`` (rotation loss), ``t`` (translation loss),
@@ -309,6 +384,7 @@ def train_epoch(
     t_sum = torch.zeros((), device=settings.device)
     raws, Rs = [], []
     n = 0
+    steps_per_epoch = max(1, len(loader) if max_steps is None else min(len(loader), max_steps))
     bar = tqdm(
         loader, desc=desc, leave=False, disable=not progress, dynamic_ncols=True, mininterval=0.5
     )
@@ -318,7 +394,9 @@ def train_epoch(
         b = _to_device(batch, settings.device, settings.channels_last)
         with autocast_context(settings.device, settings.precision):
             out = model(b["input"])
-        loss_rot = config.loss(out["rotation"].float(), b["R"].float())
+        loss_rot = rotation_loss(
+            config, out["rotation"].float(), b["R"].float(), symmetry, settings
+        )
         loss = loss_rot
         if has_t:
             loss_t = torch.nn.functional.l1_loss(
@@ -327,6 +405,9 @@ def train_epoch(
             )
             loss = loss + settings.translation_weight * loss_t
             t_sum += loss_t.detach() * b["input"].shape[0]
+        lr = settings.lr_at(first_step + step, steps_per_epoch)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -462,6 +543,7 @@ def fit(
             settings,
             desc=f"{name} epoch {epoch}/{settings.epochs}".strip(),
             progress=show,
+            first_step=(epoch - 1) * len(train_loader),
         )
         all_sums = all_gather_objects(dist, sums)
         tot = {k: sum(s[k] for s in all_sums) for k in sums}

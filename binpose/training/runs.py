@@ -14,7 +14,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,11 @@ __all__ = [
 DEFAULT_HEADS = ("11", "15", "18", "19", "20")
 """The paper's five best heads (A-A 4D L2, Stereo 5D e_RE, GS 6D e_RE / L2+L2 / e_TE+e_TE)."""
 
+DEFAULT_SIZE = (128, 96)
+"""Default network input (width, height) px: see docs/benchmarks.md, "Training recipe"."""
+DEFAULT_CHANNELS = "auto"
+"""Default input channels (auto: xyzi when every scan has an intensity image, else xyz)."""
+
 RUN_FILES = ("best.pt", "last.pt", "metrics.csv", "curves.png")
 
 
@@ -40,17 +45,19 @@ class TrainOptions:
     """Every choice of one ``binpose train`` call (the CLI flags, with their defaults).
 
     See ``binpose train --help`` for the meaning of each; ``auto`` values are resolved by
-    :func:`train_runs`.
+    :func:`train_runs`. ``None`` for ``heads``, ``width``, ``height`` and ``channels``
+    means the ``--init`` checkpoint's value where one is given, else :data:`DEFAULT_HEADS`,
+    :data:`DEFAULT_SIZE` and :data:`DEFAULT_CHANNELS` (see :meth:`resolved`).
     """
 
     train_roots: list[str]
     out: str = "runs/train"
-    heads: list[str] = field(default_factory=lambda: list(DEFAULT_HEADS))
+    heads: list[str] | None = None
     real_only: bool = False
     epochs: int = 200
-    width: int = 256
-    height: int = 192
-    channels: str = "auto"
+    width: int | None = None
+    height: int | None = None
+    channels: str | None = None
     batch_size: int = 16
     lr: float = 1e-3
     seed: int = 0
@@ -67,9 +74,34 @@ class TrainOptions:
     precision: str = "auto"
     device: str = "auto"
     progress: bool = True
+    schedule: str = "cosine"
+    warmup_epochs: float = 1.0
+    symmetry_loss: str = "canonical"
+    init: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def resolved(self, init_ckpt: Any = None) -> TrainOptions:
+        """A copy with every ``None`` default filled (from ``init_ckpt`` where given)."""
+        import dataclasses
+
+        if init_ckpt is not None:
+            spec = init_ckpt.input_spec
+            heads, size, channels = (
+                [init_ckpt.config.name],
+                (spec.width, spec.height),
+                spec.channels,
+            )
+        else:
+            heads, size, channels = list(DEFAULT_HEADS), DEFAULT_SIZE, DEFAULT_CHANNELS
+        return dataclasses.replace(
+            self,
+            heads=list(self.heads) if self.heads else heads,
+            width=size[0] if self.width is None else self.width,
+            height=size[1] if self.height is None else self.height,
+            channels=channels if self.channels is None else self.channels,
+        )
 
 
 def resolve_device(device: str, local_rank: int = 0) -> str:
@@ -235,6 +267,14 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     from binpose.training.distributed import init_distributed, shutdown, torchrun_env
     from binpose.training.loop import FitSettings, fit
 
+    init_ckpt = None
+    if opts.init is not None:
+        from binpose.training.init import load_init_checkpoint
+
+        init_ckpt = load_init_checkpoint(opts.init)
+    opts = opts.resolved(init_ckpt)
+    assert opts.width is not None and opts.height is not None and opts.channels is not None
+    assert opts.heads is not None
     if opts.seeds < 1:
         raise BinposeError(f"--seeds must be >= 1, got {opts.seeds}")
     if opts.epochs < 1 or opts.batch_size < 1 or opts.width < 8 or opts.height < 8:
@@ -242,9 +282,17 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
             "--epochs and --batch-size must be >= 1, --width/--height >= 8 px "
             f"(got {opts.epochs}, {opts.batch_size}, {opts.width}x{opts.height})"
         )
-    if opts.channels not in ("auto", "xyz", "xyzi"):
-        raise BinposeError(f"--channels must be auto, xyz or xyzi, got {opts.channels!r}")
+    from binpose.data.spec import CHANNEL_SETS
+
+    if opts.channels != "auto" and opts.channels not in CHANNEL_SETS:
+        raise BinposeError(
+            f"--channels must be auto or one of {', '.join(CHANNEL_SETS)}, got {opts.channels!r}"
+        )
     configs = resolve_heads(opts.heads)
+    if init_ckpt is not None:
+        from binpose.training.init import check_init_compatible
+
+        check_init_compatible(init_ckpt, opts, configs)
     if opts.weights is not None and not Path(opts.weights).is_file():
         raise BinposeError(f"{opts.weights}: no such weights file (--weights)")
     local_rank = int(os.environ.get("LOCAL_RANK", "0")) if torchrun_env() else 0
@@ -267,6 +315,9 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
             real_only=opts.real_only,
             progress=opts.progress and main,
         )
+        if init_ckpt is not None:
+            # fine-tuning keeps the normalisation the initial weights were trained with
+            data.spec = init_ckpt.input_spec
         s = data.summary
         say(
             f"data: {s['n_train']} training + {s['n_val']} validation scans "
@@ -276,13 +327,23 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
             f"read in {time.perf_counter() - t0:.1f} s"
         )
         init = f"ImageNet weights from {opts.weights}" if opts.weights else "random initialisation"
+        if init_ckpt is not None:
+            init = f"the weights of {init_ckpt.path} (--init {opts.init})"
         say(
             f"model: ResNet18 {opts.trunk} trunk, {opts.head_type} heads, "
             f"{data.spec.num_channels} input channels, {init}; "
             f"translation head {'on' if opts.translation else 'off'}"
         )
         world = f", {dist.world_size} processes ({dist.backend})" if dist.enabled else ""
-        say(f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g}")
+        sched = (
+            f"warm-up {opts.warmup_epochs:g} epoch(s) + cosine decay"
+            if opts.schedule == "cosine"
+            else "constant"
+        )
+        say(
+            f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g} ({sched}); "
+            f"symmetry: {opts.symmetry_loss} loss"
+        )
         augment = AugmentConfig() if opts.augment else None
         out = Path(opts.out)
         seeds = [opts.seed + k for k in range(opts.seeds)]
@@ -309,6 +370,8 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
                     t_mean=data.t_mean,
                     t_std=data.t_std,
                 )
+                if init_ckpt is not None:
+                    model.load_state_dict(init_ckpt.state_dict)
                 train_ds, val_ds = data.datasets(augment, seed)
                 settings = FitSettings(
                     epochs=opts.epochs,
@@ -322,6 +385,9 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
                     seed=seed,
                     translation_weight=opts.translation_weight,
                     progress=opts.progress,
+                    schedule=opts.schedule,
+                    warmup_epochs=opts.warmup_epochs,
+                    symmetry_loss=opts.symmetry_loss,
                 )
                 meta = {
                     "args": opts.to_dict(),
@@ -329,7 +395,13 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
                     "device": device,
                     "precision": precision,
                     "world_size": dist.world_size,
-                    "init": "imagenet" if opts.weights else "random",
+                    "init": (
+                        f"checkpoint:{init_ckpt.fingerprint}"
+                        if init_ckpt is not None
+                        else "imagenet"
+                        if opts.weights
+                        else "random"
+                    ),
                     "augment": None if augment is None else augment.to_dict(),
                     "data": data.summary,
                     "data_fingerprint": data.fingerprint,

@@ -219,6 +219,7 @@ def simulate_dataset(
     bin_classes: Sequence[str] | None = None,
     size_jitter: float = 0.1,
     max_tilt_deg: float = 40.0,
+    distance_mm: tuple[float, float] = (800.0, 1800.0),
     scanner: ScannerModel | None = None,
     overwrite: bool = False,
     progress: bool = True,
@@ -240,6 +241,8 @@ def simulate_dataset(
             six, the grey box first.
         size_jitter: relative random change of each bin extent (0: the exact classes).
         max_tilt_deg: largest tilt between the bin's z axis and the view direction.
+        distance_mm: (lo, hi) range of the bin origin's distance from the camera, mm
+            (drawn around 1200 mm +-20 % and kept inside the range).
         scanner: the scanner physics; default :class:`ScannerModel` ().
         overwrite: replace the simulator's scene folders in a non-empty ``out``.
         progress: show a tqdm progress bar.
@@ -280,6 +283,9 @@ def simulate_dataset(
             f"max_tilt_deg must be in [0, 60) degrees (bins face the scanner, R_zz <= -0.5), "
             f"got {max_tilt_deg}"
         )
+    lo_d, hi_d = (float(v) for v in distance_mm)
+    if not (0.0 < lo_d < hi_d and np.isfinite(hi_d)):
+        raise BinposeError(f"distance_mm must be (lo, hi) mm with 0 < lo < hi, got {distance_mm}")
     scenes, scans_per_scene = int(scenes), int(scans_per_scene)
     width, height = int(width), int(height)
     scanner = scanner or ScannerModel()
@@ -328,7 +334,9 @@ def simulate_dataset(
             corners_bin = bin_corners(spec)
             valid_sum = 0.0
             for j in range(scans_per_scene):
-                T_cam_world = sample_camera_pose(rng, scene, camera, max_tilt_deg=max_tilt_deg)
+                T_cam_world = sample_camera_pose(
+                    rng, scene, camera, distance_mm=(lo_d, hi_d), max_tilt_deg=max_tilt_deg
+                )
                 sim = simulate_scan(ray_scene, T_cam_world, camera, scanner, rng)
                 T_cam_bin = T_cam_world @ scene.T_world_bin
                 valid_sum += float(sim.valid.mean())

@@ -165,6 +165,26 @@ class ScannerModel:
         if not 0 <= self.dropout_start_deg < self.dropout_full_deg <= 90:
             raise ValueError("need 0 <= dropout_start_deg < dropout_full_deg <= 90")
 
+    def with_noise_scale(self, scale: float) -> ScannerModel:
+        """This scanner with its random errors (axial noise floor and growth, speckle
+        dropouts, intensity noise) multiplied by ``scale`` (>= 0; 1 returns an equal model).
+
+        Used to simulate a noisier or cleaner scanner than the one a model was trained on
+        (the held-out root of the training recipe is simulated at 1.5x).
+        """
+        import dataclasses
+
+        scale = float(scale)
+        if not (scale >= 0.0 and np.isfinite(scale)):
+            raise ValueError(f"noise scale must be a finite number >= 0, got {scale}")
+        return dataclasses.replace(
+            self,
+            sigma0_mm=self.sigma0_mm * scale,
+            sigma_z_mm=self.sigma_z_mm * scale,
+            speckle_dropout=min(1.0, self.speckle_dropout * scale),
+            intensity_noise=self.intensity_noise * scale,
+        )
+
     @classmethod
     def ideal(cls, baseline_mm: float = 350.0) -> ScannerModel:
         """No noise, no dropouts, no signal threshold: only geometry (projector shadows and

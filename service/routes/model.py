@@ -6,6 +6,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends
 
+from binpose.pretrained import is_shipped_model
 from service.schemas import ErrorResponse, ModelInfo, finite_json
 from service.state import ServiceState, get_state, ready_predictor
 
@@ -21,6 +22,7 @@ def model_info(state: ServiceState) -> dict[str, Any]:
     return {
         "status": state.slot.status,
         "checkpoint": str(ckpt.path),
+        "pretrained": is_shipped_model(ckpt.path),
         "fingerprint": ckpt.fingerprint,
         "config": ckpt.config_dict,
         "representation": {

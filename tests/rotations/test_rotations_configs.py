@@ -10,7 +10,15 @@ import pytest
 import torch
 from rotation_samples import random_rotations
 
-from binpose.rotations import BEST_FIVE, BEYOND, CONFIGS, PAPER, RotationConfig, get_config
+from binpose.rotations import (
+    BEST_FIVE,
+    BEYOND,
+    CONFIGS,
+    PAPER,
+    SYMMETRIC,
+    RotationConfig,
+    get_config,
+)
 from binpose.rotations.conversions import rotvec_to_rotmat
 
 # tab:implement of the paper: id -> (representation label, loss label); then beyond.
@@ -38,6 +46,7 @@ TABLE = {
     21: ("SVD 9D", "e_RE"),
     22: ("SVD 9D", "chordal L2"),
     23: ("Sym 10D", "e_RE"),
+    24: ("Bin-sym 9D", "L2"),
 }
 ALL = list(CONFIGS)
 
@@ -51,6 +60,7 @@ def test_table_is_the_papers():
     assert PAPER == tuple(range(1, 21))
     assert BEST_FIVE == (11, 15, 18, 19, 20)
     assert BEYOND == (21, 22, 23)
+    assert SYMMETRIC == (24,) and CONFIGS[24].name == "binsym9d-l2"
     assert CONFIGS[18].name == "gs6d-ere" and CONFIGS[19].name == "gs6d-l2l2"
     assert CONFIGS[15].name == "stereo5d-ere" and CONFIGS[11].name == "aa4d-l2"
     assert CONFIGS[1].name == "euler-ere"
@@ -70,7 +80,7 @@ def test_get_config_accepts_id_digits_and_name(key):
     assert get_config(CONFIGS[18]) is CONFIGS[18]
 
 
-@pytest.mark.parametrize("key", [0, 24, "24", "gs6d", True, 18.0, None])
+@pytest.mark.parametrize("key", [0, 25, "25", "gs6d", True, 18.0, None])
 def test_get_config_unknown_lists_valid(key):
     with pytest.raises(ValueError) as exc:
         get_config(key)
@@ -155,8 +165,11 @@ def test_every_config_trains_towards_its_target(cid):
         loss.backward()
         opt.step()
     from binpose.metrics import rotation_error_deg
+    from binpose.symmetry import BIN_SYMMETRY
 
-    err = rotation_error_deg(cfg.representation.decode(raw.detach()), R_gt)
+    # a pose-class head (24) is right up to the bin's symmetry, by construction
+    sym = BIN_SYMMETRY if cfg.representation.symmetric == "c2z" else None
+    err = rotation_error_deg(cfg.representation.decode(raw.detach()), R_gt, sym)
     assert loss.item() < first, cfg.name
     assert float(err.mean()) < 60.0, f"{cfg.name}: mean error {err.mean():.1f} deg after training"
 

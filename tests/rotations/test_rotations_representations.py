@@ -26,8 +26,13 @@ EXPECTED = {  # name: (label, dim)
     "gs6d": ("GS 6D", 6),
     "svd9d": ("SVD 9D", 9),
     "sym10d": ("Sym 10D", 10),
+    "binsym9d": ("Bin-sym 9D", 9),
 }
-REGRESSION = [n for n in EXPECTED if not REPRESENTATIONS[n].binned]
+# binsym9d encodes a pose class: its round trip is tested up to the symmetry in
+# tests/rotations/test_rotations_binsym.py
+REGRESSION = [
+    n for n in EXPECTED if not REPRESENTATIONS[n].binned and REPRESENTATIONS[n].symmetric is None
+]
 BINNED = ["euler_bin", "aa_bin"]
 
 
@@ -43,6 +48,7 @@ def test_registry_names_labels_dims():
         "gs6d",
         "svd9d",
         "sym10d",
+        "binsym9d",
     }
 
 
@@ -271,7 +277,7 @@ def test_confidence_only_for_sym10d(rotations):
 def test_import_does_not_load_torch():
     code = (
         "import sys; from binpose.rotations import CONFIGS, REPRESENTATIONS, get_config; "
-        "assert len(CONFIGS) == 23 and get_config(18).representation.dim == 6; "
+        "assert len(CONFIGS) == 24 and get_config(18).representation.dim == 6; "
         "print('torch' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
