@@ -9,15 +9,26 @@ from training, a noisier scanner, another distance range; see docs/bench/recipe.
 - input channels: xyz, xyzi, xyzin (+ surface normals from the organised cloud);
 - symmetry handling: canonical labels (the bin paper), the loss minimised over the
   symmetry group, and the continuous pose-class head 24 (binsym9d: z and x x^T);
-- the learning-rate schedule: cosine with warm-up vs constant (the paper).
+- the learning-rate schedule: cosine with warm-up vs constant (the paper);
+- domain randomisation: the scanner's noise drawn per scene (x0.5..x2) in training.
 
 Every row is resumable (a finished row's ``row.json`` is kept; an interrupted one continues
 from its ``last.pt``). Usage (the figures of docs/bench/recipe.md)::
 
     .venv/bin/python bench/bench_recipe.py --train data/recipe/train \\
-        --test data/recipe/test --out bench_out/recipe --samples 32000
+        --train-dr data/recipe/train_dr --test data/recipe/test --out bench_out/recipe \\
+        --samples 32000
 
 Prints the table (Markdown) and writes OUT/recipe.md and OUT/recipe.json.
+
+The paper's five heads at the recipe's settings and one budget, beside the paper's
+real-only and all-data tables (``--heads``; ``--set`` overrides the base recipe)::
+
+    .venv/bin/python bench/bench_recipe.py --train data/recipe/train \
+        --test data/recipe/test --out bench_out/heads --samples 32000 \
+        --set channels=xyzin --heads 11 15 18 19 20
+
+writes OUT/heads.md beside OUT/recipe.md.
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 BASE: dict[str, Any] = {
+    "root": "train",
     "scans": 2000,
     "width": 128,
     "height": 96,
@@ -52,10 +64,12 @@ ROWS: dict[str, dict[str, Any]] = {
     "symmetry-min-loss": {"symmetry_loss": "min"},
     "symmetry-binsym9d": {"head": "24"},
     "schedule-constant": {"schedule": "constant"},
+    "dr-noise": {"root": "train_dr"},
 }
 """Each row changes the base recipe in the named factor only. ``budget`` scales the number
 of training samples (256x192 costs about 3.3x the CPU time per sample of 128x96, so 0.3
-keeps the CPU time about equal)."""
+keeps the CPU time about equal). ``root`` picks the training root: ``train`` (--train) or
+``train_dr`` (--train-dr: the same generator with the scanner's noise randomised per scene)."""
 
 
 def subset_root(train: Path, scans: int, out: Path) -> tuple[Path, int]:
@@ -87,7 +101,11 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
     done = row_dir / "row.json"
     if done.exists():
         return json.loads(done.read_text())
-    root, n_scans = subset_root(args.train, cfg["scans"], args.out)
+    source = getattr(args, cfg["root"])
+    if source is None:
+        raise SystemExit(f"row {name} needs --{cfg['root'].replace('_', '-')} ROOT")
+    links = args.out if cfg["root"] == "train" else args.out / cfg["root"]
+    root, n_scans = subset_root(source, cfg["scans"], links)
     n_train = len(make_splits([root]).train)
     samples = int(args.samples * cfg["budget"])
     epochs = max(1, math.ceil(samples / n_train))
@@ -137,13 +155,23 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
     return result
 
 
+def train_minutes(result: dict[str, Any]) -> float:
+    """Wall minutes of the row's training epochs (train + validation), summed over every
+    process that ran it (an interrupted row resumes: its CPU time above would miss the
+    first part), from the run's metrics.csv."""
+    from binpose.training.metrics_log import read_metrics_csv
+
+    rows = read_metrics_csv(Path(result["checkpoint"]).parent / "metrics.csv")
+    return sum(float(r["seconds"]) for r in rows) / 60.0
+
+
 def table(results: list[dict[str, Any]]) -> str:
     head = (
         "| row | scans (train) | input | channels | symmetry | head | schedule | epochs "
         "| test mean ° | test median ° | test mAA(5/10/20) | test t mean mm | val mean ° "
-        "| CPU min | wall min |"
+        "| train min (2 cores) |"
     )
-    lines = [head, "|" + "---|" * 15]
+    lines = [head, "|" + "---|" * 14]
     for r in results:
         t = r["test"]
         sym = "pose class (24)" if r["head"] == "24" else r["symmetry_loss"]
@@ -152,33 +180,88 @@ def table(results: list[dict[str, Any]]) -> str:
             f"| {r['channels']} | {sym} | {r['head_name']} | {r['schedule']} | {r['epochs']} "
             f"| {t['mean']:.2f} | {t['median']:.2f} "
             f"| {t['maa5']:.2f}/{t['maa10']:.2f}/{t['maa20']:.2f} | {t['t_mean_mm']:.1f} "
-            f"| {r['val']['mean']:.2f} | {r['cpu_min']:.1f} | {r['wall_min']:.1f} |"
+            f"| {r['val']['mean']:.2f} | {train_minutes(r):.1f} |"
         )
     return "\n".join(lines)
+
+
+def heads_table(results: list[dict[str, Any]]) -> str:
+    """Our held-out figures beside the paper's (real scans, its Tables real-only/all data)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_accuracy import PAPER
+
+    lines = [
+        "| Id | Representation | Loss | ours: mean ° | median ° | mAA 5/10/20 "
+        "| paper real only: mean ° | median ° | mAA 5/10/20 "
+        "| paper all data: mean ° | median ° | mAA 5/10/20 |",
+        "|" + "---|" * 12,
+    ]
+    from binpose.rotations import get_config
+
+    for r in results:
+        cfg = get_config(r["head"])
+        t = r["test"]
+        cells = [
+            str(cfg.id),
+            cfg.representation.label,
+            cfg.loss_label,
+            f"{t['mean']:.2f}",
+            f"{t['median']:.2f}",
+            f"{t['maa5']:.2f}/{t['maa10']:.2f}/{t['maa20']:.2f}",
+        ]
+        for key in ("real only", "all data"):
+            m, med, a5, a10, a20 = PAPER[key][cfg.id]
+            cells += [f"{m:.2f}", f"{med:.2f}", f"{a5:.2f}/{a10:.2f}/{a20:.2f}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in BASE or not value:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE with KEY one of {list(BASE)}")
+        out[key] = type(BASE[key])(value)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--train", type=Path, required=True, help="the simulated training root")
     ap.add_argument("--test", type=Path, required=True, help="the held-out simulated root")
+    ap.add_argument(
+        "--train-dr", type=Path, default=None, help="a root simulated with --noise-scale-range"
+    )
     ap.add_argument("--out", type=Path, default=Path("bench_out/recipe"))
     ap.add_argument(
         "--samples", type=int, default=32000, help="training samples per row (x its budget)"
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
+    ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="base overrides")
+    ap.add_argument("--heads", nargs="+", default=None, help="train these heads instead of ROWS")
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
     args.out.mkdir(parents=True, exist_ok=True)
-    results = []
-    for name in args.rows:
-        results.append(run_row(name, {**BASE, **ROWS[name]}, args))
-        md = table(results)
-        from binpose.io_utils import atomic_write_text
+    from binpose.io_utils import atomic_write_text
 
-        atomic_write_text(args.out / "recipe.md", md + "\n")
+    base = {**BASE, **_parse_set(args.set)}
+    plan = (
+        [(f"head-{h}", {**base, "head": str(h)}) for h in args.heads]
+        if args.heads
+        else [(name, {**base, **ROWS[name]}) for name in args.rows]
+    )
+    results = []
+    for name, cfg in plan:
+        results.append(run_row(name, cfg, args))
+        atomic_write_text(args.out / "recipe.md", table(results) + "\n")
         atomic_write_text(args.out / "recipe.json", json.dumps(results, indent=2) + "\n")
+        if args.heads:
+            atomic_write_text(args.out / "heads.md", heads_table(results) + "\n")
     print(table(results))
+    if args.heads:
+        print(heads_table(results))
     return 0
 
 

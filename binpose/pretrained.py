@@ -54,8 +54,8 @@ def is_pretrained(ref: str | Path | None) -> bool:
 def resolve_checkpoint(ref: str | Path) -> Path:
     """The checkpoint file that ``ref`` names: the shipped model for ``pretrained``.
 
-    A file called ``pretrained`` in the working folder is not taken for the shipped model:
-    write ``./pretrained`` for it.
+    The bare word always means the shipped model (``Path("./pretrained")`` normalises to
+    it too): a file of that name is reached through its folder, e.g. ``$PWD/pretrained``.
 
     Raises:
         CheckpointError: ``pretrained`` and the shipped file is missing (naming the path).

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 DESCRIPTION = """\
 Simulate a PhoXi-class structured-light scanner looking at industrial bins and write a
@@ -63,9 +64,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default: 0)")
     p.add_argument(
+        "--preset",
+        choices=("recipe-train", "held-out"),
+        default=None,
+        help="generator settings of the training recipe: recipe-train (what the pretrained "
+        "model was trained on: five bin classes, real-like scans) or held-out (its test of "
+        "generalisation: the golden_bin class absent from training, noise x1.5, 900..1700 "
+        "mm); explicit options override the preset's",
+    )
+    p.add_argument(
         "--synthetic-share",
         type=float,
-        default=1 / 3,
+        default=None,
         metavar="S",
         help="share of scenes written synthetic-like (default: 0.333)",
     )
@@ -110,7 +120,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--distance",
         type=float,
         nargs=2,
-        default=(800.0, 1800.0),
+        default=None,
         metavar=("LO", "HI"),
         help="range of the bin's distance from the camera, mm; drawn around 1200 mm +-20 %% "
         "and kept inside it (default: 800 1800)",
@@ -118,10 +128,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--noise-scale",
         type=float,
-        default=1.0,
+        default=None,
         metavar="S",
         help="multiply the scanner's random errors (depth noise, speckle dropouts, "
         "intensity noise) by S, e.g. 1.5 for a noisier scanner than trained on (default: 1)",
+    )
+    p.add_argument(
+        "--noise-scale-range",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="domain randomisation: each scene scales the scanner's random errors by a "
+        "factor drawn uniformly in [LO, HI] (on top of --noise-scale; default: off)",
     )
     p.add_argument(
         "--no-clutter",
@@ -147,13 +166,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from binpose.errors import BinposeError
     from data_tools.simulator import ScannerModel, simulate_dataset
+    from data_tools.simulator.presets import PRESETS
 
+    preset = PRESETS[args.preset] if args.preset else {}
+
+    def pick(value: Any, key: str, default: Any) -> Any:
+        """An explicit option, else the preset's value, else the built-in default."""
+        return value if value is not None else preset.get(key, default)
+
+    if args.no_noise and args.noise_scale not in (None, 1.0):
+        raise BinposeError("--noise-scale and --no-noise contradict each other")
+    # --no-noise (explicit) wins over a preset's noise scale
+    noise_scale = 1.0 if args.no_noise else float(pick(args.noise_scale, "noise_scale", 1.0))
     scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()
-    if args.noise_scale != 1.0:
-        if args.no_noise:
-            raise BinposeError("--noise-scale and --no-noise contradict each other")
+    if noise_scale != 1.0:
         try:
-            scanner = scanner.with_noise_scale(args.noise_scale)
+            scanner = scanner.with_noise_scale(noise_scale)
         except ValueError as exc:
             raise BinposeError(f"--noise-scale: {exc}") from None
     summary = simulate_dataset(
@@ -163,15 +191,16 @@ def run(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         seed=args.seed,
-        synthetic_share=args.synthetic_share,
+        synthetic_share=pick(args.synthetic_share, "synthetic_share", 1 / 3),
         left_handed_share=args.left_handed_share,
         bad_share=args.bad_share,
         clutter=not args.no_clutter,
-        bin_classes=args.bin_class,
+        bin_classes=pick(args.bin_class, "bin_classes", None),
         size_jitter=args.size_jitter,
         max_tilt_deg=args.max_tilt,
-        distance_mm=tuple(args.distance),
+        distance_mm=tuple(pick(args.distance, "distance_mm", (800.0, 1800.0))),
         scanner=scanner,
+        noise_scale_range=None if args.noise_scale_range is None else tuple(args.noise_scale_range),
         overwrite=args.overwrite,
         progress=not (args.quiet or args.json),
     )

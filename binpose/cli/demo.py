@@ -1,9 +1,10 @@
-"""``binpose demo``: the README's first command, end to end on a small simulated dataset.
+"""``binpose demo``: the README's first command, end to end on freshly simulated scans.
 
-simulate (train + test roots) -> train the five best heads -> evaluate on the test root
--> print the paper's table -> write a rerun review recording. Every step runs the same
-code as the corresponding ``binpose`` subcommand (it calls them in-process), so the demo
-is also a smoke test of the whole tool.
+simulate (a held-out root with settings the pretrained model never saw, a small training
+root) -> fine-tune the shipped pretrained model briefly -> evaluate both on the held-out
+root (network alone and with ICP) -> print the table -> write a rerun review recording.
+Every step runs the same code as the corresponding ``binpose`` subcommand (it calls them
+in-process), so the demo is also a smoke test of the whole tool.
 """
 
 from __future__ import annotations
@@ -16,11 +17,9 @@ from typing import Any
 DEFAULTS: dict[str, Any] = {
     "out": "demo_out",
     "scenes": 6,
-    "test_scenes": 2,
-    "scans_per_scene": 10,
-    "width": 96,
-    "height": 72,
-    "epochs": 8,
+    "test_scenes": 8,
+    "scans_per_scene": 8,
+    "epochs": 2,
     "seed": 0,
 }
 
@@ -28,12 +27,15 @@ DEFAULTS: dict[str, Any] = {
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "demo",
-        help="simulate a small dataset, train the five best heads, evaluate, print the table",
+        help="evaluate the pretrained model on fresh held-out scans, fine-tune it briefly, review",
         description=(
-            "End-to-end demo on a built-in default: simulates a training root and a test "
-            "root in the bin dataset's format, trains the paper's five best heads (ids 11, "
-            "15, 18, 19, 20) briefly on the CPU, evaluates them on the test root (with and "
-            "without ICP refinement) and prints the paper's table. A few minutes on 2 cores."
+            "End-to-end demo on a built-in default: simulates a held-out root in the bin "
+            "dataset's format with generator settings the pretrained model never saw (the "
+            "golden_bin class, a noisier scanner, other distances) and a small training "
+            "root; evaluates the pretrained model shipped with binpose on the held-out scans "
+            "(network alone and with ICP refinement); fine-tunes it briefly on the training "
+            "root (binpose train --init pretrained) and evaluates that too; writes a rerun "
+            "review recording. About 5 minutes on 2 cores."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -41,9 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenes", type=int, default=DEFAULTS["scenes"], help="training scenes")
     p.add_argument("--test-scenes", type=int, default=DEFAULTS["test_scenes"])
     p.add_argument("--scans-per-scene", type=int, default=DEFAULTS["scans_per_scene"])
-    p.add_argument("--width", type=int, default=DEFAULTS["width"], help="network input width")
-    p.add_argument("--height", type=int, default=DEFAULTS["height"])
-    p.add_argument("--epochs", type=int, default=DEFAULTS["epochs"])
+    p.add_argument("--epochs", type=int, default=DEFAULTS["epochs"], help="fine-tuning epochs")
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"])
     p.add_argument("--no-refine", action="store_true", help="skip the ICP evaluation")
     p.set_defaults(func=run)
@@ -54,65 +54,65 @@ def _step(title: str) -> float:
     return time.perf_counter()
 
 
+def _simulate(cli: Any, root: Path, preset: str, scenes: int, scans: int, seed: int) -> int:
+    return int(
+        cli(
+            [
+                "data",
+                "simulate",
+                "--out",
+                str(root),
+                "--preset",
+                preset,
+                "--overwrite",
+                "--scenes",
+                str(scenes),
+                "--scans-per-scene",
+                str(scans),
+                "--seed",
+                str(seed),
+                "--width",
+                "258",
+                "--height",
+                "193",
+            ]
+        )
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     from binpose.cli import main as cli
+    from binpose.pretrained import PRETRAINED
 
     out: Path = args.out
     data_train, data_test, runs = out / "data" / "train", out / "data" / "test", out / "runs"
     t_all = time.perf_counter()
 
-    t0 = _step("1/4 simulating scans (binpose data simulate)")
-    sim = ["--scans-per-scene", str(args.scans_per_scene), "--width", "258", "--height", "193"]
-    sim += ["--overwrite"]
-    if (
-        cli(
-            [
-                "data",
-                "simulate",
-                "--out",
-                str(data_train),
-                "--scenes",
-                str(args.scenes),
-                "--seed",
-                str(args.seed),
-                *sim,
-            ]
-        )
-        != 0
+    t0 = _step("1/4 simulating scans (binpose data simulate --preset held-out / recipe-train)")
+    # seeds apart from those of the recipe's training (1) and held-out (9001) roots
+    if _simulate(
+        cli, data_test, "held-out", args.test_scenes, args.scans_per_scene, args.seed + 5000
     ):
         return 1
-    if (
-        cli(
-            [
-                "data",
-                "simulate",
-                "--out",
-                str(data_test),
-                "--scenes",
-                str(args.test_scenes),
-                "--seed",
-                str(args.seed + 1000),
-                *sim,
-            ]
-        )
-        != 0
+    if _simulate(
+        cli, data_train, "recipe-train", args.scenes, args.scans_per_scene, args.seed + 6000
     ):
         return 1
     print(f"   done in {time.perf_counter() - t0:.0f} s")
 
-    t0 = _step("2/4 training the five best heads (binpose train)")
+    t0 = _step("2/4 fine-tuning the pretrained model briefly (binpose train --init pretrained)")
     rc = cli(
         [
             "train",
             str(data_train),
             "--out",
             str(runs),
+            "--init",
+            PRETRAINED,
             "--epochs",
             str(args.epochs),
-            "--width",
-            str(args.width),
-            "--height",
-            str(args.height),
+            "--lr",
+            "1e-4",
             "--seed",
             str(args.seed),
             "--overwrite",
@@ -120,20 +120,12 @@ def run(args: argparse.Namespace) -> int:
     )
     if rc != 0:
         return rc
+    tuned = sorted(str(p) for p in runs.glob("*/best.pt"))
     print(f"   done in {time.perf_counter() - t0:.0f} s")
 
-    t0 = _step("3/4 evaluating on the held-out test root (binpose evaluate)")
-    ckpts = sorted(str(p) for p in runs.glob("*/best.pt"))
-    eval_args = [
-        "evaluate",
-        *ckpts,
-        "--data",
-        str(data_test),
-        "--split",
-        "test",
-        "--out",
-        str(out / "evaluation"),
-    ]
+    t0 = _step("3/4 evaluating on the held-out root: pretrained and fine-tuned (binpose evaluate)")
+    eval_args = ["evaluate", PRETRAINED, *tuned, "--data", str(data_test), "--split", "test"]
+    eval_args += ["--out", str(out / "evaluation")]
     if not args.no_refine:
         eval_args += ["--refine", "icp"]
     rc = cli(eval_args)
@@ -143,13 +135,13 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = _step("4/4 writing a rerun review recording (binpose view)")
     rrd = out / "review.rrd"
-    rc = cli(["view", str(data_test), "--checkpoint", ckpts[0], "--out", str(rrd)])
+    rc = cli(["view", str(data_test), "--checkpoint", PRETRAINED, "--out", str(rrd)])
     if rc != 0:
         return rc
 
     print(f"\nDemo finished in {time.perf_counter() - t_all:.0f} s.")
-    print(f"  datasets:     {data_train}  {data_test}")
-    print(f"  checkpoints:  {runs}/<config>/best.pt (and last.pt, metrics.csv, curves.png)")
+    print(f"  datasets:     {data_test} (held-out)  {data_train} (fine-tuning)")
+    print(f"  checkpoints:  pretrained (binpose/models/pretrained.pt), fine-tuned {runs}/")
     print(f"  evaluation:   {out / 'evaluation'} (table, accuracy curves, per-scan CSV)")
     print(f"  recording:    {rrd}  (open with: rerun {rrd})")
     return 0

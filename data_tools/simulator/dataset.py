@@ -67,6 +67,8 @@ class SceneSummary:
         poses: the true (4, 4) float64 ``T_cam_bin`` (mm) of each scan, in the same order
             (what the annotation holds after the reader's det fix, except for ``_bad``).
         valid_fraction: mean share of valid pixels over the scene's scans.
+        noise_scale: the factor on the scanner's random errors drawn for this scene
+            (``noise_scale_range``), 1.0 without domain randomisation.
     """
 
     dir: Path
@@ -75,6 +77,7 @@ class SceneSummary:
     scans: list[Path] = field(default_factory=list)
     poses: list[np.ndarray] = field(default_factory=list)
     valid_fraction: float = 0.0
+    noise_scale: float = 1.0
 
 
 @dataclass
@@ -139,6 +142,7 @@ class SimulationSummary:
                     "synthetic": s.synthetic,
                     "scans": len(s.scans),
                     "valid_fraction": round(s.valid_fraction, 4),
+                    "noise_scale": round(s.noise_scale, 4),
                 }
                 for s in self.scenes
             ],
@@ -221,6 +225,7 @@ def simulate_dataset(
     max_tilt_deg: float = 40.0,
     distance_mm: tuple[float, float] = (800.0, 1800.0),
     scanner: ScannerModel | None = None,
+    noise_scale_range: tuple[float, float] | None = None,
     overwrite: bool = False,
     progress: bool = True,
 ) -> SimulationSummary:
@@ -244,6 +249,10 @@ def simulate_dataset(
         distance_mm: (lo, hi) range of the bin origin's distance from the camera, mm
             (drawn around 1200 mm +-20 % and kept inside the range).
         scanner: the scanner physics; default :class:`ScannerModel` ().
+        noise_scale_range: domain randomisation of the scanner: each scene draws a factor
+            uniform in ``(lo, hi)`` for the scanner's random errors
+            (:meth:`ScannerModel.with_noise_scale`); None (default): every scene uses
+            ``scanner`` as given (and the random streams are those of earlier versions).
         overwrite: replace the simulator's scene folders in a non-empty ``out``.
         progress: show a tqdm progress bar.
 
@@ -289,6 +298,12 @@ def simulate_dataset(
     scenes, scans_per_scene = int(scenes), int(scans_per_scene)
     width, height = int(width), int(height)
     scanner = scanner or ScannerModel()
+    if noise_scale_range is not None:
+        lo_n, hi_n = (float(v) for v in noise_scale_range)
+        if not (0.0 <= lo_n <= hi_n and np.isfinite(hi_n)):
+            raise BinposeError(
+                f"noise_scale_range must be (lo, hi) with 0 <= lo <= hi, got {noise_scale_range}"
+            )
     camera: PinholeCamera = REFERENCE_CAMERA.scaled(width, height)
     out = Path(out)
     _prepare_root(out, overwrite)
@@ -324,20 +339,26 @@ def simulate_dataset(
             tints = rng.uniform(0.55, 1.0, size=(len(scene.objects) + 1, 3)).astype(np.float32)
             tints[-1] = 0.0  # label -1: nothing hit
             ray_scene = RayScene(scene.objects)
+            scene_scanner, scene_noise = scanner, 1.0
+            if noise_scale_range is not None:
+                scene_noise = float(rng.uniform(lo_n, hi_n))
+                scene_scanner = scanner.with_noise_scale(scene_noise)
             scene_dir = out / f"sim{i:03d}_{spec.name}"
             is_syn = i in synthetic
             scene_dir.mkdir(parents=True, exist_ok=True)
             write_bin_stl(scene.bin_mesh, scene_dir / "bin.stl")
             if is_syn:
                 mark_synthetic(scene_dir)
-            summary = SceneSummary(dir=scene_dir, bin=spec, synthetic=is_syn)
+            summary = SceneSummary(
+                dir=scene_dir, bin=spec, synthetic=is_syn, noise_scale=scene_noise
+            )
             corners_bin = bin_corners(spec)
             valid_sum = 0.0
             for j in range(scans_per_scene):
                 T_cam_world = sample_camera_pose(
                     rng, scene, camera, distance_mm=(lo_d, hi_d), max_tilt_deg=max_tilt_deg
                 )
-                sim = simulate_scan(ray_scene, T_cam_world, camera, scanner, rng)
+                sim = simulate_scan(ray_scene, T_cam_world, camera, scene_scanner, rng)
                 T_cam_bin = T_cam_world @ scene.T_world_bin
                 valid_sum += float(sim.valid.mean())
                 suffix = ""

@@ -31,7 +31,7 @@ def test_healthz_readyz_and_model(client, checkpoint: Path):
     assert ready.json()["fingerprint"] == ckpt.fingerprint
     info = client.get("/model").json()
     assert info["fingerprint"] == ckpt.fingerprint
-    assert info["checkpoint"] == str(checkpoint)
+    assert info["checkpoint"] == str(checkpoint) and info["pretrained"] is False
     assert info["config"]["name"] == "gs6d-ere" and info["config"]["id"] == 18
     assert info["representation"]["name"] == "gs6d" and info["representation"]["dim"] == 6
     assert info["input_spec"] == ckpt.input_spec.to_dict()
@@ -40,6 +40,18 @@ def test_healthz_readyz_and_model(client, checkpoint: Path):
     assert info["symmetry"] == ckpt.symmetry.to_dict()
     assert info["limits"]["max_upload_bytes"] == 1024 * 1024
     assert info["warmup_ms"] > 0
+
+
+def test_no_checkpoint_serves_the_shipped_pretrained_model():
+    from binpose.pretrained import pretrained_path
+    from binpose.training.checkpoint import load_checkpoint
+
+    shipped = load_checkpoint(pretrained_path())
+    with TestClient(create_app(Settings(checkpoint=None))) as c:
+        wait_client_ready(c)
+        info = c.get("/model").json()
+    assert info["pretrained"] is True and info["fingerprint"] == shipped.fingerprint
+    assert info["checkpoint"] == str(pretrained_path())
 
 
 def test_readyz_503_until_loaded_and_warm(checkpoint: Path):

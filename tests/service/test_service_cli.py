@@ -36,11 +36,19 @@ def test_help_lists_options_and_env(capsys):
         assert text in out, text
 
 
-def test_errors_are_one_line(capsys, tmp_path: Path, checkpoint: Path):
+def test_no_checkpoint_means_the_shipped_model(monkeypatch, tmp_path: Path, capsys):
+    import binpose.pretrained as pretrained
+
+    settings = resolve_settings(_args([]))
+    assert settings.checkpoint == pretrained.pretrained_path().resolve()
+    assert resolve_settings(_args(["--checkpoint", "pretrained"])).checkpoint == settings.checkpoint
+    monkeypatch.setattr(pretrained, "_MODELS", tmp_path / "models")  # an install without it
     assert main(["serve"]) == 2
-    assert (
-        "no checkpoint: pass --checkpoint PATH or set BINPOSE_CHECKPOINT" in capsys.readouterr().err
-    )
+    err = capsys.readouterr().err
+    assert "shipped pretrained model is missing" in err and str(tmp_path / "models") in err
+
+
+def test_errors_are_one_line(capsys, tmp_path: Path, checkpoint: Path):
     assert main(["serve", "--checkpoint", str(tmp_path / "missing.pt")]) == 2
     assert "missing.pt: no such checkpoint file" in capsys.readouterr().err
     assert main(["serve", "--checkpoint", str(checkpoint), "--port", "70000"]) == 2
