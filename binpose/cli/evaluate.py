@@ -44,7 +44,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("checkpoints", nargs="+", type=Path, metavar="CHECKPOINT", help=".pt files")
+    p.add_argument(
+        "checkpoints",
+        nargs="+",
+        type=Path,
+        metavar="CHECKPOINT",
+        help=".pt files, or 'pretrained' (the model shipped with binpose)",
+    )
     p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="dataset root")
     p.add_argument(
         "--split", choices=SPLIT_CHOICES, default="test", help="which entries (default: test)"

@@ -36,7 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("checkpoint", type=Path, metavar="CHECKPOINT", help="a binpose .pt file")
+    p.add_argument(
+        "checkpoint",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="a binpose .pt file, or 'pretrained' (the model shipped with binpose)",
+    )
     p.add_argument("scans", nargs="+", type=Path, metavar="SCAN", help="scan .txt or .exr")
     p.add_argument(
         "--refine", choices=("none", "icp"), default="none", help="refinement (default: none)"

@@ -52,7 +52,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=Path,
         default=[],
         metavar="CKPT",
-        help="checkpoint(s) whose predictions to show, each in its own colour (default: none)",
+        help="checkpoint(s) whose predictions to show, each in its own colour; 'pretrained' "
+        "is the model shipped with binpose (default: none)",
     )
     src.add_argument(
         "--predictions",

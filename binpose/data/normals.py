@@ -18,25 +18,24 @@ __all__ = ["organised_normals"]
 def _tangent(p: np.ndarray, v: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
     """Tangent along image ``axis`` (0 = rows, 1 = columns) and where it is defined.
 
-    Central difference where both neighbours are valid, else the one-sided difference to the
-    valid neighbour; undefined (0) where neither neighbour is valid.
+    The sum of the differences to the valid neighbours on either side: twice the central
+    difference where both are valid, the one-sided difference where one is; undefined (0)
+    where neither is. (Only the direction matters for the normal.)
     """
-    fwd = np.zeros_like(p)
-    bwd = np.zeros_like(p)
-    fv = np.zeros_like(v)
-    bv = np.zeros_like(v)
-    if axis == 0:
-        fwd[:-1] = p[1:] - p[:-1]
-        fv[:-1] = v[1:] & v[:-1]
-        bwd[1:] = p[1:] - p[:-1]
-        bv[1:] = v[1:] & v[:-1]
-    else:
-        fwd[:, :-1] = p[:, 1:] - p[:, :-1]
-        fv[:, :-1] = v[:, 1:] & v[:, :-1]
-        bwd[:, 1:] = p[:, 1:] - p[:, :-1]
-        bv[:, 1:] = v[:, 1:] & v[:, :-1]
-    t = fwd * fv[..., None] + bwd * bv[..., None]  # the sum of the defined differences
-    return t, fv | bv
+    n = p.shape[axis]
+    lo = [slice(None)] * 2
+    hi = [slice(None)] * 2
+    lo[axis], hi[axis] = slice(0, n - 1), slice(1, n)
+    lo_t, hi_t = tuple(lo), tuple(hi)
+    ok = v[hi_t] & v[lo_t]  # both ends of each difference valid
+    d = (p[hi_t] - p[lo_t]) * ok[..., None]
+    t = np.zeros_like(p)
+    t[lo_t] += d  # forward difference of each pixel
+    t[hi_t] += d  # backward difference of each pixel
+    defined = np.zeros_like(v)
+    defined[lo_t] |= ok
+    defined[hi_t] |= ok
+    return t, defined
 
 
 def organised_normals(xyz: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,13 +65,18 @@ def organised_normals(xyz: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, n
         raise ValueError(
             f"xyz must be (H, W, 3) and valid (H, W), got {xyz.shape} and {valid.shape}"
         )
-    p = np.where(valid[..., None], xyz, 0.0).astype(np.float32)
+    p = xyz.astype(np.float32, copy=True)
+    p[~valid] = 0.0
     tu, ok_u = _tangent(p, valid, 1)
     tv, ok_v = _tangent(p, valid, 0)
-    n = np.cross(tu, tv)
-    norm = np.linalg.norm(n, axis=-1)
+    # the cross product tu x tv, written out (np.cross is several times slower here)
+    n = np.empty_like(p)
+    n[..., 0] = tu[..., 1] * tv[..., 2] - tu[..., 2] * tv[..., 1]
+    n[..., 1] = tu[..., 2] * tv[..., 0] - tu[..., 0] * tv[..., 2]
+    n[..., 2] = tu[..., 0] * tv[..., 1] - tu[..., 1] * tv[..., 0]
+    norm = np.sqrt((n * n).sum(axis=-1))
     defined = valid & ok_u & ok_v & (norm > 1e-6)
-    n = np.where(defined[..., None], n / np.maximum(norm, 1e-12)[..., None], 0.0)
-    flip = np.einsum("hwc,hwc->hw", n, p) > 0
-    n[flip] *= -1.0
-    return n.astype(np.float32), defined
+    towards = (n * p).sum(axis=-1) > 0  # pointing away from the camera: flip
+    scale = np.where(defined, np.where(towards, -1.0, 1.0) / np.maximum(norm, 1e-12), 0.0)
+    n *= scale.astype(np.float32)[..., None]
+    return n, defined
