@@ -9,7 +9,7 @@ BIN    := $(VENV)/bin
 HASH   := $(shell sha256sum pyproject.toml | cut -c1-16)
 STAMP  := $(VENV)/.installed-$(HASH)
 
-.PHONY: setup demo test lint format bench clean-venv
+.PHONY: setup demo test lint format bench clean-venv pretrained
 
 setup: $(STAMP)
 
@@ -36,6 +36,24 @@ lint: setup
 format: setup
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
+
+# The shipped pretrained model (binpose/models/pretrained.md says how it was made): simulate
+# the recipe's training root and its held-out root (skipped when present), train, evaluate.
+# About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
+PRETRAINED_RUN ?= runs/pretrained
+pretrained: setup
+	test -d data/recipe/train || $(BIN)/binpose data simulate --preset recipe-train \
+		--out data/recipe/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 --seed 1
+	test -d data/recipe/train_dr || $(BIN)/binpose data simulate --preset recipe-train \
+		--noise-scale-range 0.5 2.0 --out data/recipe/train_dr --scenes 100 --scans-per-scene 20 \
+		--width 258 --height 193 --seed 2
+	test -d data/recipe/test || $(BIN)/binpose data simulate --preset held-out \
+		--out data/recipe/test --scenes 30 --scans-per-scene 10 --width 258 --height 193 --seed 9001
+	$(BIN)/binpose train data/recipe/train data/recipe/train_dr --out $(PRETRAINED_RUN) \
+		--head 24 --channels xyzin --epochs 45 --seed 0 --resume
+	$(BIN)/binpose evaluate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/test \
+		--refine icp --out $(PRETRAINED_RUN)/evaluation
+	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
 
 clean-venv:
 	rm -rf $(VENV)

@@ -65,6 +65,7 @@ ROWS: dict[str, dict[str, Any]] = {
     "symmetry-binsym9d": {"head": "24"},
     "schedule-constant": {"schedule": "constant"},
     "dr-noise": {"root": "train_dr"},
+    "recipe-binsym9d-xyzin": {"head": "24", "channels": "xyzin"},
 }
 """Each row changes the base recipe in the named factor only. ``budget`` scales the number
 of training samples (256x192 costs about 3.3x the CPU time per sample of 128x96, so 0.3
@@ -216,6 +217,38 @@ def heads_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def seam_split(test: Path, results: list[dict[str, Any]], band: float = 0.2) -> str:
+    """Test errors near the canonical labels' seam (|R[0, 1]| < band) and elsewhere, per row.
+
+    The bin paper's rule flips the label's first two columns where ``R[0, 1]`` changes sign:
+    a network regressing canonical labels must jump there.
+    """
+    import numpy as np
+
+    from binpose.data.labels import make_label
+    from binpose.evaluation import evaluate_checkpoints, select_entries
+    from binpose.scans import read_scan
+
+    entries = select_entries(test, "test")
+    r01 = np.array([make_label(read_scan(e.txt_path))[0][0, 1] for e in entries])
+    near = np.abs(r01) < band
+    lines = [
+        f"| row | near the seam (abs R[0,1] < {band}): n, mean °, median ° | elsewhere: n, mean °, "
+        "median ° |",
+        "|---|---|---|",
+    ]
+    for r in results:
+        ev = evaluate_checkpoints([r["checkpoint"]], entries, progress=False, skip_bad=True)[0]
+        paths = {str(res.path) for res in ev.results}
+        keep = np.array([str(e.txt_path) in paths for e in entries])
+        err, m = ev.rot_errors(), near[keep]
+        lines.append(
+            f"| {r['row']} | {m.sum()}, {err[m].mean():.2f}, {np.median(err[m]):.2f} "
+            f"| {(~m).sum()}, {err[~m].mean():.2f}, {np.median(err[~m]):.2f} |"
+        )
+    return "\n".join(lines)
+
+
 def _parse_set(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
@@ -241,6 +274,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="base overrides")
     ap.add_argument("--heads", nargs="+", default=None, help="train these heads instead of ROWS")
+    ap.add_argument(
+        "--seam",
+        nargs="+",
+        default=None,
+        metavar="ROW",
+        help="after training, split these rows' test errors at the canonical labels' seam",
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -262,6 +302,10 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results))
     if args.heads:
         print(heads_table(results))
+    if args.seam:
+        seam = seam_split(args.test, [r for r in results if r["row"] in args.seam])
+        atomic_write_text(args.out / "seam.md", seam + "\n")
+        print(seam)
     return 0
 
 

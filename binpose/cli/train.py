@@ -80,8 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("auto", *CHANNEL_SETS),
         default=None,
         help="input channels: xyz (the paper), xyz + intensity (xyzi), either + surface "
-        "normals from the organised cloud (xyzn, xyzin); auto = xyzi when every scan has an "
-        f"intensity image, else xyz (default {d.channels}, or the --init checkpoint's)",
+        "normals from the organised cloud (xyzn, xyzin); auto = xyzin when every scan has an "
+        f"intensity image, else xyzn (default {d.channels}, or the --init checkpoint's)",
     )
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"

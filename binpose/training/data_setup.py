@@ -85,10 +85,12 @@ def data_fingerprint(entries: Sequence[Any]) -> str:
 
 
 def resolve_channels(channels: str, entries: Sequence[Any]) -> str:
-    """``auto`` -> ``xyzi`` when every scan has an intensity image, else ``xyz``."""
+    """``auto`` -> ``xyzin`` (XYZ, intensity, surface normals) when every scan has an
+    intensity image, else ``xyzn``: the normals were worth up to 12 % of the error in the
+    training-recipe benchmark (docs/benchmarks.md, "Training recipe")."""
     if channels != "auto":
         return channels
-    return "xyzi" if all(e.intensity_path is not None for e in entries) else "xyz"
+    return "xyzin" if all(e.intensity_path is not None for e in entries) else "xyzn"
 
 
 def prepare_training_data(
@@ -106,8 +108,8 @@ def prepare_training_data(
         train_roots: one or more dataset roots in the bin dataset's layout.
         width: network input width (px).
         height: network input height (px).
-        channels: a key of ``CHANNEL_SETS`` or ``"auto"`` (xyzi when every scan has
-            intensity, else xyz).
+        channels: a key of ``CHANNEL_SETS`` or ``"auto"`` (xyzin when every scan has
+            intensity, else xyzn).
         real_only: drop synthetic scenes (the paper's real-only experiment).
         progress: tqdm bars while reading the scans.
 

@@ -35,7 +35,7 @@ DEFAULT_HEADS = ("11", "15", "18", "19", "20")
 DEFAULT_SIZE = (128, 96)
 """Default network input (width, height) px: see docs/benchmarks.md, "Training recipe"."""
 DEFAULT_CHANNELS = "auto"
-"""Default input channels (auto: xyzi when every scan has an intensity image, else xyz)."""
+"""Default input channels (auto: xyzin when every scan has an intensity image, else xyzn)."""
 
 RUN_FILES = ("best.pt", "last.pt", "metrics.csv", "curves.png")
 
@@ -343,6 +343,11 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
         say(
             f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g} ({sched}); "
             f"symmetry: {opts.symmetry_loss} loss"
+            + (
+                " (pose-class heads are symmetric by construction)"
+                if any(c.representation.symmetric for c in configs)
+                else ""
+            )
         )
         augment = AugmentConfig() if opts.augment else None
         out = Path(opts.out)

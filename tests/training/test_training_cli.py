@@ -90,9 +90,9 @@ def test_checkpoint_from_the_cli_predicts_like_the_training_input(tmp_path, tiny
         == 0
     )
     ckpt = load_checkpoint(out / "stereo5d-ere" / "best.pt")
-    assert ckpt.input_spec.channels == "xyzi"  # auto: every scan has a texture
+    assert ckpt.input_spec.channels == "xyzin"  # auto: every scan has a texture
     assert ckpt.model_kwargs == {
-        "in_channels": 4,
+        "in_channels": 7,
         "trunk": "full",
         "head": "mlp",
         "translation": True,
