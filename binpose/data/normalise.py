@@ -69,12 +69,11 @@ def points_to_channels(
             raise ValueError(f"intensity must be (H, W) = {(H, W)}, got {intensity.shape}")
         out[3] = intensity
     if "n" in channels:
-        from binpose.data.normals import organised_normals
+        from binpose.data.normals import organised_normals_chw
 
         if valid is None:
             raise ValueError(f"channels {channels!r} need the valid mask to compute normals")
-        normals, _ = organised_normals(xyz, valid)
-        out[-3:] = np.moveaxis(normals, -1, 0)
+        out[-3:], _ = organised_normals_chw(out[:3], valid)
     return out
 
 
