@@ -5,7 +5,8 @@
 #   curl -F positions=@scan_000_positions.exr -F intensity=@scan_000_intensitymap.png \
 #        http://127.0.0.1:8000/predict
 #
-# The checkpoint is mounted at /models/model.pt (BINPOSE_CHECKPOINT); every other setting is
+# The checkpoint is mounted at /models/model.pt (BINPOSE_CHECKPOINT); the pretrained model
+# shipped inside the package serves with -e BINPOSE_CHECKPOINT=pretrained. Every other setting is
 # a BINPOSE_* variable (docker run -e BINPOSE_REFINE=icp -e BINPOSE_MAX_QUEUE=32 ...).
 #
 # torch: pyproject.toml pins torch==2.14.1, which PyPI serves as a CUDA build (several GB

@@ -16,6 +16,8 @@ ORDER = [
     "data",
     "simulator",
     "training",
+    "recipe",
+    "inference",
     "accuracy",
     "service",
     "viz",
