@@ -38,17 +38,21 @@ format: setup
 	$(BIN)/ruff check --fix .
 
 # The shipped pretrained model (binpose/models/pretrained.md says how it was made): simulate
-# the recipe's training root and its held-out root (skipped when present), train, evaluate.
+# the recipe's training roots and its held-out root (each skipped once complete: the
+# .simulated marker), train, evaluate.
 # About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
 PRETRAINED_RUN ?= runs/pretrained
 pretrained: setup
-	test -d data/recipe/train || $(BIN)/binpose data simulate --preset recipe-train \
-		--out data/recipe/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 --seed 1
-	test -d data/recipe/train_dr || $(BIN)/binpose data simulate --preset recipe-train \
-		--noise-scale-range 0.5 2.0 --out data/recipe/train_dr --scenes 100 --scans-per-scene 20 \
-		--width 258 --height 193 --seed 2
-	test -d data/recipe/test || $(BIN)/binpose data simulate --preset held-out \
-		--out data/recipe/test --scenes 30 --scans-per-scene 10 --width 258 --height 193 --seed 9001
+	test -f data/recipe/train/.simulated || { $(BIN)/binpose data simulate --preset recipe-train \
+		--out data/recipe/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 \
+		--seed 1 --overwrite && touch data/recipe/train/.simulated; }
+	test -f data/recipe/train_dr/.simulated || { $(BIN)/binpose data simulate \
+		--preset recipe-train --noise-scale-range 0.5 2.0 --out data/recipe/train_dr \
+		--scenes 100 --scans-per-scene 20 --width 258 --height 193 --seed 2 --overwrite \
+		&& touch data/recipe/train_dr/.simulated; }
+	test -f data/recipe/test/.simulated || { $(BIN)/binpose data simulate --preset held-out \
+		--out data/recipe/test --scenes 30 --scans-per-scene 10 --width 258 --height 193 \
+		--seed 9001 --overwrite && touch data/recipe/test/.simulated; }
 	$(BIN)/binpose train data/recipe/train data/recipe/train_dr --out $(PRETRAINED_RUN) \
 		--head 24 --channels xyzin --epochs 45 --seed 0 --resume
 	$(BIN)/binpose evaluate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/test \

@@ -32,6 +32,10 @@ def baseline_checkpoint(shipped, out: Path) -> Path:
     from binpose.training.checkpoint import save_checkpoint
 
     spec = shipped.input_spec
+    if not spec.channel_names[:4] == ("x_mm", "y_mm", "z_mm", "intensity"):
+        raise SystemExit(
+            f"the baseline needs a model whose input starts with xyzi, got {spec.channels}"
+        )
     cfg = shipped.config
     kw = shipped.model_kwargs
     base_spec = InputSpec(

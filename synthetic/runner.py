@@ -62,6 +62,13 @@ def parse_configs(spec: str, beyond: bool = False) -> list[int]:
         ids.update(BEYOND)
     if not ids:
         raise ValueError(f"--configs {spec!r} selects no configuration")
+    symmetric = [i for i in sorted(ids) if get_config(i).representation.symmetric]
+    if symmetric:
+        raise ValueError(
+            f"--configs: {', '.join(f'{i} ({get_config(i).name})' for i in symmetric)} "
+            "encode a symmetric object's pose class; the cube benchmark's object has no "
+            "symmetry (use 1-23)"
+        )
     return sorted(ids)
 
 

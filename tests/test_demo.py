@@ -13,9 +13,11 @@ def test_demo_runs_end_to_end(tmp_path, capsys):
     assert main([*argv, "--scans-per-scene", "3", "--epochs", "1", "--no-refine"]) == 0
     text = capsys.readouterr().out
     assert "Demo finished" in text and "pretrained" in text
-    results = json.loads((out / "evaluation" / "results.json").read_text())
-    names = [r["checkpoint"] for r in results]
-    assert len(names) == 2 and names[0].endswith("pretrained.pt")  # shipped, then fine-tuned
-    assert all(r["n"] >= 1 for r in results)
+    evaluation = out / "evaluation"
+    shipped = json.loads((evaluation / "pretrained" / "results.json").read_text())
+    tuned = json.loads((evaluation / "fine-tuned" / "results.json").read_text())
+    assert shipped[0]["checkpoint"].endswith("pretrained.pt")
+    assert tuned[0]["checkpoint"].endswith("best.pt") and tuned[0]["id"] == shipped[0]["id"]
+    assert shipped[0]["n"] >= 1 and tuned[0]["n"] == shipped[0]["n"]
     assert (out / "review.rrd").stat().st_size > 0
     assert (out / "runs" / "summary.csv").is_file()

@@ -69,8 +69,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="generator settings of the training recipe: recipe-train (what the pretrained "
         "model was trained on: five bin classes, real-like scans) or held-out (its test of "
-        "generalisation: the golden_bin class absent from training, noise x1.5, 900..1700 "
-        "mm); explicit options override the preset's",
+        "generalisation: the golden_bin class absent from training, noise x1.5, a narrower "
+        "distance range 900..1700 mm); explicit options override the preset's",
     )
     p.add_argument(
         "--synthetic-share",
@@ -176,6 +176,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.no_noise and args.noise_scale not in (None, 1.0):
         raise BinposeError("--noise-scale and --no-noise contradict each other")
+    if args.no_noise and args.noise_scale_range is not None:
+        raise BinposeError("--noise-scale-range and --no-noise contradict each other")
     # --no-noise (explicit) wins over a preset's noise scale
     noise_scale = 1.0 if args.no_noise else float(pick(args.noise_scale, "noise_scale", 1.0))
     scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "End-to-end demo on a built-in default: simulates a held-out root in the bin "
             "dataset's format with generator settings the pretrained model never saw (the "
-            "golden_bin class, a noisier scanner, other distances) and a small training "
+            "golden_bin class, a noisier scanner, a narrower distance range) and a small training "
             "root; evaluates the pretrained model shipped with binpose on the held-out scans "
             "(network alone and with ICP refinement); fine-tunes it briefly on the training "
             "root (binpose train --init pretrained) and evaluates that too; writes a rerun "
@@ -124,13 +124,17 @@ def run(args: argparse.Namespace) -> int:
     print(f"   done in {time.perf_counter() - t0:.0f} s")
 
     t0 = _step("3/4 evaluating on the held-out root: pretrained and fine-tuned (binpose evaluate)")
-    eval_args = ["evaluate", PRETRAINED, *tuned, "--data", str(data_test), "--split", "test"]
-    eval_args += ["--out", str(out / "evaluation")]
-    if not args.no_refine:
-        eval_args += ["--refine", "icp"]
-    rc = cli(eval_args)
-    if rc != 0:
-        return rc
+    # one evaluation per model: both are head 24, so one table would show two identical ids
+    for label, ckpt, refine in (
+        ("pretrained", PRETRAINED, not args.no_refine),
+        ("fine-tuned", tuned[0], False),
+    ):
+        print(f"\n-- {label}: {ckpt}" + (" (network alone and with ICP)" if refine else ""))
+        eval_args = ["evaluate", ckpt, "--data", str(data_test), "--split", "test"]
+        eval_args += ["--out", str(out / "evaluation" / label)] + (["--refine", "icp"] * refine)
+        rc = cli(eval_args)
+        if rc != 0:
+            return rc
     print(f"   done in {time.perf_counter() - t0:.0f} s")
 
     t0 = _step("4/4 writing a rerun review recording (binpose view)")
@@ -142,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"\nDemo finished in {time.perf_counter() - t_all:.0f} s.")
     print(f"  datasets:     {data_test} (held-out)  {data_train} (fine-tuning)")
     print(f"  checkpoints:  pretrained (binpose/models/pretrained.pt), fine-tuned {runs}/")
-    print(f"  evaluation:   {out / 'evaluation'} (table, accuracy curves, per-scan CSV)")
+    print(
+        f"  evaluation:   {out / 'evaluation'}/pretrained, /fine-tuned (table, accuracy "
+        "curves, per-scan CSV)"
+    )
     print(f"  recording:    {rrd}  (open with: rerun {rrd})")
     return 0

@@ -218,7 +218,9 @@ class ResizedScans:
                 f"{spec.resize_kwargs()}"
             )
         if spec.uses_intensity and self.intensity is None:
-            raise ValueError("the spec needs intensity ('xyzi') but the cache holds none")
+            raise ValueError(
+                f"the spec's channels {spec.channels!r} need intensity but the cache holds none"
+            )
 
     def channel_stats(self, channels: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """Per-channel (mean, std) over the valid pixels of every cached scan."""

@@ -157,7 +157,9 @@ def _as_points(item: Any, width: int, height: int, with_intensity: bool, **resiz
         xyz, valid = item[0], item[1]
         intensity = item[2] if len(item) == 3 else None
         if with_intensity and intensity is None:
-            raise ValueError("channels 'xyzi' need (xyz, valid, intensity) items, got no intensity")
+            raise ValueError(
+                "channels with intensity need (xyz, valid, intensity) items, got no intensity"
+            )
         return resize_points(
             xyz, valid, width, height, intensity if with_intensity else None, **resize
         )
@@ -187,7 +189,7 @@ def compute_normalisation(
     Args:
         scans_or_arrays: :class:`~binpose.scans.Scan` objects, :class:`ResizedPoints`, or
             ``(xyz (H, W, 3) mm, valid (H, W) bool[, intensity (H, W)])`` tuples, any size.
-        channels: ``"xyz"`` or ``"xyzi"``.
+        channels: a key of ``CHANNEL_SETS`` (``"xyz"``, ``"xyzi"``, ``"xyzn"``, ``"xyzin"``).
         width: network input width in pixels.
         height: network input height in pixels.
         method: resize method (``"area"`` or ``"nearest"``).

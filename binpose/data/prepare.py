@@ -20,8 +20,9 @@ stay unbiased. Filling before normalisation, as the reference did with (0, 0, 0)
 turns each hole into a strong fake surface (Z = 0 mm is about -1.8 std from the valid
 mean): the network had to learn to ignore it. A separate validity channel is not added:
 the all-channels-exactly-0 pattern already marks holes (a valid pixel that hits the mean
-in all channels to float precision has probability zero), and keeping 3 (or 4) channels
-keeps the paper's network input and its ImageNet-style first layer.
+in all channels to float precision has probability zero), and not adding one keeps the
+paper's 3-channel input (4 with intensity, 6 or 7 with the surface normals) and its
+ImageNet-style first layer.
 
 A spec that asks for ``"xyzi"`` and a scan without an intensity image is an error
 (:class:`~binpose.errors.ScanFormatError` naming the scan), not a silent fill: filling
@@ -73,7 +74,8 @@ def resize_scan(
     if with_intensity and scan.intensity is None:
         raise ScanFormatError(
             scan.path,
-            "the input needs channels 'xyzi' but this scan has no intensity image "
+            "the model's input includes the intensity channel (xyzi/xyzin: the pretrained "
+            "model does) but this scan has no intensity image "
             "(scan_NNN_intensitymap.png or scan_NNN_colors.png beside the positions EXR)",
         )
     try:
@@ -98,7 +100,7 @@ def scan_to_points(scan: Scan, spec: InputSpec) -> ResizedPoints:
 
     Returns:
         :class:`ResizedPoints` at (spec.height, spec.width); intensity only when
-        ``spec.channels == "xyzi"``.
+        the spec's channels include it (``"xyzi"``, ``"xyzin"``).
     """
     return resize_scan(
         scan,

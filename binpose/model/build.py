@@ -29,7 +29,8 @@ def build_model(
         rotation_config: a ``binpose.rotations.RotationConfig``; only
             ``rotation_config.representation.dim`` is used (the model never branches on
             the representation's name).
-        in_channels: 3 (XYZ) or 4 (XYZ + intensity).
+        in_channels: the input spec's channel count: 3 (XYZ), 4 (XYZ + intensity), 6 or 7 (the
+            same + the surface normal).
         trunk: ``"layer3"`` (ResNet18 cut after layer3, 256 features: the paper) or
             ``"full"`` (512 features).
         head: ``"linear"`` (the paper) or ``"mlp"`` (the bin paper's small MLP).

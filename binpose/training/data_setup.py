@@ -101,6 +101,7 @@ def prepare_training_data(
     channels: str = "auto",
     real_only: bool = False,
     progress: bool = True,
+    spec: Any = None,
 ) -> TrainingData:
     """Discover, split (``i % 5 == 0`` -> validation), cache and describe the training data.
 
@@ -112,6 +113,9 @@ def prepare_training_data(
             intensity, else xyzn).
         real_only: drop synthetic scenes (the paper's real-only experiment).
         progress: tqdm bars while reading the scans.
+        spec: an ``InputSpec`` to keep (``--init``: the initial checkpoint's) instead of
+            computing one: the caches are made with its size, channels and resize rule, and
+            its normalisation statistics are used as they are.
 
     Raises:
         DataRootError: a missing root, no scans, or too few for a train/val split.
@@ -140,15 +144,20 @@ def prepare_training_data(
             f"{len(splits.val)} validation scans; training needs at least 2 scans "
             "(every 5th, from the first, validates)"
         )
-    channels = resolve_channels(channels, splits.train + splits.val)
-    with_i = "i" in channels
-    train_cache = ResizedScans.from_items(
-        splits.train, width, height, with_intensity=with_i, progress=progress
-    )
-    val_cache = ResizedScans.from_items(
-        splits.val, width, height, with_intensity=with_i, progress=progress
-    )
-    spec = compute_spec(train_cache, width, height, channels)
+    if spec is not None:
+        train_cache = ResizedScans.for_spec(splits.train, spec, progress=progress)
+        val_cache = ResizedScans.for_spec(splits.val, spec, progress=progress)
+        channels = spec.channels
+    else:
+        channels = resolve_channels(channels, splits.train + splits.val)
+        with_i = "i" in channels
+        train_cache = ResizedScans.from_items(
+            splits.train, width, height, with_intensity=with_i, progress=progress
+        )
+        val_cache = ResizedScans.from_items(
+            splits.val, width, height, with_intensity=with_i, progress=progress
+        )
+        spec = compute_spec(train_cache, width, height, channels)
     t_mean = train_cache.t.mean(axis=0)
     t_std = np.maximum(train_cache.t.std(axis=0), MIN_T_STD_MM)
     entries = splits.train + splits.val

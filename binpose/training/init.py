@@ -58,7 +58,7 @@ def check_init_compatible(ckpt: Any, opts: Any, configs: Sequence[Any]) -> None:
             f"its input is {spec.width}x{spec.height}, this run asks for "
             f"{opts.width}x{opts.height} (--width/--height)"
         )
-    if opts.channels not in ("auto", spec.channels):
+    if opts.channels not in (None, "auto", spec.channels):
         problems.append(
             f"its channels are {spec.channels}, this run asks for {opts.channels} (--channels)"
         )

@@ -64,9 +64,12 @@ class FitSettings:
         translation_weight: weight of the translation L1 loss (normalised units).
         progress: show a tqdm progress bar (main process only).
         schedule: ``"constant"`` (the paper: ``lr`` throughout) or ``"cosine"`` (linear
-            warm-up over ``warmup_epochs``, then a cosine decay to ``lr * min_lr_ratio`` at
-            the last step). The rate is a function of the step index alone, so a resumed
-            run follows the same schedule.
+            warm-up over ``warmup_epochs``, then a cosine decay towards ``lr *
+            min_lr_ratio``, reached one step after the last). The rate is a function of the
+            step index and of ``lr``, ``epochs``, ``warmup_epochs`` and the steps per epoch,
+            so a resumed run with the same settings follows the same schedule (another
+            rate, schedule, warm-up or batch size is refused; another ``epochs`` is allowed
+            and noted: the schedule is recomputed for the new length).
         warmup_epochs: length of the linear warm-up (``"cosine"`` only), in epochs.
         min_lr_ratio: the final learning rate as a share of ``lr`` (``"cosine"`` only).
         symmetry_loss: ``"canonical"`` (the bin paper: the loss against the canonical
@@ -123,7 +126,7 @@ class FitSettings:
         total = max(1, self.epochs * steps_per_epoch)
         warm = self.warmup_epochs * steps_per_epoch
         if warm > 0 and step < warm:
-            return self.lr * (step + 1) / warm
+            return self.lr * min(1.0, (step + 1) / warm)
         span = max(1.0, total - warm)
         progress = min(1.0, max(0.0, (step - warm) / span))
         floor = self.lr * self.min_lr_ratio
@@ -298,6 +301,10 @@ def _check_resumable(ckpt: Any, config: Any, net: Any, input_spec: Any, meta: di
     fp_new = meta.get("data_fingerprint")
     if fp_old is not None and fp_new is not None and fp_old != fp_new:
         problems.append(f"training data changed (fingerprint {fp_old} != {fp_new})")
+    old_args, new_args = stored["meta"].get("args") or {}, meta.get("args") or {}
+    for key in ("lr", "schedule", "warmup_epochs", "batch_size", "symmetry_loss"):
+        if key in old_args and key in new_args and old_args[key] != new_args[key]:
+            problems.append(f"{key} was {old_args[key]!r}, now {new_args[key]!r}")
     if ckpt.optimizer_state is None or ckpt.epoch is None or ckpt.rng_state is None:
         problems.append("it holds no optimiser/epoch/RNG state (not a last.pt)")
     if problems:
@@ -494,6 +501,14 @@ def fit(
         except CheckpointError as exc:
             raise BinposeError(f"cannot resume: {exc}") from exc
         _check_resumable(ckpt, config, net, input_spec, meta)
+        old_epochs = (ckpt.meta.get("args") or {}).get("epochs")
+        if settings.schedule == "cosine" and old_epochs not in (None, settings.epochs):
+            if dist.is_main:
+                log(
+                    f"{name}: note: the run was planned for {old_epochs} epochs, now "
+                    f"{settings.epochs}: the cosine schedule is recomputed for the new length "
+                    "(the learning rate jumps to where the longer schedule is)"
+                )
         net.load_state_dict(ckpt.state_dict)
         opt_state = ckpt.optimizer_state
         start_epoch = int(ckpt.epoch or 0)

@@ -277,6 +277,8 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     assert opts.heads is not None
     if opts.seeds < 1:
         raise BinposeError(f"--seeds must be >= 1, got {opts.seeds}")
+    if not (opts.warmup_epochs >= 0 and math.isfinite(opts.warmup_epochs)):
+        raise BinposeError(f"--warmup-epochs must be a number >= 0, got {opts.warmup_epochs}")
     if opts.epochs < 1 or opts.batch_size < 1 or opts.width < 8 or opts.height < 8:
         raise BinposeError(
             "--epochs and --batch-size must be >= 1, --width/--height >= 8 px "
@@ -307,17 +309,18 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
         from binpose.training.data_setup import prepare_training_data
 
         t0 = time.perf_counter()
+        init_spec = None if init_ckpt is None else init_ckpt.input_spec
         data = prepare_training_data(
             opts.train_roots,
             width=opts.width,
             height=opts.height,
-            channels=opts.channels,
+            # fine-tuning keeps the channels, resize rule and normalisation statistics the
+            # initial weights were trained with
+            channels=opts.channels if init_spec is None else init_spec.channels,
             real_only=opts.real_only,
             progress=opts.progress and main,
+            spec=init_spec,
         )
-        if init_ckpt is not None:
-            # fine-tuning keeps the normalisation the initial weights were trained with
-            data.spec = init_ckpt.input_spec
         s = data.summary
         say(
             f"data: {s['n_train']} training + {s['n_val']} validation scans "

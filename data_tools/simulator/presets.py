@@ -7,7 +7,8 @@ about scans binpose has never seen rather than about memory:
 - a bin size class held out (``golden_bin``: 470 x 364 x 170 mm, between the training
   classes in size, with a rim; never in a training scene as the scene's bin);
 - a noisier scanner (random errors x 1.5);
-- another distance distribution (900..1700 mm instead of 800..1800 mm), and another seed.
+- and, not new but different: a narrower distance range (the draw around 1200 mm +-20 %
+  kept inside 900..1700 mm instead of 800..1800 mm) and another seed.
 
 Both write real-like scans only (intensity maps, as a PhoXi writes them); the format's
 left-handed and failed (``_bad``) annotations stay, so the loader is exercised as on real data.

@@ -38,8 +38,10 @@ REQUEST_BODY: dict[str, Any] = {
     "required": True,
     "description": (
         "Either `positions` (the scanner's positions EXR: 3 float32 channels X, Y, Z in mm, "
-        "camera frame, (0, 0, 0) = no measurement) with an optional `intensity` (the "
-        "intensity PNG, 8- or 16-bit gray, same size), or `scan`: one NumPy `.npy` array "
+        "camera frame, (0, 0, 0) = no measurement) with an `intensity` (the "
+        "intensity PNG, 8- or 16-bit gray, same size; required by models whose input includes "
+        "intensity, xyzi/xyzin, as the pretrained model's does; a 422 names it when "
+        "missing), or `scan`: one NumPy `.npy` array "
         "(H, W, 3) XYZ in mm or (H, W, 4) XYZ + intensity in [0, 1], float32, or an `.npz` "
         "holding such an array (or `xyz` (H, W, 3) and `intensity` (H, W))."
     ),

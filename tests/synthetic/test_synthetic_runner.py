@@ -35,6 +35,8 @@ def test_parse_configs():
     for bad in ("0", "5-2", "nope", ""):
         with pytest.raises(ValueError):
             parse_configs(bad)
+    with pytest.raises(ValueError, match=r"24 \(binsym9d-l2\).*no symmetry"):
+        parse_configs("20-24")  # the bin's pose-class head means nothing for the cube
 
 
 def test_two_configurations_end_to_end_via_the_cli(dataset, tmp_path, capsys):

@@ -68,3 +68,19 @@ def test_min_loss_has_gradients_through_the_chosen_target():
     assert (
         math.isfinite(loss.item()) and torch.isfinite(raw.grad).all() and raw.grad.abs().sum() > 0
     )
+
+
+def test_resume_refuses_another_schedule_and_notes_another_length(tmp_path, tiny_root, capsys):
+    from binpose.cli import main
+
+    argv = ["train", str(tiny_root), "--out", str(tmp_path / "r"), "--head", "18"]
+    argv += ["--width", "32", "--height", "24", "--batch-size", "4", "--no-progress"]
+    assert main([*argv, "--epochs", "1"]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--epochs", "2", "--resume", "--lr", "5e-4"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot resume" in err and "lr was 0.001, now 0.0005" in err
+    assert main([*argv, "--epochs", "2", "--resume", "--schedule", "constant"]) == 2
+    assert "schedule was 'cosine', now 'constant'" in capsys.readouterr().err
+    assert main([*argv, "--epochs", "2", "--resume"]) == 0
+    assert "the cosine schedule is recomputed for the new length" in capsys.readouterr().out
