@@ -17,7 +17,7 @@ from typing import Any
 DEFAULTS: dict[str, Any] = {
     "out": "demo_out",
     "scenes": 6,
-    "test_scenes": 8,
+    "test_scenes": 20,
     "scans_per_scene": 8,
     "epochs": 2,
     "seed": 0,
