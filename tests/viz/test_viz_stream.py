@@ -62,7 +62,7 @@ def _stop(proc: subprocess.Popen, saved: Path) -> None:
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)  # "Abort with Ctrl-C": closes the saved file
-    proc.wait(20)
+    proc.wait(90)  # a loaded 2-core machine once needed more than 20 s to close it
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the server's streamed file
