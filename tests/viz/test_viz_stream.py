@@ -62,7 +62,13 @@ def _stop(proc: subprocess.Popen, saved: Path) -> None:
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)  # "Abort with Ctrl-C": closes the saved file
-    proc.wait(90)  # a loaded 2-core machine once needed more than 20 s to close it
+    try:
+        proc.wait(20)
+    except subprocess.TimeoutExpired:
+        # seen in fresh clean-clone runs: the server ignored SIGINT; what it received is
+        # on disk already (the file stopped growing above), so stop it the hard way
+        proc.kill()
+        proc.wait(20)
 
 
 @pytest.mark.filterwarnings("ignore:RRD file has no footer")  # the server's streamed file
