@@ -54,21 +54,16 @@ def baseline_checkpoint(shipped, out: Path) -> Path:
     return out
 
 
-def time_predictor(predictor, scans, repeats: int) -> dict[str, float]:
-    best: dict[str, float] | None = None
-    for _ in range(repeats):
-        parts = {"preprocess": 0.0, "inference": 0.0, "total": 0.0}
-        t0 = time.perf_counter()
-        for scan in scans:
-            pose = predictor.predict(scan, refine="none")
-            for k in ("preprocess", "inference"):
-                parts[k] += pose.timing_ms[k]
-        parts["total"] = (time.perf_counter() - t0) * 1000.0
-        per = {k: v / len(scans) for k, v in parts.items()}
-        if best is None or per["total"] < best["total"]:
-            best = per
-    assert best is not None
-    return best
+def time_pass(predictor, scans) -> dict[str, float]:
+    """One pass over ``scans``: per-scan mean ``preprocess``, ``inference`` and ``total`` ms."""
+    parts = {"preprocess": 0.0, "inference": 0.0, "total": 0.0}
+    t0 = time.perf_counter()
+    for scan in scans:
+        pose = predictor.predict(scan, refine="none")
+        for k in ("preprocess", "inference"):
+            parts[k] += pose.timing_ms[k]
+    parts["total"] = (time.perf_counter() - t0) * 1000.0
+    return {k: v / len(scans) for k, v in parts.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,8 +90,8 @@ def main(argv: list[str] | None = None) -> int:
         pre = Predictor.from_checkpoint(PRETRAINED)
         results = {"baseline": [], "pretrained": []}
         for _ in range(args.repeats):  # alternate, so drifting load hits both alike
-            results["baseline"].append(time_predictor(base, scans, 1))
-            results["pretrained"].append(time_predictor(pre, scans, 1))
+            results["baseline"].append(time_pass(base, scans))
+            results["pretrained"].append(time_pass(pre, scans))
     best = {k: min(v, key=lambda r: r["total"]) for k, v in results.items()}
     spec = shipped.input_spec
     print(

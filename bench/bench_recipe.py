@@ -38,7 +38,6 @@ import json
 import math
 import os
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -126,9 +125,7 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
         progress=sys.stderr.isatty(),
     )
     print(f"== {name}: {n_scans} scans ({n_train} training), {epochs} epochs", flush=True)
-    cpu0, wall0 = time.process_time(), time.perf_counter()
     rows = train_runs(opts, log=lambda m: print(f"   {m}", flush=True))
-    cpu_s, wall_s = time.process_time() - cpu0, time.perf_counter() - wall0
     best = Path(rows[0]["best_path"])
     entries = select_entries(args.test, "test")
     ev = evaluate_checkpoints([best], entries, refine="none", progress=False, skip_bad=True)[0]
@@ -146,8 +143,6 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
         "val": rows[0]["best_val"],
         "test": test,
         "n_test": len(ev.results),
-        "cpu_min": cpu_s / 60.0,
-        "wall_min": wall_s / 60.0,
         "checkpoint": str(best),
     }
     from binpose.io_utils import atomic_write_text
