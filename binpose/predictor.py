@@ -10,10 +10,16 @@ preprocessing or decoding:
   training, so there is no train/serve skew);
 - the raw rotation output is decoded by the checkpoint's representation
   (``ckpt.config.representation.decode``), the translation comes from the model in mm;
-- optionally the pose is refined by ICP against the bin model
-  (:func:`binpose.refine.refine_pose_icp`): the scene's ``bin.stl`` beside the scan when
-  there is one, else an open box of the checkpoint's or the caller's dimensions, else the
-  dataset's most common bin (the grey box).
+- optionally the pose is refined (``refine="icp"``): the network's pose and further
+  hypotheses (its symmetric twin, the pose turned by 90 degrees about the bin's z axis)
+  are refined by ICP against the bin model and the one the scan verifies best is kept
+  (:func:`binpose.refine.refine_and_select`); the bin model is the scene's ``bin.stl``
+  beside the scan when there is one, else an open box of the checkpoint's or the
+  caller's dimensions, else the dataset's most common bin (the grey box);
+- every final pose, refined or not, is verified against its scan
+  (:mod:`binpose.refine.verify`) and gets a calibrated ``confidence`` in [0, 1] and a
+  ``verified`` flag (:mod:`binpose.refine.confidence`; the checkpoint's own
+  ``<stem>.calibration.json`` when there is one, else binpose's shipped calibration).
 
 Thread safety: a Predictor holds only read-only state after construction (the eval-mode
 network, the checkpoint's descriptions, immutable bin models in a locked cache); every
@@ -26,6 +32,7 @@ translations in mm, quaternions (x, y, z, w).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -62,14 +69,17 @@ def check_enough_points(scan: Scan) -> None:
     """Raise :class:`ScanFormatError` when a scan has too few measured points to use.
 
     The rule: at least :data:`MIN_VALID_POINTS` (100) valid pixels **and** at least
-    :data:`MIN_VALID_FRACTION` (1 %) of all pixels valid.
+    :data:`MIN_VALID_FRACTION` (1 %) of all pixels valid. The message says how many pixels
+    were dropped as physically impossible, and why (``scan.dropped``).
     """
     n = int(np.count_nonzero(scan.valid))
     frac = n / scan.valid.size if scan.valid.size else 0.0
     if n < MIN_VALID_POINTS or frac < MIN_VALID_FRACTION:
+        dropped = getattr(scan, "dropped", None)
+        why = f"; {dropped.describe()}" if dropped is not None and dropped.total else ""
         raise ScanFormatError(
             getattr(scan, "path", None),
-            f"only {n} valid points ({frac:.2%} of {scan.valid.size} pixels); at least "
+            f"only {n} valid points ({frac:.2%} of {scan.valid.size} pixels{why}); at least "
             f"{MIN_VALID_POINTS} points and {MIN_VALID_FRACTION:.0%} of the pixels are "
             "needed to estimate a pose",
         )
@@ -87,15 +97,24 @@ class Pose:
         symmetric_equivalent: (3, 3) the same physical pose for a symmetric bin,
             ``R_cam_bin @ S`` with S the symmetry group's second element (for a rectangular
             bin ``diag(-1, -1, 1)``); equal to ``R_cam_bin`` for an asymmetric object.
-        confidence: the head's confidence in [0, 1] (binned heads) or None.
+        confidence: calibrated probability in [0, 1] that the final pose is correct
+            (rotation < 5 degrees, translation < 10 mm), from its verification.
+        verified: whether ``confidence`` reaches the calibration's threshold (chosen for
+            99.5 % precision): a pose a robot may act on without a human look.
         valid_pixel_fraction: share of the scan's pixels with a measurement.
-        refined: whether ICP replaced the network's pose.
-        timing_ms: ``{"preprocess", "inference", "refine", "total"}`` in ms (in a batch,
+        refined: whether an ICP result replaced the network's pose.
+        timing_ms: ``{"preprocess", "inference", "refine", "total"}`` in ms ("refine" is
+            refinement and verification; in a batch,
             inference is the batch's forward time divided by the batch size).
         R_network: (3, 3) the network's rotation before refinement.
         t_network_mm: (3,) the network's translation before refinement, mm.
-        refinement: ICP diagnostics (:meth:`binpose.refine.RefineResult.to_dict`) or None
-            when ICP was not asked for.
+        refinement: refinement diagnostics (:meth:`binpose.refine.Selection.to_dict`: the
+            candidates and the choice) or None when refinement was not asked for.
+        verification: the final pose's verification
+            (:meth:`binpose.refine.Verification.to_dict`).
+        head_confidence: the rotation head's own score (Sym 10D's eigenvalue gap), or None.
+        dropped_pixels: pixels dropped as physically impossible, by reason
+            (:meth:`binpose.scans.DroppedPixels.to_dict`), or None when not known.
         path: the scan's file, when known.
         config: the checkpoint's rotation config name (e.g. ``"gs6d-ere"``).
         translation_source: ``"network"`` or ``"scan_median"`` (a model without a
@@ -106,7 +125,8 @@ class Pose:
     t_cam_bin_mm: np.ndarray
     quaternion_xyzw: np.ndarray
     symmetric_equivalent: np.ndarray
-    confidence: float | None
+    confidence: float
+    verified: bool
     valid_pixel_fraction: float
     refined: bool
     timing_ms: dict[str, float]
@@ -116,6 +136,9 @@ class Pose:
     path: str | None = None
     config: str = ""
     translation_source: str = "network"
+    verification: dict[str, Any] | None = None
+    head_confidence: float | None = None
+    dropped_pixels: dict[str, Any] | None = None
 
     @property
     def T_cam_bin(self) -> np.ndarray:
@@ -138,7 +161,11 @@ class Pose:
             "T_cam_bin": self.T_cam_bin.tolist(),
             "symmetric_equivalent": self.symmetric_equivalent.tolist(),
             "confidence": self.confidence,
+            "verified": self.verified,
+            "verification": self.verification,
+            "head_confidence": self.head_confidence,
             "valid_pixel_fraction": self.valid_pixel_fraction,
+            "dropped_pixels": self.dropped_pixels,
             "refined": self.refined,
             "network": {
                 "rotation_matrix": self.R_network.tolist(),
@@ -184,7 +211,12 @@ class Predictor:
         refine: RefineMode = "none",
         icp_config: Any = None,
         bin_box_mm: Any = None,
+        calibration: Any = None,
     ) -> None:
+        from binpose.refine.confidence import calibration_for
+        from binpose.refine.icp import IcpConfig
+        from binpose.refine.select import RefineConfig
+
         if refine not in REFINE_MODES:
             raise ValueError(f"refine must be one of {REFINE_MODES}, got {refine!r}")
         self.checkpoint = checkpoint
@@ -195,7 +227,14 @@ class Predictor:
         self.representation = self.config.representation
         self.input_spec = checkpoint.input_spec
         self.symmetry = checkpoint.symmetry
-        self.icp_config = icp_config
+        if isinstance(icp_config, IcpConfig):
+            icp_config = RefineConfig(icp=icp_config)
+        self.refine_config: RefineConfig = icp_config or RefineConfig()
+        # False: no calibration (binpose calibrate, which makes one): confidence NaN
+        if calibration is False:
+            self.calibration = None
+        else:
+            self.calibration = calibration or calibration_for(getattr(checkpoint, "path", None))
         if bin_box_mm is None:
             bin_box_mm = (checkpoint.meta or {}).get("bin_box_mm")
         self.bin_box_mm = None if bin_box_mm is None else np.asarray(bin_box_mm, float)
@@ -214,6 +253,7 @@ class Predictor:
         icp_config: Any = None,
         bin_box_mm: Any = None,
         warmup: bool = True,
+        calibration: Any = None,
     ) -> Predictor:
         """Load a checkpoint once and build its network in eval mode.
 
@@ -221,21 +261,37 @@ class Predictor:
             path: a binpose checkpoint (``best.pt``).
             device: torch device for inference (``"cpu"``, ``"cuda"``, ``"cuda:1"``).
             refine: the default refinement of :meth:`predict` (``"none"`` or ``"icp"``).
-            icp_config: :class:`binpose.refine.IcpConfig` (None: its defaults).
+            icp_config: :class:`binpose.refine.RefineConfig` (hypotheses, ICP,
+                verification), or an :class:`binpose.refine.IcpConfig` for the ICP alone
+                (None: the defaults).
             bin_box_mm: ``((x0, x1), (y0, y1), (z0, z1))`` outer bounds of the fallback box
                 bin model (mm, bin frame) for scenes without ``bin.stl``; None takes
                 ``meta["bin_box_mm"]`` from the checkpoint, else the grey box.
             warmup: run one forward pass on zeros now, so that the first real call's
                 ``timing_ms`` does not include torch's one-time start-up.
+            calibration: the confidence :class:`binpose.refine.Calibration`, or a path to
+                a calibration JSON; None looks beside the checkpoint, then takes binpose's.
 
         Raises:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
+            CalibrationError: a calibration file that cannot be read.
         """
+        from binpose.refine.confidence import load_calibration
         from binpose.training.checkpoint import load_checkpoint
 
         ckpt = load_checkpoint(path)
+        if isinstance(calibration, str | Path):
+            calibration = load_calibration(calibration)
         model = ckpt.build_model(device)
-        predictor = cls(ckpt, model, device, refine, icp_config=icp_config, bin_box_mm=bin_box_mm)
+        predictor = cls(
+            ckpt,
+            model,
+            device,
+            refine,
+            icp_config=icp_config,
+            bin_box_mm=bin_box_mm,
+            calibration=calibration,
+        )
         if warmup:
             import torch
 
@@ -337,7 +393,7 @@ class Predictor:
         scan: Scan,
         R_net: np.ndarray,
         t_net: np.ndarray | None,
-        confidence: float | None,
+        head_confidence: float | None,
         mode: str,
         prep_ms: float,
         infer_ms: float,
@@ -347,22 +403,33 @@ class Predictor:
             t_net = np.median(scan.xyz[scan.valid].astype(np.float64), axis=0)
             translation_source = "scan_median"
         R, t = R_net, np.asarray(t_net, dtype=np.float64)
-        refined = False
+        T_net = rt_to_transform(R, t)
         refinement = None
-        refine_ms = 0.0
+        t0 = time.perf_counter()
+        model = self.bin_model_for(scan)
         if mode == "icp":
-            from binpose.refine.icp import refine_pose_icp
+            from binpose.refine.select import refine_and_select
 
-            t0 = time.perf_counter()
-            T0 = np.eye(4)
-            T0[:3, :3], T0[:3, 3] = R, t
-            res = refine_pose_icp(
-                scan.xyz[scan.valid], T0, self.bin_model_for(scan), self.icp_config, self.symmetry
+            sel = refine_and_select(
+                scan.xyz, scan.valid, T_net, model, self.refine_config, self.symmetry
             )
-            refine_ms = (time.perf_counter() - t0) * 1e3
-            refinement = res.to_dict()
-            refined = bool(res.accepted)
-            R, t = res.T_cam_bin[:3, :3].copy(), res.T_cam_bin[:3, 3].copy()
+            refinement = sel.to_dict()
+            refined = sel.refined
+            R, t = sel.T_cam_bin[:3, :3].copy(), sel.T_cam_bin[:3, 3].copy()
+            verification = sel.verification
+        else:
+            from binpose.refine.select import verify_pose
+
+            refined = False
+            verification = verify_pose(
+                scan.xyz, scan.valid, T_net, model, self.refine_config.verify, self.symmetry
+            )
+        refine_ms = (time.perf_counter() - t0) * 1e3
+        if self.calibration is None:
+            confidence, verified = math.nan, False
+        else:
+            confidence = self.calibration.confidence(verification)
+            verified = self.calibration.verified(confidence)
         S = self.symmetry.elements[1] if len(self.symmetry) > 1 else np.eye(3)
         path = getattr(scan, "path", None)
         return Pose(
@@ -371,6 +438,7 @@ class Predictor:
             quaternion_xyzw=_rotmat_to_quat_xyzw(R),
             symmetric_equivalent=R @ S,
             confidence=confidence,
+            verified=verified,
             valid_pixel_fraction=float(scan.valid_fraction),
             refined=refined,
             timing_ms={
@@ -385,4 +453,7 @@ class Predictor:
             path=None if path is None else str(path),
             config=str(self.config.name),
             translation_source=translation_source,
+            verification=verification.to_dict(),
+            head_confidence=head_confidence,
+            dropped_pixels=None if scan.dropped is None else scan.dropped.to_dict(),
         )

@@ -213,7 +213,7 @@ def _load_npz(upload: Upload, max_pixels: int) -> tuple[np.ndarray, np.ndarray |
     return arr, gray
 
 
-def _array_scan(upload: Upload, max_pixels: int) -> Scan:
+def _array_scan(upload: Upload, max_pixels: int, z_range_mm: tuple[float, float] | None) -> Scan:
     from binpose.scans import scan_from_arrays
 
     kind = _expect(upload, ("npy", "npz"), "a NumPy .npy or .npz array (H, W, 3|4)")
@@ -237,20 +237,25 @@ def _array_scan(upload: Upload, max_pixels: int) -> Scan:
                 upload.field,
             )
     try:
-        return scan_from_arrays(xyz, gray, path=_UPLOAD_DIR / upload.field)
+        return scan_from_arrays(xyz, gray, path=_UPLOAD_DIR / upload.field, z_range_mm=z_range_mm)
     except ScanFormatError as exc:
         raise _format_error(upload, exc) from None
 
 
 # -- EXR + PNG ------------------------------------------------------------------------------
-def _files_scan(positions: Upload, intensity: Upload | None, max_pixels: int) -> Scan:
-    from binpose.scans import decode_intensity_png, decode_positions_exr, scan_from_arrays
+def _files_scan(
+    positions: Upload,
+    intensity: Upload | None,
+    max_pixels: int,
+    z_range_mm: tuple[float, float] | None,
+) -> Scan:
+    from binpose.scans import decode_intensity_png, decode_positions_exr_raw, scan_from_arrays
 
     _expect(positions, ("exr",), "an OpenEXR positions image (XYZ float32, mm)")
     if intensity is not None:
         _expect(intensity, ("png",), "a PNG intensity image (8- or 16-bit gray)")
     try:
-        xyz, _ = decode_positions_exr(positions.data, name=positions.label)
+        xyz = decode_positions_exr_raw(positions.data, name=positions.label)
     except ScanFormatError as exc:
         raise _format_error(positions, exc) from None
     _check_pixels(positions, xyz.shape[0], xyz.shape[1], max_pixels)
@@ -269,7 +274,9 @@ def _files_scan(positions: Upload, intensity: Upload | None, max_pixels: int) ->
                 intensity.field,
             )
     try:
-        return scan_from_arrays(xyz, gray, path=_UPLOAD_DIR / positions.field)
+        return scan_from_arrays(
+            xyz, gray, path=_UPLOAD_DIR / positions.field, z_range_mm=z_range_mm
+        )
     except ScanFormatError as exc:
         raise _format_error(positions, exc) from None
 
@@ -296,7 +303,11 @@ def check_fields(fields: set[str]) -> None:
         )
 
 
-def uploads_to_scan(uploads: dict[str, Upload], max_pixels: int) -> Scan:
+def uploads_to_scan(
+    uploads: dict[str, Upload],
+    max_pixels: int,
+    z_range_mm: tuple[float, float] | None = None,
+) -> Scan:
     """Decode the uploaded files of one request into a scan.
 
     Args:
@@ -304,14 +315,16 @@ def uploads_to_scan(uploads: dict[str, Upload], max_pixels: int) -> Scan:
             an optional ``intensity`` (PNG), or ``scan`` (.npy/.npz, (H, W, 3) XYZ in mm,
             camera frame, or (H, W, 4) XYZ + intensity in [0, 1]).
         max_pixels: the largest width x height accepted.
+        z_range_mm: the scanner's working range on Z (mm); None: the PhoXi range.
 
     Returns:
-        A :class:`Scan` (xyz (H, W, 3) float32 mm, valid (H, W), intensity or None).
+        A :class:`Scan` (xyz (H, W, 3) float32 mm, valid (H, W), intensity or None,
+        ``dropped``: the pixels dropped as physically impossible, by reason).
 
     Raises:
         ServiceError: 415 / 422 naming the field and the problem.
     """
     check_fields(set(uploads))
     if "scan" in uploads:
-        return _array_scan(uploads["scan"], max_pixels)
-    return _files_scan(uploads["positions"], uploads.get("intensity"), max_pixels)
+        return _array_scan(uploads["scan"], max_pixels, z_range_mm)
+    return _files_scan(uploads["positions"], uploads.get("intensity"), max_pixels, z_range_mm)

@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
+    "DroppedPixels",
     "ErrorResponse",
     "HealthResponse",
     "InputSize",
@@ -21,6 +22,7 @@ __all__ = [
     "PredictResponse",
     "ReadyResponse",
     "Timing",
+    "Verification",
     "finite_json",
 ]
 
@@ -70,7 +72,7 @@ class Timing(_Model):
     decode: float = Field(description="uploaded bytes -> scan (EXR/PNG/NPY decoding)")
     preprocess: float = Field(description="scan -> network input (resize, normalise)")
     inference: float = Field(description="network forward + rotation decoding")
-    refine: float = Field(description="ICP refinement (0 without)")
+    refine: float = Field(description="refinement (ICP of the hypotheses) and verification")
     total: float = Field(description="from the body being received to the answer ready")
 
 
@@ -90,6 +92,37 @@ class NetworkPose(_Model):
     translation_mm: Row3 = Field(description="the network's translation before refinement, mm")
 
 
+class Verification(_Model):
+    """The final pose rendered into the scan's pixel grid and compared per pixel."""
+
+    score: float = Field(description="inlier_share - violation_share, in [-1, 1]")
+    model_pixels: int = Field(description="sampled pixels where the posed model is seen")
+    inlier_share: float = Field(description="share of them measured on the model's surface")
+    violation_share: float = Field(
+        description="share where the scanner saw through where the model says material is"
+    )
+    occluded_share: float = Field(description="share with something in front (neutral)")
+    missing_share: float = Field(description="share without a measurement (neutral)")
+    inlier_rmse_mm: float = Field(description="RMS distance of the inliers along the ray, mm")
+    symmetry_index: int = Field(description="the symmetric equivalent that scored best")
+    stride: int = Field(description="pixel stride of the sampled rays")
+    turn_margin: float | None = Field(
+        description="score minus the score of the pose turned by 90 deg about the bin's z axis"
+    )
+
+
+class DroppedPixels(_Model):
+    """Pixels of the upload that cannot be measurements (they were made invalid)."""
+
+    total: int = Field(description="all dropped pixels")
+    non_finite: int = Field(description="a NaN or infinite coordinate")
+    z_not_positive: int = Field(description="z <= 0: at or behind the camera")
+    out_of_range: int = Field(description="z outside the scanner's working range")
+    working_range_mm: Annotated[list[float], Field(min_length=2, max_length=2)] = Field(
+        description="the working range applied on z, mm"
+    )
+
+
 class PredictResponse(_Model):
     """The bin's pose in one scan."""
 
@@ -104,10 +137,24 @@ class PredictResponse(_Model):
         "rectangular bin): the same physical pose"
     )
     representation: str = Field(description="rotation representation of the network (e.g. gs6d)")
-    confidence: float | None = Field(
-        default=None, description="the head's confidence in [0, 1] (binned heads), else null"
+    confidence: float = Field(
+        ge=0.0,
+        le=1.0,
+        description="calibrated probability that this pose is correct (rotation < 5 deg, "
+        "translation < 10 mm), from its verification against the scan",
     )
-    refined: bool = Field(description="whether ICP replaced the network's pose")
+    verified: bool = Field(
+        description="confidence reached the calibration's threshold (chosen for 99.5 % "
+        "precision on held-out scans): act on this pose; false: have it looked at"
+    )
+    verification: Verification = Field(description="the final pose checked against the scan")
+    head_confidence: float | None = Field(
+        default=None, description="the rotation head's own score (Sym 10D only), else null"
+    )
+    dropped_pixels: DroppedPixels = Field(
+        description="pixels dropped as physically impossible before estimation, by reason"
+    )
+    refined: bool = Field(description="whether an ICP result replaced the network's pose")
     refine: Literal["none", "icp"] = Field(description="the refinement that was asked for")
     refinement: dict[str, Any] | None = Field(
         default=None, description="ICP diagnostics when refinement was asked for"

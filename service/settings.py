@@ -11,8 +11,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from binpose.scans.validity import WORKING_RANGE_MM
 
 __all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "ENV_PREFIX", "Settings"]
 
@@ -33,7 +35,14 @@ class Settings(BaseSettings):
     )
     device: str = Field(default="cpu", description="torch device for inference (cpu, cuda, cuda:1)")
     refine: Literal["none", "icp"] = Field(
-        default="none", description="default refinement of POST /predict (its ?refine= overrides)"
+        default="icp",
+        description="default refinement of POST /predict (its ?refine= overrides): icp refines "
+        "the network's pose and its hypotheses and keeps the best-verified one",
+    )
+    z_range_mm: tuple[float, float] = Field(
+        default=WORKING_RANGE_MM,
+        description="the scanner's working range on Z (mm) as JSON, e.g. [458, 2118]; points "
+        "outside it, non-finite ones and ones at z <= 0 are dropped (counted in the answer)",
     )
     max_upload_bytes: int = Field(
         default=DEFAULT_MAX_UPLOAD_BYTES,
@@ -69,3 +78,10 @@ class Settings(BaseSettings):
         description="log every served prediction to this .rrd file or viewer host:port",
     )
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+
+    @field_validator("z_range_mm")
+    @classmethod
+    def _check_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        from binpose.scans.validity import check_working_range
+
+        return check_working_range(v)

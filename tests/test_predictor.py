@@ -84,7 +84,13 @@ def test_pose_fields(root, ckpt_path):
     np.testing.assert_allclose(pose.symmetric_equivalent, R @ np.diag([-1.0, -1.0, 1.0]))
     np.testing.assert_allclose(pose.T_cam_bin[:3, :3], R)
     np.testing.assert_allclose(pose.T_cam_bin[:3, 3], pose.t_cam_bin_mm)
-    assert pose.confidence is None  # GS 6D has no confidence
+    assert pose.head_confidence is None  # GS 6D has no confidence of its own
+    assert 0.0 <= pose.confidence <= 1.0 and isinstance(pose.verified, bool)
+    assert pose.verified == (
+        pose.confidence >= Predictor.from_checkpoint(ckpt_path).calibration.threshold
+    )
+    assert pose.verification["model_pixels"] >= 0 and pose.verification["turn_margin"] is not None
+    assert pose.dropped_pixels["total"] == 0
     assert set(pose.timing_ms) == {"preprocess", "inference", "refine", "total"}
     assert 0.0 < pose.valid_pixel_fraction <= 1.0
     d = json.loads(json.dumps(pose.to_dict()))
@@ -170,3 +176,82 @@ def test_predict_cli_errors_are_one_line(tmp_path, root, ckpt_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith("error: ") and needle in err, err
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_pretrained_refined_poses_are_verified_and_a_bare_floor_is_not(tmp_path):
+    """The shipped model and calibration on a held-out-style scan, and on a scan of nothing."""
+    from binpose.metrics import rotation_error_deg
+    from data_tools.simulator import ScannerModel, simulate_dataset
+    from data_tools.simulator.presets import PRESETS
+
+    root = tmp_path / "held"
+    settings = dict(PRESETS["held-out"])
+    scanner = ScannerModel().with_noise_scale(settings.pop("noise_scale"))
+    simulate_dataset(root, scenes=1, scans_per_scene=1, width=258, height=193, seed=4242,
+                     progress=False, scanner=scanner, **settings)  # fmt: skip
+    scan = _scans(root)[0]
+    p = Predictor.from_checkpoint("pretrained", refine="icp")
+    pose = p.predict(scan)
+    err = float(rotation_error_deg(pose.R_cam_bin, scan.T_cam_bin[:3, :3], symmetries=p.symmetry))
+    assert err < 2.0 and pose.verified and pose.confidence > 0.9, (err, pose.confidence)
+    assert pose.refinement["chosen"] != "network" and len(pose.refinement["candidates"]) == 5
+
+    # a flat floor 1.2 m away: the network still answers, verification says no
+    v, u = np.mgrid[0:193, 0:258].astype(np.float32)
+    floor = np.stack([(u - 129) * 1200 / 300, (v - 96) * 1200 / 300, np.full_like(u, 1200)], -1)
+    from binpose.scans import scan_from_arrays
+
+    nothing = scan_from_arrays(floor, np.full((193, 258), 0.5, np.float32))
+    for mode in ("none", "icp"):
+        empty = p.predict(nothing, refine=mode)
+        assert not empty.verified and empty.confidence < 0.5, (mode, empty.confidence)
+
+
+def test_calibration_beside_the_checkpoint_is_used_and_a_broken_one_refused(tmp_path, ckpt_path):
+    import shutil
+
+    from binpose.refine.confidence import (
+        DEFAULT_CALIBRATION_PATH,
+        CalibrationError,
+        calibration_path_for,
+        load_calibration,
+    )
+
+    ck = tmp_path / "model.pt"
+    shutil.copy(ckpt_path, ck)
+    assert Predictor.from_checkpoint(ck).calibration.source == str(DEFAULT_CALIBRATION_PATH)
+    own = calibration_path_for(ck)
+    text = DEFAULT_CALIBRATION_PATH.read_text().replace('"threshold": 0.', '"threshold": 0.0')
+    own.write_text(text)
+    assert Predictor.from_checkpoint(ck).calibration.source == str(own)
+    assert load_calibration(own).threshold < load_calibration(DEFAULT_CALIBRATION_PATH).threshold
+    own.write_text("{}")
+    with pytest.raises(CalibrationError, match=r"model\.calibration\.json"):
+        Predictor.from_checkpoint(ck)
+
+
+def test_predict_cli_refuses_impossible_points_in_one_line(tmp_path, ckpt_path, capsys):
+    from binpose._deps import import_cv2
+    from binpose.scans.exr import write_positions_exr
+
+    v, u = np.mgrid[0:97, 0:129].astype(np.float32)
+    plane = np.stack([u - 64, v - 48, np.full_like(u, 1000.0)], -1)
+    exr = write_positions_exr(tmp_path / "scan_000_positions.exr", plane * 1e30)
+    assert main(["predict", str(ckpt_path), str(exr), "--no-write"]) == 2
+    err = capsys.readouterr().err
+    assert "outside the working range z 458..2118 mm" in err and len(err.strip().splitlines()) == 1
+    # the same points are fine for a scanner with a wider range
+    far = write_positions_exr(tmp_path / "scan_001_positions.exr", plane * 3)
+    gray = np.full((97, 129), 128, np.uint8)
+    import_cv2().imwrite(str(tmp_path / "scan_001_intensitymap.png"), gray)
+    assert main(["predict", str(ckpt_path), str(far), "--no-write", "--refine", "none"]) == 2
+    capsys.readouterr()
+    argv = ["predict", str(ckpt_path), str(far), "--no-write", "--refine", "none", "--json"]
+    assert main([*argv, "--z-range", "400", "4000"]) == 0
+    out = json.loads(capsys.readouterr().out)[0]
+    assert out["dropped_pixels"]["total"] == 0 and out["dropped_pixels"]["working_range_mm"] == [
+        400,
+        4000,
+    ]
+    assert main([*argv, "--z-range", "4000", "400"]) == 2
+    assert "--z-range" in capsys.readouterr().err

@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "binpose.cli.data",
     "binpose.cli.train",
     "binpose.cli.evaluate",
+    "binpose.cli.calibrate",
     "binpose.cli.predict",
     "binpose.cli.view",
     "binpose.cli.serve",
@@ -35,6 +36,7 @@ Typical flow:
   binpose data check data/sim
   binpose train data/sim --out runs/exp1
   binpose evaluate runs/exp1/*/best.pt --data data/sim --split val
+  binpose calibrate runs/exp1/binsym9d-l2/best.pt --data data/calib
   binpose predict runs/exp1/gs6d-ere/best.pt path/to/scan_000.txt
   binpose serve --checkpoint runs/exp1/gs6d-ere/best.pt
 """

@@ -16,9 +16,21 @@ frame), the symmetric equivalent (R @ diag(-1, -1, 1) for a rectangular bin) and
 timing; writes prediction_scan_NNN.txt beside each scan in the dataset's 16-number format
 unless --no-write.
 
-With --refine icp the network's pose is refined by point-to-plane ICP against the bin
-model (the scene's bin.stl, else the checkpoint's box, else the grey-box dimensions); the
-refined pose is kept only when it fits the points better.
+With --refine icp (the default) the network's pose, its symmetric twin and the pose
+turned by 90 degrees about the bin's z axis are refined by point-to-plane ICP against the
+bin model (the scene's bin.stl, else the checkpoint's box, else the grey-box dimensions),
+and the candidate the scan verifies best is kept (the network's own pose among them).
+
+Every final pose is verified against its scan (the bin model rendered into the scan's
+pixel grid: pixels on the model's surface, pixels where the scanner saw through the
+model) and gets a calibrated confidence in [0, 1] (the probability that it is within
+5 deg and 10 mm) and a verified flag (confidence at or above the calibration's threshold,
+chosen for 99.5 % precision on held-out scans). Act on verified poses; have the others
+looked at.
+
+Points that cannot be measurements (non-finite, z <= 0, outside the working range
+--z-range, by default the PhoXi range 458..2118 mm) are dropped; a scan left with too few
+points is refused with a one-line error that counts them.
 """
 
 EPILOG = """\
@@ -31,7 +43,7 @@ examples:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "predict",
-        help="estimate the bin pose in scans (optionally refined by ICP)",
+        help="estimate the bin pose in scans: refined, verified, with a confidence",
         description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -44,7 +56,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scans", nargs="+", type=Path, metavar="SCAN", help="scan .txt or .exr")
     p.add_argument(
-        "--refine", choices=("none", "icp"), default="none", help="refinement (default: none)"
+        "--refine",
+        choices=("none", "icp"),
+        default="icp",
+        help="icp: refine the hypotheses and keep the best-verified pose; none: the network's "
+        "pose as it is (still verified) (default: icp)",
+    )
+    p.add_argument(
+        "--z-range",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=None,
+        help="the scanner's working range on z in mm (default: 458 2118, the PhoXi range)",
     )
     p.add_argument("--json", action="store_true", help="print a JSON list of poses")
     p.add_argument(
@@ -70,10 +94,17 @@ def _human(pose: Any, written: Path | None) -> str:
         "  symmetric equivalent:",
         _fmt_matrix(pose.symmetric_equivalent),
     ]
-    if pose.confidence is not None:
-        lines.append(f"  confidence: {pose.confidence:.3f}")
+    state = "VERIFIED" if pose.verified else "NOT VERIFIED (have it looked at)"
+    lines.append(f"  confidence: {pose.confidence:.3f}  {state}")
     if pose.refinement is not None:
-        lines.append(f"  ICP: {pose.refinement['reason']}")
+        lines.append(f"  refinement: {pose.refinement['reason']}")
+    dropped = pose.dropped_pixels or {}
+    if dropped.get("total"):
+        lines.append(
+            f"  dropped pixels: {dropped['total']} (non-finite {dropped['non_finite']}, "
+            f"z <= 0 {dropped['z_not_positive']}, outside the working range "
+            f"{dropped['out_of_range']})"
+        )
     tm = pose.timing_ms
     lines.append(
         f"  timing (ms): preprocess {tm['preprocess']:.1f}, inference {tm['inference']:.1f}, "
@@ -85,13 +116,19 @@ def _human(pose: Any, written: Path | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.errors import BinposeError
     from binpose.predictor import Predictor
     from binpose.scans import read_scan, write_prediction
+    from binpose.scans.validity import check_working_range
 
+    try:
+        z_range = check_working_range(args.z_range)
+    except ValueError as exc:
+        raise BinposeError(f"--z-range: {exc}") from None
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
     results = []
     for path in args.scans:
-        scan = read_scan(path)
+        scan = read_scan(path, z_range_mm=z_range)
         pose = predictor.predict(scan)
         written = None if args.no_write else write_prediction(scan.path, pose.T_cam_bin)
         if args.json:

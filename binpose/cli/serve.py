@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import os
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ _FIELDS = {
     "port": "port",
     "workers": "workers",
     "refine": "refine",
+    "z_range": "z_range_mm",
     "rerun": "rerun",
     "device": "device",
     "max_upload_bytes": "max_upload_bytes",
@@ -83,7 +85,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--refine",
         choices=("icp", "none"),
-        help=f"default refinement; ?refine= overrides per request {_default('refine', 'none')}",
+        help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
+        f"none: the network's pose); ?refine= overrides per request {_default('refine', 'icp')}",
+    )
+    p.add_argument(
+        "--z-range",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="the scanner's working range on z in mm; points outside it are dropped "
+        f"{_default('z_range_mm', '[458, 2118]')}",
     )
     p.add_argument(
         "--rerun",
@@ -168,6 +179,8 @@ def _export(settings: Any) -> None:
         key = f"BINPOSE_{name.upper()}"
         if value is None:
             os.environ.pop(key, None)
+        elif isinstance(value, tuple | list):  # complex fields are JSON in the environment
+            os.environ[key] = json.dumps(list(value))
         else:
             os.environ[key] = str(value)
 

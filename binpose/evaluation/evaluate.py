@@ -88,7 +88,9 @@ class ScanResult:
         synthetic: whether the scene is synthetic.
         rot_err_deg: symmetry-aware rotation error of the network's pose, degrees.
         t_err_mm: translation error of the network's pose, mm.
-        confidence: the head's confidence or None.
+        confidence: the final pose's calibrated confidence in [0, 1] (after ICP when ICP
+            ran, else the network's pose).
+        verified: whether the final pose is marked verified.
         timing_ms: the Pose's timing (preprocess, inference, refine, total), ms.
         icp_rot_err_deg / icp_t_err_mm: the errors after ICP (None without ICP).
         icp_accepted / icp_fitness / icp_rmse_mm: ICP's decision and fit (None without).
@@ -99,7 +101,8 @@ class ScanResult:
     synthetic: bool
     rot_err_deg: float
     t_err_mm: float
-    confidence: float | None = None
+    confidence: float = math.nan
+    verified: bool = False
     timing_ms: dict[str, float] = field(default_factory=dict)
     icp_rot_err_deg: float | None = None
     icp_t_err_mm: float | None = None
@@ -132,6 +135,7 @@ class CheckpointEvaluation:
     loss: str
     fingerprint: str
     refine: str
+    threshold: float | None = None
     results: list[ScanResult] = field(default_factory=list)
     skipped: list[SkippedScan] = field(default_factory=list)
 
@@ -148,6 +152,34 @@ class CheckpointEvaluation:
     @property
     def has_icp(self) -> bool:
         return self.refine == "icp" and bool(self.results)
+
+    def final_rot_errors(self) -> np.ndarray:
+        """(N,) rotation errors of the final poses (after ICP when it ran), degrees."""
+        return self.rot_errors(icp=self.has_icp)
+
+    def verification_summary(self) -> dict[str, float]:
+        """Of the final poses: the share verified, and how accurate each group is.
+
+        Returns:
+            ``verified_share``, ``verified_lt2`` / ``verified_lt5`` (shares of the verified
+            poses under 2 / 5 degrees; NaN when none is verified), ``unverified_lt5``
+            (NaN when all are), ``n_verified`` and ``final_lt2`` / ``final_lt5`` (all poses).
+        """
+        err = self.final_rot_errors()
+        ver = np.array([bool(r.verified) for r in self.results], dtype=bool)
+
+        def share(mask: np.ndarray, limit: float) -> float:
+            return float((err[mask] < limit).mean()) if mask.any() else math.nan
+
+        return {
+            "n_verified": int(ver.sum()),
+            "verified_share": float(ver.mean()) if len(ver) else math.nan,
+            "verified_lt2": share(ver, 2.0),
+            "verified_lt5": share(ver, 5.0),
+            "unverified_lt5": share(~ver, 5.0),
+            "final_lt2": share(np.ones_like(ver), 2.0),
+            "final_lt5": share(np.ones_like(ver), 5.0),
+        }
 
     def summary(self, icp: bool = False) -> dict[str, float]:
         """Mean, median, mAA(5/10/20°) and translation mean/median (see summarize_errors)."""
@@ -186,6 +218,8 @@ class CheckpointEvaluation:
             icp = self.summary(icp=True)
             icp["accepted_rate"] = float(np.mean([bool(r.icp_accepted) for r in self.results]))
             d["icp"] = icp
+        if self.results:
+            d["verification"] = self.verification_summary()
         return d
 
 
@@ -250,6 +284,7 @@ def evaluate_predictors(
                 loss=str(p.config.loss_label),
                 fingerprint=str(ckpt.fingerprint),
                 refine=refine,
+                threshold=None if p.calibration is None else float(p.calibration.threshold),
             )
         )
     bar = tqdm(
@@ -293,7 +328,8 @@ def evaluate_predictors(
                         synthetic=bool(scan.synthetic),
                         rot_err_deg=rot,
                         t_err_mm=t,
-                        confidence=pose.confidence,
+                        confidence=float(pose.confidence),
+                        verified=bool(pose.verified),
                         timing_ms=dict(pose.timing_ms),
                     )
                     if refine == "icp":
@@ -357,12 +393,39 @@ def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> s
             f"{e.config_id}: {e.to_dict()['icp']['accepted_rate']:.0%}" for e in evals if e.has_icp
         )
         parts.append(f"\nICP accepted (per Id): {rates}\n")
+    parts.append(verification_table(evals))
     if skipped:
         parts.append("\n## Skipped scans\n")
         parts.extend(f"- `{k.path}`: {k.reason}" for k in skipped[:MAX_LISTED_SKIPS])
         if len(skipped) > MAX_LISTED_SKIPS:
             parts.append(f"- ... and {len(skipped) - MAX_LISTED_SKIPS} more (results.json)")
     return "\n".join(parts)
+
+
+def verification_table(evals: Sequence[CheckpointEvaluation]) -> str:
+    """Markdown: per checkpoint, the share of final poses verified and their accuracy."""
+    lines = [
+        "\n## Verification of the final poses\n",
+        "Final pose: after ICP when it ran, else the network's. Verified: calibrated "
+        "confidence at or above the calibration's threshold (risk_coverage.png shows "
+        "the whole trade-off).\n",
+        "| Id | verified | verified < 2° | verified < 5° | unverified < 5° | all < 2° | all < 5° |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+
+    def pct(x: float) -> str:
+        return "–" if math.isnan(x) else f"{100 * x:.1f} %"
+
+    for e in evals:
+        if not e.results:
+            continue
+        v = e.verification_summary()
+        lines.append(
+            f"| {e.config_id} | {pct(v['verified_share'])} ({v['n_verified']}) | "
+            f"{pct(v['verified_lt2'])} | {pct(v['verified_lt5'])} | "
+            f"{pct(v['unverified_lt5'])} | {pct(v['final_lt2'])} | {pct(v['final_lt5'])} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 PER_SCAN_FIELDS = (
@@ -379,6 +442,7 @@ PER_SCAN_FIELDS = (
     "icp_fitness",
     "icp_rmse_mm",
     "confidence",
+    "verified",
     "time_total_ms",
 )
 
@@ -404,7 +468,8 @@ def per_scan_csv(evals: Sequence[CheckpointEvaluation]) -> str:
                     "icp_accepted": "" if r.icp_accepted is None else int(r.icp_accepted),
                     "icp_fitness": "" if r.icp_fitness is None else repr(r.icp_fitness),
                     "icp_rmse_mm": "" if r.icp_rmse_mm is None else repr(r.icp_rmse_mm),
-                    "confidence": "" if r.confidence is None else repr(r.confidence),
+                    "confidence": repr(float(r.confidence)),
+                    "verified": int(bool(r.verified)),
                     "time_total_ms": repr(float(r.timing_ms.get("total", math.nan))),
                 }
             )
@@ -435,15 +500,16 @@ def results_json(evals: Sequence[CheckpointEvaluation]) -> str:
 def write_reports(
     evals: Sequence[CheckpointEvaluation], out_dir: str | Path, title: str = ""
 ) -> dict[str, Path]:
-    """Write ``table.md``, ``table.csv``, ``results.json``, ``per_scan.csv``, ``curves.png``.
+    """Write ``table.md``, ``table.csv``, ``results.json``, ``per_scan.csv``, ``curves.png``
+    and ``risk_coverage.png``.
 
     Every file is written atomically. ``table.csv`` holds the network rows and, with ICP,
     the after-ICP rows (column ``stage``: ``network`` / ``icp``).
 
     Returns:
-        ``{"markdown", "csv", "json", "per_scan", "curves"}`` -> paths.
+        ``{"markdown", "csv", "json", "per_scan", "curves", "risk_coverage"}`` -> paths.
     """
-    from binpose.evaluation.plots import Curve, plot_accuracy_curves
+    from binpose.evaluation.plots import Curve, RiskCurve, plot_accuracy_curves, plot_risk_coverage
     from binpose.evaluation.tables import Column
 
     out = Path(out_dir)
@@ -454,6 +520,7 @@ def write_reports(
         "json": out / "results.json",
         "per_scan": out / "per_scan.csv",
         "curves": out / "curves.png",
+        "risk_coverage": out / "risk_coverage.png",
     }
     atomic_write_text(paths["markdown"], markdown_report(evals, title))
     rows = [{"stage": "network", "config": e.config_name, **e.table_row()} for e in evals]
@@ -481,4 +548,19 @@ def write_reports(
                 )
             )
     plot_accuracy_curves(curves, paths["curves"], title=title)
+    risk = [
+        RiskCurve(
+            f"{e.config_id} {e.representation} {e.loss}" + (" + ICP" if e.has_icp else ""),
+            np.array([r.confidence for r in e.results], dtype=np.float64),
+            e.final_rot_errors(),
+            threshold=e.threshold,
+            color=f"C{i % 10}",
+        )
+        for i, e in enumerate(evals)
+        if e.results
+    ]
+    if risk:
+        plot_risk_coverage(risk, paths["risk_coverage"], title=title)
+    else:
+        paths.pop("risk_coverage")
     return paths

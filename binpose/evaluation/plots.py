@@ -14,7 +14,15 @@ import numpy as np
 
 from binpose.io_utils import atomic_path
 
-__all__ = ["ROTATION_THRESHOLDS_DEG", "TRANSLATION_THRESHOLDS_MM", "Curve", "plot_accuracy_curves"]
+__all__ = [
+    "ROTATION_THRESHOLDS_DEG",
+    "TRANSLATION_THRESHOLDS_MM",
+    "Curve",
+    "RiskCurve",
+    "plot_accuracy_curves",
+    "plot_risk_coverage",
+    "risk_coverage",
+]
 
 ROTATION_THRESHOLDS_DEG = np.geomspace(0.1, 180.0, 200)
 """Thresholds of the rotation curve, degrees (log-spaced)."""
@@ -93,6 +101,104 @@ def plot_accuracy_curves(curves: Sequence[Curve], path: str | Path, title: str =
     for v in (5, 10, 20):
         axes[0].axvline(v, color="0.6", linewidth=0.8, linestyle=":")
     axes[0].legend(fontsize="small", loc="upper left")
+    if title:
+        fig.suptitle(title)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return path
+
+
+@dataclass(frozen=True)
+class RiskCurve:
+    """The final poses behind one line of the risk-coverage plot.
+
+    Attributes:
+        label: legend text.
+        confidence: (N,) confidences in [0, 1].
+        rot_err_deg: (N,) rotation errors of the final poses, degrees.
+        threshold: the verified threshold (marked on the line), or None.
+        color: a matplotlib colour, or None.
+    """
+
+    label: str
+    confidence: np.ndarray
+    rot_err_deg: np.ndarray
+    threshold: float | None = None
+    color: str | None = None
+
+
+def risk_coverage(confidence: np.ndarray, wrong: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Coverage and risk when the poses are kept most confident first.
+
+    Args:
+        confidence: (N,) confidences.
+        wrong: (N,) bool, whether each pose is wrong.
+
+    Returns:
+        ``(coverage, risk)``: (N,) share of poses kept (k / N, k = 1..N) and (N,) share of
+        wrong poses among the k kept.
+    """
+    c = np.asarray(confidence, dtype=np.float64).reshape(-1)
+    w = np.asarray(wrong, dtype=bool).reshape(-1)
+    order = np.argsort(-c, kind="stable")
+    k = np.arange(1, len(c) + 1)
+    return k / len(c), np.cumsum(w[order]) / k
+
+
+def plot_risk_coverage(
+    curves: Sequence[RiskCurve], path: str | Path, wrong_deg: float = 5.0, title: str = ""
+) -> Path:
+    """Risk (share of kept poses off by >= ``wrong_deg``) against coverage, per curve.
+
+    The poses are sorted by confidence, most confident first; a point (x, y) says: keeping
+    the most confident share x of the poses, a share y of them is wrong. A good confidence
+    keeps the line at 0 far to the right. The dot marks the verified threshold.
+
+    Args:
+        curves: the lines to draw.
+        path: the PNG to write (atomically).
+        wrong_deg: a pose is wrong from this rotation error on (degrees).
+        title: figure title.
+
+    Returns:
+        The path written.
+    """
+    if not curves:
+        raise ValueError("plot_risk_coverage needs at least one curve")
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
+    ax = fig.subplots()
+    for i, c in enumerate(curves):
+        color = c.color or f"C{i % 10}"
+        err = np.asarray(c.rot_err_deg, dtype=np.float64)
+        conf = np.asarray(c.confidence, dtype=np.float64)
+        cov, risk = risk_coverage(conf, err >= wrong_deg)
+        ax.plot(cov, 100.0 * risk, color=color, label=c.label)
+        if c.threshold is not None:
+            kept = conf >= c.threshold
+            if kept.any():
+                x = float(kept.mean())
+                y = 100.0 * float((err[kept] >= wrong_deg).mean())
+                ax.plot([x], [y], "o", color=color)
+                ax.annotate(
+                    f"verified {x:.0%}",
+                    (x, y),
+                    textcoords="offset points",
+                    xytext=(4, 6),
+                    fontsize="small",
+                    color=color,
+                )
+    ax.set_xlabel("coverage: share of poses kept, most confident first")
+    ax.set_ylabel(f"risk: % of kept poses off by >= {wrong_deg:g}°")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small", loc="upper left")
     if title:
         fig.suptitle(title)
     path = Path(path)

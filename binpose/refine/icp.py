@@ -50,12 +50,14 @@ from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 __all__ = [
     "FitScore",
     "IcpConfig",
+    "IcpProblem",
     "RefineResult",
     "accept_refinement",
     "crop_mask",
     "crop_points_to_bin",
     "fit_score",
     "refine_pose_icp",
+    "symmetric_starts",
     "visible_model_points",
 ]
 
@@ -331,6 +333,125 @@ def fit_score(
     return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), _invert(T), float(tau_mm))
 
 
+class IcpProblem:
+    """One scan prepared for ICP from any number of starts (crop, voxel pyramid, model).
+
+    Building it does the per-scan work once: the crop of the scan to the union of the
+    starts' bin boxes, its voxel down-sampling and pyramid, and the model's sampled points
+    and normals. :meth:`run` then refines one start and :meth:`score` scores any pose, all
+    on the same points, so costs are comparable across starts.
+
+    Args:
+        points_cam: (N, 3) scan points, camera frame, mm; non-finite and (0, 0, 0) dropped.
+        starts: (4, 4) poses ``T_cam_bin`` (bin -> camera, mm) whose boxes define the crop.
+        model: the bin model (bin frame, mm).
+        config: ICP parameters.
+    """
+
+    def __init__(
+        self,
+        points_cam: np.ndarray,
+        starts: list[np.ndarray],
+        model: BinModel,
+        config: IcpConfig | None = None,
+    ) -> None:
+        from binpose._deps import import_open3d
+
+        self.config = cfg = config or IcpConfig()
+        self.model = model
+        self.o3d = o3d = import_open3d()
+        pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        pts = pts[np.all(np.isfinite(pts), axis=1) & np.any(pts != 0, axis=1)]
+        keep = np.zeros(len(pts), dtype=bool)
+        for T_start in starts:
+            keep |= crop_mask(pts, _check_T(T_start, "start"), model.bounds, cfg.crop_margin_mm)
+        crop = pts[keep]
+        source = _pcd(o3d, crop)
+        if cfg.voxel_mm > 0 and len(crop) > 0:
+            source = source.voxel_down_sample(cfg.voxel_mm)
+        self.source = source
+        self.n_points = len(source.points)
+        self.enough_points = self.n_points >= cfg.min_points
+        self.tau_mm = cfg.tau_mm
+        if not self.enough_points:
+            return
+        self.model_points, self.model_normals = sample_bin_model(model, cfg.model_points, cfg.seed)
+        self.full_target = _pcd(o3d, self.model_points, self.model_normals)
+        # coarse stages work on a coarser copy of the crop (a voxel pyramid): a stage with
+        # correspondence distance d needs no finer detail than about d / 4
+        self.pyramid = {}
+        for dist in cfg.distances_mm:
+            v = max(cfg.voxel_mm, dist * cfg.pyramid_ratio) if cfg.pyramid_ratio > 0 else 0.0
+            if v <= cfg.voxel_mm:
+                self.pyramid[dist] = source
+            else:
+                coarse = source.voxel_down_sample(v)
+                self.pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
+
+    def score(self, T_cam_bin: np.ndarray) -> FitScore:
+        """The truncated least-squares :class:`FitScore` of a pose on the cropped points."""
+        T = _check_T(T_cam_bin, "T_cam_bin")
+        return _score(self.o3d, self.source, self.full_target, _invert(T), self.tau_mm)
+
+    def run(self, T_start: np.ndarray) -> tuple[np.ndarray, FitScore]:
+        """Coarse-to-fine point-to-plane ICP from one start.
+
+        Args:
+            T_start: (4, 4) start pose ``T_cam_bin``, bin -> camera, mm.
+
+        Returns:
+            ``(T_cam_bin, score)``: the refined (4, 4) pose (rotation re-orthonormalised)
+            and its :class:`FitScore` on the whole model.
+        """
+        if not self.enough_points:
+            raise ValueError(f"only {self.n_points} scan points near the bin; ICP cannot run")
+        cfg, o3d = self.config, self.o3d
+        reg = o3d.pipelines.registration
+        criteria = reg.ICPConvergenceCriteria(
+            relative_fitness=1e-5, relative_rmse=1e-5, max_iteration=cfg.max_iterations
+        )
+        T_start = _check_T(T_start, "T_start")
+        mp, mn = self.model_points, self.model_normals
+        # the model points the scanner could see from this start (self-occlusion)
+        visible = visible_model_points(self.model, T_start, mp)
+        target = _pcd(o3d, mp[visible], mn[visible]) if visible.sum() >= 3 else self.full_target
+        T_bin_cam = _invert(T_start)
+        for dist in cfg.distances_mm:
+            if cfg.robust_kernel_mm > 0:
+                kernel = reg.TukeyLoss(k=min(dist, cfg.robust_kernel_mm))
+                est = reg.TransformationEstimationPointToPlane(kernel)
+            else:
+                est = reg.TransformationEstimationPointToPlane()
+            res = reg.registration_icp(self.pyramid[dist], target, dist, T_bin_cam, est, criteria)
+            if np.all(np.isfinite(res.transformation)):
+                T_bin_cam = np.asarray(res.transformation, dtype=np.float64)
+        score = _score(o3d, self.source, self.full_target, T_bin_cam, self.tau_mm)
+        T_ref = _invert(T_bin_cam)
+        # re-orthonormalise (ICP's transforms are rigid up to round-off)
+        U, _, Vt = np.linalg.svd(T_ref[:3, :3])
+        T_ref[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+        return T_ref, score
+
+
+def symmetric_starts(T: np.ndarray, symmetry: SymmetryGroup = BIN_SYMMETRY) -> list[np.ndarray]:
+    """``T`` with its rotation replaced by ``R @ S`` for each element S of the group.
+
+    Args:
+        T: (4, 4) pose ``T_cam_bin``, bin -> camera, mm.
+        symmetry: the bin's symmetry group (bin frame).
+
+    Returns:
+        One (4, 4) pose per group element, the identity's first.
+    """
+    T = _check_T(T, "T")
+    out = []
+    for S in symmetry.elements:
+        T_s = T.copy()
+        T_s[:3, :3] = T[:3, :3] @ S
+        out.append(T_s)
+    return out
+
+
 def refine_pose_icp(
     points_cam: np.ndarray,
     T_init: np.ndarray,
@@ -351,33 +472,17 @@ def refine_pose_icp(
         A :class:`RefineResult`: the refined pose when it lowers the fit cost, otherwise the
         initial pose, with fitness / RMSE / cost before and after.
     """
-    from binpose._deps import import_open3d
-
     t0 = time.perf_counter()
     cfg = config or IcpConfig()
     T_init = _check_T(T_init, "T_init")
-    pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1) & np.any(pts != 0, axis=1)]
 
     def done(**kw: Any) -> RefineResult:
         return RefineResult(time_ms=(time.perf_counter() - t0) * 1e3, **kw)
 
-    starts = []
-    for S in symmetry.elements:
-        T_start = T_init.copy()
-        T_start[:3, :3] = T_init[:3, :3] @ S
-        starts.append(T_start)
-    keep = np.zeros(len(pts), dtype=bool)
-    for T_start in starts:
-        keep |= crop_mask(pts, T_start, model.bounds, cfg.crop_margin_mm)
-    crop = pts[keep]
-    o3d = import_open3d()
-    reg = o3d.pipelines.registration
-    source = _pcd(o3d, crop)
-    if cfg.voxel_mm > 0 and len(crop) > 0:
-        source = source.voxel_down_sample(cfg.voxel_mm)
-    n = len(source.points)
-    if n < cfg.min_points:
+    starts = symmetric_starts(T_init, symmetry)
+    problem = IcpProblem(points_cam, starts, model, cfg)
+    n = problem.n_points
+    if not problem.enough_points:
         return done(
             T_cam_bin=T_init.copy(),
             accepted=False,
@@ -385,52 +490,17 @@ def refine_pose_icp(
             n_points=n,
             reason=f"only {n} scan points near the bin (< {cfg.min_points}); ICP not run",
         )
-
-    mp, mn = sample_bin_model(model, cfg.model_points, cfg.seed)
-    full_target = _pcd(o3d, mp, mn)
-    tau = cfg.tau_mm
-    initial = _score(o3d, source, full_target, _invert(T_init), tau)
-
-    # coarse stages work on a coarser copy of the crop (a voxel pyramid): a stage with
-    # correspondence distance d needs no finer detail than about d / 4
-    pyramid = {}
-    for dist in cfg.distances_mm:
-        v = max(cfg.voxel_mm, dist * cfg.pyramid_ratio) if cfg.pyramid_ratio > 0 else 0.0
-        if v <= cfg.voxel_mm:
-            pyramid[dist] = source
-        else:
-            coarse = source.voxel_down_sample(v)
-            pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
-
+    initial = problem.score(T_init)
     best: tuple[FitScore, np.ndarray, int] | None = None
     candidates: list[FitScore] = []
-    criteria = reg.ICPConvergenceCriteria(
-        relative_fitness=1e-5, relative_rmse=1e-5, max_iteration=cfg.max_iterations
-    )
     for k, T_start in enumerate(starts):
-        # the model points the scanner could see from this start (self-occlusion)
-        visible = visible_model_points(model, T_start, mp)
-        target = _pcd(o3d, mp[visible], mn[visible]) if visible.sum() >= 3 else full_target
-        T_bin_cam = _invert(T_start)
-        for dist in cfg.distances_mm:
-            if cfg.robust_kernel_mm > 0:
-                kernel = reg.TukeyLoss(k=min(dist, cfg.robust_kernel_mm))
-                est = reg.TransformationEstimationPointToPlane(kernel)
-            else:
-                est = reg.TransformationEstimationPointToPlane()
-            res = reg.registration_icp(pyramid[dist], target, dist, T_bin_cam, est, criteria)
-            if np.all(np.isfinite(res.transformation)):
-                T_bin_cam = np.asarray(res.transformation, dtype=np.float64)
-        score = _score(o3d, source, full_target, T_bin_cam, tau)
+        T_ref, score = problem.run(T_start)
         candidates.append(score)
         if best is None or score.cost_mm2 < best[0].cost_mm2:
-            best = (score, _invert(T_bin_cam), k)
+            best = (score, T_ref, k)
 
     assert best is not None
     score, T_ref, k = best
-    # re-orthonormalise (ICP's transforms are rigid up to round-off)
-    U, _, Vt = np.linalg.svd(T_ref[:3, :3])
-    T_ref[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
     if accept_refinement(initial, score, cfg.min_relative_gain):
         return done(
             T_cam_bin=T_ref,

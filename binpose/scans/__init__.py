@@ -10,20 +10,28 @@ from __future__ import annotations
 from binpose.scans.annotation import Annotation, parse_annotation, read_annotation
 from binpose.scans.check import CheckReport, Problem, check_roots, check_scan
 from binpose.scans.discovery import Discovery, ScanEntry, SkippedFile, discover
-from binpose.scans.exr import decode_positions_exr, positions_to_valid, read_positions_exr
+from binpose.scans.exr import (
+    decode_positions_exr,
+    decode_positions_exr_raw,
+    positions_to_valid,
+    read_positions_exr,
+)
 from binpose.scans.images import decode_intensity_png, read_intensity_png
 from binpose.scans.index import build_index, read_index, write_index
 from binpose.scans.paths import SYNTHETIC_FLAG, ScanFiles, scan_files
 from binpose.scans.reader import read_scan, scan_from_arrays
 from binpose.scans.splits import Splits, make_splits, split_of
 from binpose.scans.types import Scan
+from binpose.scans.validity import WORKING_RANGE_MM, DroppedPixels, sanitize_positions
 from binpose.scans.writer import mark_synthetic, write_prediction, write_scan
 
 __all__ = [
     "SYNTHETIC_FLAG",
+    "WORKING_RANGE_MM",
     "Annotation",
     "CheckReport",
     "Discovery",
+    "DroppedPixels",
     "Problem",
     "Scan",
     "ScanEntry",
@@ -35,6 +43,7 @@ __all__ = [
     "check_scan",
     "decode_intensity_png",
     "decode_positions_exr",
+    "decode_positions_exr_raw",
     "discover",
     "make_splits",
     "mark_synthetic",
@@ -45,6 +54,7 @@ __all__ = [
     "read_intensity_png",
     "read_positions_exr",
     "read_scan",
+    "sanitize_positions",
     "scan_files",
     "scan_from_arrays",
     "split_of",

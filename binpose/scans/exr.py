@@ -17,9 +17,11 @@ import numpy as np
 from binpose._deps import import_cv2
 from binpose.errors import ScanFormatError
 from binpose.io_utils import atomic_path
+from binpose.scans.validity import sanitize_positions
 
 __all__ = [
     "decode_positions_exr",
+    "decode_positions_exr_raw",
     "positions_to_valid",
     "read_positions_exr",
     "write_positions_exr",
@@ -72,27 +74,24 @@ def decode_image_bytes(data: object, name: str, what: str) -> tuple[bytes, np.nd
     return raw, img
 
 
-def positions_to_valid(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def positions_to_valid(
+    xyz: np.ndarray, z_range_mm: tuple[float, float] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Clean a positions image and compute its validity mask.
 
     Args:
         xyz: (H, W, 3) points, camera frame, mm.
+        z_range_mm: the scanner's working range on Z (mm); None: the PhoXi range
+            (:data:`binpose.scans.validity.WORKING_RANGE_MM`).
 
     Returns:
         ``(xyz, valid)``: (H, W, 3) float32 with every invalid pixel set to exactly 0, and
-        (H, W) bool that is True where all three values are finite and not all zero.
+        (H, W) bool that is True where all three values are finite, not all zero, and the
+        point lies in front of the camera within the working range (see
+        :func:`binpose.scans.validity.sanitize_positions`, which also counts the dropped).
     """
-    xyz = np.asarray(xyz)
-    if xyz.ndim != 3 or xyz.shape[2] != 3:
-        raise ValueError(f"positions must be (H, W, 3), got shape {xyz.shape}")
-    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
-    # Per-channel views instead of reductions over the short last axis: ~5x faster.
-    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-    finite = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
-    valid = finite & ((x != 0) | (y != 0) | (z != 0))
-    if not finite.all():  # a new array: never modify the caller's
-        xyz = np.where(finite[..., None], xyz, np.float32(0.0))
-    return xyz, valid
+    xyz_clean, valid, _ = sanitize_positions(xyz, z_range_mm)
+    return xyz_clean, valid
 
 
 def _check_decoded(img: np.ndarray | None, name: str | Path, raw: bytes | None) -> np.ndarray:
@@ -142,6 +141,19 @@ def read_positions_exr(path: str | Path) -> np.ndarray:
     return _check_decoded(img, path, head)
 
 
+def decode_positions_exr_raw(data: bytes, name: str = "positions") -> np.ndarray:
+    """Decode an uploaded positions EXR held in memory, values as stored (NaN kept).
+
+    Returns:
+        (H, W, 3) float32, [X, Y, Z] in the camera frame, mm.
+
+    Raises:
+        ScanFormatError: as :func:`decode_positions_exr`.
+    """
+    raw, img = decode_image_bytes(data, name, "positions EXR")
+    return _check_decoded(img, name, raw)
+
+
 def decode_positions_exr(data: bytes, name: str = "positions") -> tuple[np.ndarray, np.ndarray]:
     """Decode an uploaded positions EXR held in memory.
 
@@ -173,7 +185,11 @@ def write_positions_exr(path: str | Path, xyz: np.ndarray) -> Path:
     Returns:
         ``path``.
     """
-    xyz, _ = positions_to_valid(xyz)
+    xyz = np.asarray(xyz)
+    if xyz.ndim != 3 or xyz.shape[2] != 3:
+        raise ValueError(f"positions must be (H, W, 3), got shape {xyz.shape}")
+    xyz = np.ascontiguousarray(xyz, dtype=np.float32)
+    xyz = np.where(np.isfinite(xyz).all(axis=2, keepdims=True), xyz, np.float32(0.0))
     cv2 = import_cv2()
     path = Path(path)
     with atomic_path(path) as tmp:

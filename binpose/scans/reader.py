@@ -8,10 +8,11 @@ import numpy as np
 
 from binpose.errors import ScanFormatError
 from binpose.scans.annotation import read_annotation
-from binpose.scans.exr import positions_to_valid, read_positions_exr
+from binpose.scans.exr import read_positions_exr
 from binpose.scans.images import read_intensity_png
 from binpose.scans.paths import scan_files
 from binpose.scans.types import Scan
+from binpose.scans.validity import sanitize_positions
 
 __all__ = ["read_scan", "scan_from_arrays"]
 
@@ -28,17 +29,21 @@ def _check_intensity(intensity: np.ndarray, xyz: np.ndarray, name: str | Path) -
     return intensity
 
 
-def read_scan(path: str | Path) -> Scan:
+def read_scan(path: str | Path, z_range_mm: tuple[float, float] | None = None) -> Scan:
     """Read one scan of the bin dataset.
 
     Args:
         path: the annotation ``.../scan_NNN.txt`` (also ``scan_NNN_bad.txt`` and the like)
             or the positions EXR ``.../scan_NNN_positions.exr``. With an EXR path the
             annotation ``scan_NNN.txt`` is loaded when it exists.
+        z_range_mm: the scanner's working range on Z (mm); points outside it, non-finite
+            ones and ones at z <= 0 are dropped (:mod:`binpose.scans.validity`); None: the
+            PhoXi range 458..2118 mm.
 
     Returns:
         A :class:`Scan`: ``xyz`` (H, W, 3) float32 camera frame mm (invalid = 0), ``valid``
-        (H, W) bool (not (0, 0, 0) and all finite), ``intensity`` (H, W) float32 [0, 1]
+        (H, W) bool (not (0, 0, 0), finite, in the working range), ``dropped``,
+        ``intensity`` (H, W) float32 [0, 1]
         from ``scan_NNN_intensitymap.png`` or ``scan_NNN_colors.png`` (to gray) or None,
         ``T_cam_bin`` (4, 4) det-fixed and ``T_cam_bin_original``, ``corners`` (8, 3) or
         None, ``synthetic`` from the scene's flag file.
@@ -52,7 +57,7 @@ def read_scan(path: str | Path) -> Scan:
     if path.suffix == ".txt" and not path.is_file():
         raise ScanFormatError(path, "annotation file not found")
     annotation = read_annotation(files.annotation) if files.annotation.is_file() else None
-    xyz, valid = positions_to_valid(read_positions_exr(files.positions))
+    xyz, valid, dropped = sanitize_positions(read_positions_exr(files.positions), z_range_mm)
     intensity_path = files.intensity_source()
     intensity = None
     if intensity_path is not None:
@@ -69,6 +74,7 @@ def read_scan(path: str | Path) -> Scan:
         det_fixed=False if annotation is None else annotation.det_fixed,
         positions_path=files.positions,
         intensity_path=intensity_path,
+        dropped=dropped,
     )
 
 
@@ -76,15 +82,18 @@ def scan_from_arrays(
     xyz: np.ndarray,
     intensity: np.ndarray | None = None,
     path: str | Path | None = None,
+    z_range_mm: tuple[float, float] | None = None,
 ) -> Scan:
     """A :class:`Scan` from in-memory arrays (uploads, simulators), without annotation.
 
     Validity is computed exactly as by :func:`read_scan`.
 
     Args:
-        xyz: (H, W, 3) points, camera frame, mm; (0, 0, 0) or non-finite = invalid.
+        xyz: (H, W, 3) points, camera frame, mm; (0, 0, 0) = no measurement; non-finite,
+            z <= 0 and outside the working range = dropped (counted in ``dropped``).
         intensity: (H, W) gray, float in [0, 1] or uint8, or None.
         path: a name for the scan (used in messages); ``"<memory>"`` when None.
+        z_range_mm: the working range on Z (mm); None: the PhoXi range 458..2118 mm.
 
     Raises:
         ScanFormatError: wrong shapes, or intensity outside [0, 1].
@@ -95,7 +104,7 @@ def scan_from_arrays(
         raise ScanFormatError(name, f"positions must be (H, W, 3), got shape {arr.shape}")
     if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)):
         raise ScanFormatError(name, f"positions must be numeric, got dtype {arr.dtype}")
-    xyz_clean, valid = positions_to_valid(arr)
+    xyz_clean, valid, dropped = sanitize_positions(arr, z_range_mm)
     gray = None
     if intensity is not None:
         gray = np.asarray(intensity)
@@ -108,4 +117,4 @@ def scan_from_arrays(
         else:
             raise ScanFormatError(name, f"intensity must be uint8 or float, got {gray.dtype}")
         gray = _check_intensity(gray, xyz_clean, name)
-    return Scan(path=name, xyz=xyz_clean, valid=valid, intensity=gray)
+    return Scan(path=name, xyz=xyz_clean, valid=valid, intensity=gray, dropped=dropped)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from binpose.scans.validity import DroppedPixels
+
 __all__ = ["Scan"]
 
 
@@ -30,6 +32,8 @@ class Scan:
         det_fixed: True when the annotation was left-handed and its y column was negated.
         positions_path: the positions EXR the points came from.
         intensity_path: the PNG the intensity came from, or None.
+        dropped: pixels dropped as physically impossible (non-finite, z <= 0, outside
+            the working range), by reason; None when the scan was built without the check.
     """
 
     path: Path
@@ -43,6 +47,7 @@ class Scan:
     det_fixed: bool = False
     positions_path: Path | None = None
     intensity_path: Path | None = None
+    dropped: DroppedPixels | None = None
 
     @property
     def height(self) -> int:

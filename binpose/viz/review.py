@@ -78,7 +78,9 @@ class PoseEstimate:
         R_cam_bin: (3, 3) float64 rotation, bin -> camera.
         t_cam_bin_mm: (3,) float64 translation, camera frame, mm.
         refined: True when ICP refined it.
-        confidence: the head's confidence, or None.
+        confidence: the final pose's calibrated confidence in [0, 1], or None (a network
+            pose before refinement, a pose from a file).
+        verified: whether the final pose is verified; None where not judged.
         symmetry: the symmetry group its errors are measured under.
     """
 
@@ -87,6 +89,7 @@ class PoseEstimate:
     t_cam_bin_mm: np.ndarray
     refined: bool = False
     confidence: float | None = None
+    verified: bool | None = None
     symmetry: SymmetryGroup = BIN_SYMMETRY
 
     def __post_init__(self) -> None:
@@ -194,8 +197,16 @@ class ScanReview:
                 flags.append(f"far-translation {source} ({err.translation_mm:.1f} mm)")
         for source, message in self.failures.items():
             flags.append(f"prediction-failed {source} ({message})")
+        for est in self.estimates:
+            if est.verified is False:
+                flags.append(f"unverified {est.source} (confidence {est.confidence:.2f})")
         self.flags = flags
         return flags
+
+    @property
+    def unverified(self) -> bool:
+        """True when an estimate was judged and not verified."""
+        return any(est.verified is False for est in self.estimates)
 
     def worst_error(self) -> tuple[str, PoseErrors] | None:
         """The source with the largest rotation error (ties: translation), or None."""
@@ -203,20 +214,28 @@ class ScanReview:
             return None
         return max(self.errors.items(), key=lambda kv: (kv[1].rotation_deg, kv[1].translation_mm))
 
-    def badness(self) -> tuple[float, float]:
-        """Sort key of ``--worst`` (larger = worse).
+    def badness(self) -> tuple[float, float, float]:
+        """Sort key of ``--worst`` and of the report (larger = worse).
 
         Scans whose prediction failed or that hold no valid pixel come first (infinite);
-        then the largest rotation error over the sources (deg, ties by translation mm);
-        without predictions, the corner/transform disagreement (mm).
+        then unverified poses before verified ones (a robot must not act on them; without
+        an annotation this is all there is to go by), least confident first; then the
+        largest rotation error over the sources (deg, ties by translation mm); without
+        predictions, the corner/transform disagreement (mm).
         """
         if self.failures or self.valid_fraction <= 0.0:
-            return (math.inf, math.inf)
+            return (math.inf, math.inf, math.inf)
+        judged = [
+            e.confidence
+            for e in self.estimates
+            if e.verified is not None and e.confidence is not None
+        ]
+        first = (1.0 if self.unverified else 0.0) + (1.0 - min(judged) if judged else 0.0)
         worst = self.worst_error()
         if worst is not None:
-            return (worst[1].rotation_deg, worst[1].translation_mm)
+            return (first, worst[1].rotation_deg, worst[1].translation_mm)
         d = self.corner_disagreement_mm
-        return (d if d is not None else -math.inf, 0.0)
+        return (first, d if d is not None else -math.inf, 0.0)
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -252,15 +271,24 @@ def scan_markdown(review: ScanReview, thresholds: ReviewThresholds) -> str:
         lines.append("| annotation | none |")
     lines.append(f"| box from | {review.box_source} |")
     if review.estimates or review.failures:
-        lines += ["", "| source | rotation error (deg) | translation error (mm) | refined |"]
-        lines.append("|---|---|---|---|")
+        lines += [
+            "",
+            "| source | rotation error (deg) | translation error (mm) | refined | confidence "
+            "| verified |",
+        ]
+        lines.append("|---|---|---|---|---|---|")
         for est in review.estimates:
             err = review.errors.get(est.source)
             rot = _fmt(err.rotation_deg) if err else "n/a"
             trans = _fmt(err.translation_mm, 1) if err else "n/a"
-            lines.append(f"| {est.source} | {rot} | {trans} | {'yes' if est.refined else 'no'} |")
+            conf = _fmt(est.confidence, 3) if est.confidence is not None else ""
+            ver = "" if est.verified is None else ("yes" if est.verified else "**no**")
+            lines.append(
+                f"| {est.source} | {rot} | {trans} | {'yes' if est.refined else 'no'} | "
+                f"{conf} | {ver} |"
+            )
         for source, message in review.failures.items():
-            lines.append(f"| {source} | failed: {message} | | |")
+            lines.append(f"| {source} | failed: {message} | | | | |")
     lines += ["", "**flags:** " + ("; ".join(review.flags) if review.flags else "none")]
     return "\n".join(lines) + "\n"
 
@@ -339,7 +367,8 @@ def write_report(
         "Thresholds: corners vs transform > "
         f"{thresholds.corner_tolerance_mm:g} mm; rotation error > "
         f"{thresholds.rotation_error_deg:g} deg (symmetry-aware); translation error > "
-        f"{thresholds.translation_error_mm:g} mm; no valid pixel; prediction failed.",
+        f"{thresholds.translation_error_mm:g} mm; no valid pixel; prediction failed; "
+        "pose not verified. Unverified poses are listed first, least confident first.",
         "",
     ]
     if flagged:

@@ -85,17 +85,20 @@ def estimate_from_pose(
     """A :class:`PoseEstimate` from a :class:`binpose.predictor.Pose` (duck-typed).
 
     Args:
-        pose: has ``R_cam_bin`` (3, 3), ``t_cam_bin_mm`` (3,) mm, ``refined``, ``confidence``.
+        pose: has ``R_cam_bin`` (3, 3), ``t_cam_bin_mm`` (3,) mm, ``refined``, ``confidence``
+            and ``verified`` (the final pose's).
         source: the series label.
         symmetry: the group its errors are measured under.
     """
     conf = getattr(pose, "confidence", None)
+    verified = getattr(pose, "verified", None)
     return PoseEstimate(
         source=source,
         R_cam_bin=np.asarray(pose.R_cam_bin, dtype=np.float64),
         t_cam_bin_mm=np.asarray(pose.t_cam_bin_mm, dtype=np.float64),
         refined=bool(getattr(pose, "refined", False)),
         confidence=None if conf is None else float(conf),
+        verified=None if verified is None else bool(verified),
         symmetry=symmetry,
     )
 
@@ -105,7 +108,8 @@ class CheckpointSource:
 
     With ``refine="icp"`` one :meth:`~binpose.predictor.Predictor.predict` call gives both
     series: the network's pose (``Pose.R_network``, ``Pose.t_network_mm``) as ``label``
-    and the ICP result as ``label + "+icp"``.
+    and the final (refined, verified) pose as ``label + "+icp"``, which carries the
+    confidence and the verified flag.
 
     Args:
         predictor: a loaded Predictor (see :meth:`from_checkpoint`).
@@ -142,7 +146,6 @@ class CheckpointSource:
             source=self.label,
             R_cam_bin=np.asarray(pose.R_network, dtype=np.float64),
             t_cam_bin_mm=np.asarray(pose.t_network_mm, dtype=np.float64),
-            confidence=pose.confidence,
             symmetry=self.symmetry,
         )
         return [network, estimate_from_pose(pose, f"{self.label}+icp", self.symmetry)]

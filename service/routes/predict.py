@@ -73,7 +73,9 @@ RESPONSES: dict[int | str, dict[str, Any]] = {
     422: {
         "model": ErrorResponse,
         "description": "no scan, an unusable file (truncated, wrong channels or shape, "
-        "intensity of another size), too few valid points, or a bad query parameter",
+        "intensity of another size), too few valid points (after dropping non-finite points, "
+        "points at z <= 0 and outside the working range: the message counts them), or a bad "
+        "query parameter",
     },
     503: {
         "model": ErrorResponse,
@@ -119,7 +121,7 @@ def _run_job(
     for field, f in files:
         f.file.seek(0)
         uploads[field] = Upload(field, f.filename, f.file.read())
-    scan = uploads_to_scan(uploads, state.settings.max_image_pixels)
+    scan = uploads_to_scan(uploads, state.settings.max_image_pixels, state.settings.z_range_mm)
     del uploads
     decode_ms = (time.perf_counter() - t0) * 1e3
     source = "scan" if any(field == "scan" for field, _ in files) else "positions"
@@ -147,7 +149,11 @@ def _response(
         "T_cam_bin": pose.T_cam_bin.tolist(),
         "symmetric_equivalent": pose.symmetric_equivalent.tolist(),
         "representation": predictor.representation.name,
-        "confidence": pose.confidence,
+        "confidence": float(pose.confidence),
+        "verified": bool(pose.verified),
+        "verification": finite_json(pose.verification),
+        "head_confidence": pose.head_confidence,
+        "dropped_pixels": pose.dropped_pixels or scan.dropped.to_dict(),
         "refined": bool(pose.refined),
         "refine": mode,
         "refinement": finite_json(pose.refinement),

@@ -105,7 +105,10 @@ def client(checkpoint: Path):
     from service.app import create_app
     from service.settings import Settings
 
-    settings = Settings(checkpoint=checkpoint, torch_threads=1, max_upload_bytes=1024 * 1024)
+    # refine none: these tests are about the service's plumbing (the refinement has its own)
+    settings = Settings(
+        checkpoint=checkpoint, torch_threads=1, max_upload_bytes=1024 * 1024, refine="none"
+    )
     with TestClient(create_app(settings)) as c:
         wait_client_ready(c)
         yield c
@@ -124,6 +127,7 @@ def server(checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterat
         BINPOSE_MAX_UPLOAD_BYTES=str(1024 * 1024),
         BINPOSE_MAX_CONCURRENCY="2",
         BINPOSE_MAX_QUEUE="32",
+        BINPOSE_REFINE="none",
     )
     log = tmp_path_factory.mktemp("server") / "server.log"
     with serve([PYTHON, "-m", "binpose", "serve"], env, log) as srv:

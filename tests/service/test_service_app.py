@@ -138,7 +138,8 @@ def test_predict_positions_only_for_xyz_model(checkpoint_confidence: Path, scans
     from binpose.scans import read_scan
 
     pred = Predictor.from_checkpoint(checkpoint_confidence)
-    with TestClient(create_app(Settings(checkpoint=checkpoint_confidence, torch_threads=1))) as c:
+    settings = Settings(checkpoint=checkpoint_confidence, torch_threads=1, refine="none")
+    with TestClient(create_app(settings)) as c:
         wait_client_ready(c)
         for path in scans[:3]:
             files = {"positions": scan_upload(path)["positions"]}
@@ -147,8 +148,11 @@ def test_predict_positions_only_for_xyz_model(checkpoint_confidence: Path, scans
             want = pred.predict(read_scan(path)).to_dict()
             assert same_pose(body, want)
             assert body["representation"] == "sym10d"
-            assert isinstance(body["confidence"], float)
+            assert isinstance(body["head_confidence"], float)  # the eigenvalue gap
+            assert body["head_confidence"] == pytest.approx(want["head_confidence"], abs=1e-6)
+            assert 0.0 <= body["confidence"] <= 1.0
             assert body["confidence"] == pytest.approx(want["confidence"], abs=1e-6)
+            assert body["verified"] == want["verified"]
 
 
 @pytest.mark.parametrize("layout", ["npy4", "npy3", "npz1", "npz_xyz_intensity"])
@@ -288,8 +292,9 @@ def test_rerun_logger_records_served_predictions(checkpoint: Path, scans: list[P
 
 
 def test_icp_as_the_server_default(checkpoint: Path, scans: list[Path]):
-    """``BINPOSE_REFINE=icp``: the warm-up runs ICP too, and requests default to it."""
-    settings = Settings(checkpoint=checkpoint, torch_threads=1, refine="icp")
+    """ICP is the default: the warm-up runs it too, and requests default to it."""
+    assert Settings().refine == "icp"
+    settings = Settings(checkpoint=checkpoint, torch_threads=1)
     with TestClient(create_app(settings)) as c:
         wait_client_ready(c)
         assert c.get("/model").json()["refine_default"] == "icp"

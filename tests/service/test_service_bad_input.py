@@ -124,6 +124,19 @@ CASES: list[tuple[str, Callable[[dict], Files], int, str | None, str]] = [
     ("npz-intensity-size-mismatch", lambda s: {"scan": ("s.npz", _npz(
         xyz=_scan_arrays()[0], intensity=np.zeros((5, 5), np.float32)))}, 422, "scan",
      "intensity is 5x5"),
+    # physically impossible points are dropped: nothing left is a 422 that counts them
+    ("positions-scaled-1e30", lambda s: {"positions": ("p.exr", _exr(_scan_arrays()[0] * 1e30)),
+                                         "intensity": s["intensity"]}, 422, "positions",
+     "outside the working range"),
+    ("positions-z-negated", lambda s: {"positions": ("p.exr", _exr(
+        _scan_arrays()[0] * np.array([1, 1, -1], np.float32))), "intensity": s["intensity"]}, 422,
+     "positions", "with z <= 0"),
+    ("positions-all-nan", lambda s: {"positions": ("p.exr", _exr(np.full((24, 32, 3), np.nan,
+                                     np.float32))), "intensity": s["intensity"]}, 422,
+     "positions", "768 non-finite"),
+    ("scan-inf-and-behind", lambda s: {"scan": ("s.npy", _npy(np.dstack([np.where(
+        np.arange(32) % 2, np.inf, -1.0).astype(np.float32)[None, :, None].repeat(24, 0).repeat(
+        3, 2), np.full((24, 32), 0.5, np.float32)])))}, 422, "scan", "384 non-finite"),
     ("unknown-field", lambda s: {**s, "extra": ("x.txt", b"hi")}, 422, "extra", "unknown form"),
     ("text-instead-of-file", lambda s: {"positions": (None, b"just text")}, 422, "positions",
      "must be a file"),

@@ -64,7 +64,7 @@ def test_same_pose_as_binpose_predict(server, checkpoint: Path, scans: list[Path
     """``binpose predict --json`` on the files, and POST /predict of the same files."""
     cli = subprocess.run(
         [PYTHON, "-m", "binpose", "predict", str(checkpoint), *map(str, scans), "--json",
-         "--no-write"],
+         "--no-write", "--refine", "none"],
         capture_output=True, text=True, cwd=REPO, timeout=120,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
     )  # fmt: skip

@@ -1,0 +1,119 @@
+"""Collect verification features on annotated scans and fit the confidence calibration.
+
+For every scan the checkpoint's network pose is refined as in prediction
+(:func:`binpose.refine.refine_and_select`), and **every candidate** it considered (the
+unrefined network pose, each ICP result from the network's pose, its twin and the
+90-degree turns) gives one sample: its verification features and whether it is correct
+(rotation < 5 degrees symmetry-aware and translation < 10 mm, against the annotation). The
+candidates are the poses the pipeline can end with, right ones and the wrong ones that ICP
+converges to (the turned rim fits), so the logistic regression and the verified threshold
+(:func:`binpose.refine.confidence.fit_calibration`) learn to tell them apart; the precision
+is chosen on this harder population than the final poses alone.
+
+Use scans the model was not trained on, and not the ones you report figures on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from binpose.refine.confidence import CORRECT_ROT_DEG, CORRECT_T_MM
+
+__all__ = ["CalibrationSamples", "collect_calibration_samples"]
+
+
+@dataclass
+class CalibrationSamples:
+    """Features and labels of every candidate pose of every scan.
+
+    Attributes:
+        features: (N, F) verification features (order of ``FEATURE_NAMES``).
+        correct: (N,) bool.
+        final: (N,) bool, True for the candidate the selection chose (the final pose).
+        rot_err_deg: (N,) rotation errors, degrees (symmetry-aware).
+        t_err_mm: (N,) translation errors, mm.
+        scans: scans used.
+        skipped: ``(path, reason)`` of scans left out.
+    """
+
+    features: np.ndarray
+    correct: np.ndarray
+    final: np.ndarray
+    rot_err_deg: np.ndarray
+    t_err_mm: np.ndarray
+    scans: int
+    skipped: list[tuple[str, str]]
+
+
+def collect_calibration_samples(
+    predictor: Any, entries: Sequence[Any], progress: bool = True
+) -> CalibrationSamples:
+    """Run the refinement on every scan and keep every candidate as a sample.
+
+    Args:
+        predictor: a :class:`binpose.predictor.Predictor` (its refinement settings are used).
+        entries: annotated scan entries (or annotation paths).
+        progress: show a tqdm progress bar.
+
+    Returns:
+        The :class:`CalibrationSamples`; unreadable scans or scans with too few points are
+        skipped and listed.
+    """
+    from tqdm import tqdm
+
+    from binpose.errors import ScanFormatError
+    from binpose.metrics import rotation_error_deg
+    from binpose.refine.select import refine_and_select
+    from binpose.scans import read_scan
+
+    feats, correct, final, rot, trans = [], [], [], [], []
+    skipped: list[tuple[str, str]] = []
+    n_scans = 0
+    for entry in tqdm(entries, desc="calibrate", unit="scan", disable=not progress):
+        path = getattr(entry, "txt_path", entry)
+        try:
+            scan = read_scan(path)
+            if scan.T_cam_bin is None:
+                raise ScanFormatError(path, "no annotation")
+            pose = predictor.predict(scan, refine="none")
+        except ScanFormatError as exc:
+            skipped.append((str(path), exc.message))
+            continue
+        G = np.asarray(scan.T_cam_bin)
+        sel = refine_and_select(
+            scan.xyz,
+            scan.valid,
+            pose.T_network,
+            predictor.bin_model_for(scan),
+            predictor.refine_config,
+            predictor.symmetry,
+            all_margins=True,
+        )
+        n_scans += 1
+        for c in sel.candidates:
+            T = c.T_cam_bin
+            r = float(
+                rotation_error_deg(T[None, :3, :3], G[None, :3, :3], symmetries=predictor.symmetry)[
+                    0
+                ]
+            )
+            t = float(np.linalg.norm(T[:3, 3] - G[:3, 3]))
+            feats.append(c.verification.features())
+            correct.append(r < CORRECT_ROT_DEG and t < CORRECT_T_MM)
+            final.append(c.source == sel.chosen.source)
+            rot.append(r)
+            trans.append(t)
+    width = len(feats[0]) if feats else 0
+    return CalibrationSamples(
+        features=np.asarray(feats, dtype=np.float64).reshape(-1, width),
+        correct=np.asarray(correct, dtype=bool),
+        final=np.asarray(final, dtype=bool),
+        rot_err_deg=np.asarray(rot, dtype=np.float64),
+        t_err_mm=np.asarray(trans, dtype=np.float64),
+        scans=n_scans,
+        skipped=skipped,
+    )

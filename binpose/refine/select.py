@@ -1,0 +1,261 @@
+"""Refine several pose hypotheses with ICP and keep the one the scan verifies best.
+
+ICP's own cost (point-to-plane distance of the cropped points) cannot tell a bin from the
+same bin turned by 90 degrees about its z axis: the rim fits either way. So refinement
+here works on *hypotheses* and chooses by the verification score of
+:mod:`binpose.refine.verify`, which counts the pixels where the scanner saw through a
+posed model:
+
+1. hypotheses: the network's pose ``T``, and ``T`` turned about the bin's z axis by each
+   angle of :attr:`RefineConfig.yaw_turns_deg` (default 90 degrees), each with its
+   symmetric twins (``R @ S`` for S in the bin's symmetry group): 4 ICP starts for a
+   rectangular bin; :attr:`RefineConfig.max_icp_runs` bounds the work per scan;
+2. every start is refined by the coarse-to-fine ICP of :class:`binpose.refine.IcpProblem`
+   (one crop and voxel pyramid per scan, shared by all starts);
+3. the candidates, the unrefined network pose among them, are verified and the highest
+   score wins (ties go to the earlier candidate, the network's pose first), so a
+   refinement that makes a good pose worse is not taken;
+4. the winner's verification is completed with its ``turn_margin`` (its score minus that
+   of the same pose turned by 90 degrees), a feature of the confidence
+   (:mod:`binpose.refine.confidence`).
+
+Frames and units: points and poses in the camera frame, mm; ``T_cam_bin`` bin -> camera.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from binpose.refine.bin_model import BinModel
+from binpose.refine.icp import FitScore, IcpConfig, IcpProblem, symmetric_starts
+from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
+from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+
+__all__ = ["Candidate", "RefineConfig", "Selection", "refine_and_select", "verify_pose"]
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Parameters of :func:`refine_and_select`.
+
+    Attributes:
+        icp: the ICP of every start.
+        verify: the verification of every candidate.
+        yaw_turns_deg: extra hypotheses, the network's pose turned about the bin's z axis
+            by these angles (degrees); () refines the network's pose (and its twins) only.
+        max_icp_runs: at most this many ICP starts per scan (hypotheses x symmetric twins,
+            in that order: the network's own first).
+    """
+
+    icp: IcpConfig = field(default_factory=IcpConfig)
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    yaw_turns_deg: tuple[float, ...] = (90.0,)
+    max_icp_runs: int = 8
+
+    def __post_init__(self) -> None:
+        turns = tuple(float(a) for a in self.yaw_turns_deg)
+        if any(not math.isfinite(a) for a in turns):
+            raise ValueError(f"yaw_turns_deg must be finite, got {self.yaw_turns_deg}")
+        object.__setattr__(self, "yaw_turns_deg", turns)
+        if self.max_icp_runs < 0:
+            raise ValueError(f"max_icp_runs must be >= 0, got {self.max_icp_runs}")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One pose that was verified.
+
+    Attributes:
+        source: where it came from: ``"network"``, or ``"<hypothesis>+icp"`` with the
+            hypothesis ``network``, ``yaw90`` (turned by 90 degrees), ..., and ``/twin1``
+            when it started from the symmetric twin.
+        T_cam_bin: (4, 4) the pose, bin -> camera, mm.
+        verification: its :class:`~binpose.refine.verify.Verification`.
+        fit: ICP's truncated least-squares score of the result (None for the network's).
+    """
+
+    source: str
+    T_cam_bin: np.ndarray
+    verification: Verification
+    fit: FitScore | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "score": self.verification.score,
+            "inlier_share": self.verification.inlier_share,
+            "violation_share": self.verification.violation_share,
+            "icp_fitness": None if self.fit is None else self.fit.fitness,
+            "icp_rmse_mm": None if self.fit is None else self.fit.rmse_mm,
+        }
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The outcome of :func:`refine_and_select`.
+
+    Attributes:
+        T_cam_bin: (4, 4) the chosen pose, bin -> camera, mm.
+        chosen: the chosen :class:`Candidate`.
+        verification: the chosen pose's verification, ``turn_margin`` filled in.
+        candidates: every verified candidate, in the order they were made.
+        n_points: cropped, down-sampled scan points ICP used (0: ICP did not run).
+        reason: a short account of the choice.
+        time_ms: wall time of refinement and verification, ms.
+    """
+
+    T_cam_bin: np.ndarray
+    chosen: Candidate
+    verification: Verification
+    candidates: list[Candidate]
+    n_points: int
+    reason: str
+    time_ms: float
+
+    @property
+    def refined(self) -> bool:
+        """Whether an ICP result (not the network's pose) was chosen."""
+        return self.chosen.source != "network"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able diagnostics (without the pose itself)."""
+        fit = self.chosen.fit
+        return {
+            "accepted": self.refined,
+            "chosen": self.chosen.source,
+            "reason": self.reason,
+            "fitness": None if fit is None else fit.fitness,
+            "rmse_mm": None if fit is None else fit.rmse_mm,
+            "n_points": int(self.n_points),
+            "candidates": [c.to_dict() for c in self.candidates],
+            "time_ms": float(self.time_ms),
+        }
+
+
+def _rot_z_deg(angle_deg: float) -> np.ndarray:
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _check_scan(xyz: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    xyz = np.asarray(xyz)
+    valid = np.asarray(valid, dtype=bool)
+    if xyz.ndim != 3 or xyz.shape[2] != 3 or valid.shape != xyz.shape[:2]:
+        raise ValueError(f"need xyz (H, W, 3) and valid (H, W), got {xyz.shape}, {valid.shape}")
+    return xyz, valid
+
+
+def verify_pose(
+    xyz: np.ndarray,
+    valid: np.ndarray,
+    T_cam_bin: np.ndarray,
+    model: BinModel,
+    config: VerifyConfig | None = None,
+    symmetry: SymmetryGroup = BIN_SYMMETRY,
+) -> Verification:
+    """Verify one pose against its organised scan (with ``turn_margin``), no refinement.
+
+    Args:
+        xyz: (H, W, 3) the scan's points, camera frame, mm.
+        valid: (H, W) bool validity.
+        T_cam_bin: (4, 4) the pose, bin -> camera, mm.
+        model: the bin mesh (bin frame, mm).
+        config: verification parameters.
+        symmetry: the bin's symmetry group.
+    """
+    xyz, valid = _check_scan(xyz, valid)
+    return PoseVerifier(xyz, valid, model, config, symmetry).verify(T_cam_bin, turn_margin=True)
+
+
+def refine_and_select(
+    xyz: np.ndarray,
+    valid: np.ndarray,
+    T_init: np.ndarray,
+    model: BinModel,
+    config: RefineConfig | None = None,
+    symmetry: SymmetryGroup = BIN_SYMMETRY,
+    all_margins: bool = False,
+) -> Selection:
+    """Refine the hypotheses around ``T_init`` and keep the best-verified pose.
+
+    Args:
+        xyz: (H, W, 3) the scan's points, camera frame, mm (invalid pixels ignored).
+        valid: (H, W) bool validity.
+        T_init: (4, 4) the network's pose ``T_cam_bin``, bin -> camera, mm.
+        model: the bin mesh (bin frame, mm).
+        config: hypotheses, ICP and verification parameters.
+        symmetry: the bin's symmetry group (bin frame).
+        all_margins: fill ``turn_margin`` in every candidate's verification, not only the
+            winner's (``binpose calibrate`` learns from all candidates).
+
+    Returns:
+        The :class:`Selection` (the network's own pose when no ICP result verifies better).
+    """
+    t0 = time.perf_counter()
+    cfg = config or RefineConfig()
+    xyz, valid = _check_scan(xyz, valid)
+    T_init = np.asarray(T_init, dtype=np.float64)
+    if T_init.shape != (4, 4) or not np.all(np.isfinite(T_init)):
+        raise ValueError(f"T_init must be a finite (4, 4) transform, got {T_init.shape}")
+    verifier = PoseVerifier(xyz, valid, model, cfg.verify, symmetry)
+
+    hypotheses = [("network", T_init)]
+    for angle in cfg.yaw_turns_deg:
+        T_h = T_init.copy()
+        T_h[:3, :3] = T_init[:3, :3] @ _rot_z_deg(angle)
+        hypotheses.append((f"yaw{angle:g}", T_h))
+    starts = []
+    for name, T_h in hypotheses:
+        for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
+            starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
+    starts = starts[: cfg.max_icp_runs]
+
+    candidates = [Candidate("network", T_init.copy(), verifier.verify(T_init))]
+    n_points = 0
+    note = ""
+    if starts:
+        problem = IcpProblem(xyz[valid], [T for _, T in starts], model, cfg.icp)
+        n_points = problem.n_points
+        if problem.enough_points:
+            for name, T_s in starts:
+                T_ref, fit = problem.run(T_s)
+                candidates.append(Candidate(name, T_ref, verifier.verify(T_ref), fit))
+        else:
+            note = f"; only {n_points} scan points near the bin (< {cfg.icp.min_points}), no ICP"
+    best = candidates[0]
+    for c in candidates[1:]:
+        if c.verification.score > best.verification.score:
+            best = c
+    final = verifier.verify(best.T_cam_bin, turn_margin=True)
+    if all_margins:
+        candidates = [
+            Candidate(
+                c.source,
+                c.T_cam_bin,
+                final if c is best else verifier.verify(c.T_cam_bin, turn_margin=True),
+                c.fit,
+            )
+            for c in candidates
+        ]
+        best = next(c for c in candidates if c.source == best.source)
+    net = candidates[0].verification.score
+    reason = (
+        f"chose {best.source} of {len(candidates)} candidates: verification score "
+        f"{final.score:.3f} (network {net:.3f}; inliers {final.inlier_share:.2f}, "
+        f"violations {final.violation_share:.2f}){note}"
+    )
+    return Selection(
+        T_cam_bin=best.T_cam_bin.copy(),
+        chosen=best,
+        verification=final,
+        candidates=candidates,
+        n_points=n_points,
+        reason=reason,
+        time_ms=(time.perf_counter() - t0) * 1e3,
+    )

@@ -1,0 +1,212 @@
+"""Pose verification on constructed scans: a box bin on a floor, rendered by ray casting.
+
+The scans are made exactly (open3d ray casting of the bin mesh and a floor through a
+pinhole camera, no noise), so each case has a known answer: the true pose matches, a pose
+turned by 90 degrees or shifted by 30 mm is contradicted by free space, clutter in front
+of the bin is neutral, and a bin partly out of view is judged on what is in view.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from binpose.refine import box_bin_model
+from binpose.refine.icp import refine_pose_icp
+from binpose.refine.select import RefineConfig, refine_and_select, verify_pose
+from binpose.refine.verify import FEATURE_NAMES, PoseVerifier, scan_rays
+from binpose.symmetry import BIN_SYMMETRY
+
+W, H, F = 200, 150, 230.0  # pixels, focal length in px (about the PhoXi's field of view)
+MODEL = box_bin_model()  # the grey box: 600 x 400 x 110 mm, 15 mm walls
+
+
+def _rot(axis: str, deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "z":
+        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    raise ValueError(axis)
+
+
+def _pose(yaw_deg: float = 20.0, tilt_deg: float = 15.0, t=(0.0, 0.0, 1200.0)) -> np.ndarray:
+    """A bin seen from above: its z axis towards the camera, turned and tilted a little."""
+    T = np.eye(4)
+    T[:3, :3] = _rot("x", 180.0 + tilt_deg) @ _rot("z", yaw_deg)
+    T[:3, 3] = t
+    return T
+
+
+def _render(T_cam_bin: np.ndarray, extra=()) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W, 3) positions (mm, camera frame, 0 = nothing) and (H, W) validity."""
+    from binpose._deps import import_open3d
+
+    o3d = import_open3d()
+    scene = o3d.t.geometry.RaycastingScene()
+
+    def add(vertices: np.ndarray, triangles: np.ndarray) -> None:
+        scene.add_triangles(
+            o3d.core.Tensor(vertices.astype(np.float32)),
+            o3d.core.Tensor(triangles.astype(np.uint32)),
+        )
+
+    R, t = T_cam_bin[:3, :3], T_cam_bin[:3, 3]
+    add(MODEL.vertices @ R.T + t, MODEL.triangles)
+    # the floor the bin stands on: a large square at the bin's bottom (z_min in the bin frame)
+    z0 = MODEL.bounds[0, 2]
+    fl = np.array([[-3000, -3000, z0], [3000, -3000, z0], [3000, 3000, z0], [-3000, 3000, z0]])
+    add(fl @ R.T + t, np.array([[0, 1, 2], [0, 2, 3]]))
+    for vertices, triangles in extra:
+        add(vertices, triangles)
+    v, u = np.mgrid[0:H, 0:W]
+    d = np.stack([(u - W / 2) / F, (v - H / 2) / F, np.ones_like(u, dtype=float)], axis=-1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    rays = np.concatenate([np.zeros_like(d), d], axis=-1).reshape(-1, 6).astype(np.float32)
+    t_hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(H, W)
+    valid = np.isfinite(t_hit)
+    xyz = np.where(valid[..., None], d * np.where(valid, t_hit, 0)[..., None], 0.0)
+    return xyz.astype(np.float32), valid
+
+
+def _plate(center_cam, size_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """A square facing the camera (camera frame), for clutter in front of the bin."""
+    cx, cy, cz = center_cam
+    h = size_mm / 2
+    v = np.array(
+        [[cx - h, cy - h, cz], [cx + h, cy - h, cz], [cx + h, cy + h, cz], [cx - h, cy + h, cz]]
+    )
+    return v, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def _turned(T: np.ndarray, deg: float) -> np.ndarray:
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ _rot("z", deg)
+    return out
+
+
+@pytest.fixture(scope="module")
+def bin_scan():
+    T = _pose()
+    xyz, valid = _render(T)
+    return T, xyz, valid
+
+
+def test_true_pose_is_matched_and_free_of_violations(bin_scan):
+    T, xyz, valid = bin_scan
+    v = PoseVerifier(xyz, valid, MODEL).verify(T)
+    assert v.model_pixels > 3000
+    assert v.inlier_share > 0.97 and v.violation_share < 0.01, v
+    assert v.score > 0.96
+    assert v.inlier_rmse_mm < 0.5  # an exact rendering: round-off only
+
+
+def test_a_pose_turned_by_90_degrees_is_seen_through(bin_scan):
+    T, xyz, valid = bin_scan
+    verifier = PoseVerifier(xyz, valid, MODEL)
+    good, turned = verifier.verify(T), verifier.verify(_turned(T, 90.0))
+    # the turned box's long walls hang over the floor: the scanner saw through them
+    assert turned.violation_share > 0.15, turned
+    assert turned.score < good.score - 0.3
+
+
+def test_a_pose_shifted_by_30_mm_is_contradicted(bin_scan):
+    T, xyz, valid = bin_scan
+    verifier = PoseVerifier(xyz, valid, MODEL)
+    shifted = T.copy()
+    shifted[:3, 3] += T[:3, :3] @ np.array([30.0, 0.0, 0.0])  # along the bin's long side
+    s = verifier.verify(shifted)
+    assert s.violation_share > 0.03, s
+    assert s.score < verifier.verify(T).score - 0.1
+
+
+def test_clutter_in_front_is_neutral():
+    T = _pose()
+    # a plate 300 mm in front of the bin hides part of it
+    xyz, valid = _render(T, extra=[_plate((0.0, 0.0, 800.0), 260.0)])
+    v = PoseVerifier(xyz, valid, MODEL).verify(T)
+    assert v.occluded_share > 0.2, v
+    assert v.violation_share < 0.01  # hidden is not contradicted
+    turned = PoseVerifier(xyz, valid, MODEL).verify(_turned(T, 90.0))
+    assert v.score > turned.score + 0.2
+
+
+def test_a_bin_partly_out_of_view_is_judged_on_what_is_in_view():
+    T = _pose(t=(380.0, 0.0, 1200.0))  # about a third of the bin beyond the image's right edge
+    xyz, valid = _render(T)
+    v = PoseVerifier(xyz, valid, MODEL).verify(T)
+    assert v.score > 0.95, v
+    full = PoseVerifier(*_render(_pose())[0:2], MODEL).verify(_pose())
+    assert v.model_pixels < 0.9 * full.model_pixels  # really partly out of view
+
+
+def test_the_score_is_the_same_for_the_symmetric_twin(bin_scan):
+    T, xyz, valid = bin_scan
+    verifier = PoseVerifier(xyz, valid, MODEL)
+    twin = T.copy()
+    twin[:3, :3] = T[:3, :3] @ BIN_SYMMETRY.elements[1]
+    a, b = verifier.verify(T), verifier.verify(twin)
+    assert a.score == pytest.approx(b.score, abs=1e-12)
+
+
+def test_missing_measurements_on_the_model_are_counted_as_missing(bin_scan):
+    T, xyz, valid = bin_scan
+    holed = valid.copy()
+    holed[60:90, 80:120] = False  # a dropout patch on the bin
+    xyz_h = np.where(holed[..., None], xyz, 0.0)
+    rays = scan_rays(xyz_h, holed)
+    assert rays.pinhole  # the grid's rays are recovered from the valid pixels
+    v = PoseVerifier(xyz_h, holed, MODEL).verify(T)
+    assert v.missing_share > 0.05 and v.violation_share < 0.01, v
+
+
+def test_an_unorganised_cloud_falls_back_to_its_valid_pixels(bin_scan):
+    T, xyz, valid = bin_scan
+    rng = np.random.default_rng(0)
+    order = rng.permutation(H * W)
+    xyz_s = xyz.reshape(-1, 3)[order].reshape(H, W, 3)
+    valid_s = valid.reshape(-1)[order].reshape(H, W)
+    rays = scan_rays(xyz_s, valid_s)
+    assert not rays.pinhole
+    v = PoseVerifier(xyz_s, valid_s, MODEL).verify(T)
+    assert v.missing_share == 0.0 and v.score > 0.96
+
+
+def test_turn_margin_and_features(bin_scan):
+    T, xyz, valid = bin_scan
+    v = verify_pose(xyz, valid, T, MODEL)
+    assert v.turn_margin is not None and v.turn_margin > 0.3
+    f = v.features()
+    assert f.shape == (len(FEATURE_NAMES),) and np.all(np.isfinite(f))
+    wrong = verify_pose(xyz, valid, _turned(T, 90.0), MODEL)
+    assert wrong.turn_margin < 0  # the turned pose's own turn is the right one
+
+
+def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
+    from binpose.metrics import rotation_error_deg
+
+    T, xyz, valid = bin_scan
+    start = _turned(T, 90.0)
+    start[:3, 3] += np.array([10.0, -5.0, 8.0])
+
+    def err(T_est: np.ndarray) -> float:
+        return float(rotation_error_deg(T_est[:3, :3], T[:3, :3], symmetries=BIN_SYMMETRY))
+
+    old = refine_pose_icp(xyz[valid], start, MODEL)
+    sel = refine_and_select(xyz, valid, start, MODEL)
+    assert err(sel.T_cam_bin) < 1.0, sel.reason
+    assert sel.chosen.source.startswith("yaw90")
+    assert sel.verification.score > 0.9
+    assert err(old.T_cam_bin) > 45.0  # ICP alone from there stays turned
+    assert len(sel.candidates) == 5  # the network's pose + 2 hypotheses x 2 twins
+
+
+def test_selection_work_is_bounded(bin_scan):
+    T, xyz, valid = bin_scan
+    sel = refine_and_select(xyz, valid, T, MODEL, RefineConfig(max_icp_runs=1))
+    assert [c.source for c in sel.candidates] == ["network", "network+icp"]
+    none = refine_and_select(xyz, valid, T, MODEL, RefineConfig(yaw_turns_deg=(), max_icp_runs=0))
+    assert [c.source for c in none.candidates] == ["network"] and not none.refined
