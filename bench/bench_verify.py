@@ -156,6 +156,41 @@ def main() -> None:
             f"- `{res['root']}`: the network's own pose kept on {s['network_chosen']} scans, a "
             f"90°-turn hypothesis on {s['turned_chosen']}; slowest scan {s['new_ms_max']:.0f} ms."
         )
+    s0 = summary(results[0])
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "**missed**"
+
+    lines += [
+        "",
+        f"Targets of the verification issue, on `{results[0]['root']}`: after refinement "
+        f">= 97 % < 2°: **{100 * s0['new_lt2']:.1f} %** ({met(s0['new_lt2'] >= 0.97)}); "
+        "of the verified >= 99.5 % < 5° with >= 90 % verified: "
+        f"**{100 * s0['verified_lt5']:.2f} %** of **{100 * s0['verified']:.1f} %** "
+        f"({met(s0['verified_lt5'] >= 0.995 and s0['verified'] >= 0.90)}).",
+    ]
+    if len(results) > 1:
+        s1 = summary(results[1])
+        h, w = results[1]["shape"]
+        lines.append(
+            f"Refinement + verification <= 1.5 s per scan at 516×386: **{s1['new_ms']:.0f} ms** "
+            f"mean at {w}×{h} ({met(w == 516 and s1['new_ms'] <= 1500)}), slowest scan "
+            f"{s1['new_ms_max']:.0f} ms, {s1['new_ms'] / s1['old_ms']:.2f}× today's ICP."
+        )
+    plot = args.out.with_name(args.out.stem + "_risk_coverage.png")
+    from binpose.evaluation.plots import RiskCurve, plot_risk_coverage
+
+    curves = [
+        RiskCurve(
+            f"{Path(res['root']).name} ({len(res['rows'])} scans)",
+            np.array([r["confidence"] for r in res["rows"]]),
+            np.array([r["new"] for r in res["rows"]]),
+            threshold=predictor.calibration.threshold,
+        )
+        for res in results
+    ]
+    plot_risk_coverage(curves, plot, title="shipped model: refined poses by confidence")
+    lines += ["", f"![risk-coverage]({plot.name})", ""]
     text = "\n".join(lines) + "\n"
     print(text)
     if args.out:
