@@ -24,10 +24,10 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN python -m venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH
 WORKDIR /src
-# 1) the dependencies exactly as pinned in pyproject.toml (a layer rebuilt only when the
-#    pins change)
+# 1) the core dependencies and the serve extra's, exactly as pinned in pyproject.toml (a
+#    layer rebuilt only when the pins change); not the viz extra: --rerun needs rerun-sdk
 COPY pyproject.toml README.md ./
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" > requirements.txt \
+RUN python -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print('\n'.join(p['dependencies'] + p['optional-dependencies']['serve']))" > requirements.txt \
     && pip install --extra-index-url "${TORCH_INDEX_URL}" -r requirements.txt
 # 2) binpose itself (no dependency is touched again)
 COPY binpose ./binpose

@@ -1,7 +1,8 @@
 # binpose: the two commands a newcomer needs are `make demo` and `make test`.
 # Setup creates .venv in the repository root and installs the project (editable, with
-# the dev tools). It is skipped when .venv already holds an install of the current
-# pyproject.toml (a stamp keyed on its SHA-256).
+# the dev extra: every extra of pyproject.toml and the test and lint tools). It is skipped
+# when .venv already holds an install of the current pyproject.toml (a stamp keyed on its
+# SHA-256).
 
 PYTHON ?= python3.11
 VENV   := .venv
@@ -38,8 +39,8 @@ format: setup
 	$(BIN)/ruff check --fix .
 
 # The shipped pretrained model (binpose/models/pretrained.md says how it was made): simulate
-# the recipe's training roots and its held-out root (each skipped once complete: the
-# .simulated marker), train, evaluate.
+# the recipe's training roots, its held-out root and the calibration root (each skipped once
+# complete: the .simulated marker), train, evaluate, calibrate (best.calibration.json).
 # About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
 PRETRAINED_RUN ?= runs/pretrained
 pretrained: setup
@@ -53,10 +54,14 @@ pretrained: setup
 	test -f data/recipe/test/.simulated || { $(BIN)/binpose data simulate --preset held-out \
 		--out data/recipe/test --scenes 30 --scans-per-scene 10 --width 258 --height 193 \
 		--seed 9001 --overwrite && touch data/recipe/test/.simulated; }
+	test -f data/recipe/calib/.simulated || { $(BIN)/binpose data simulate --preset held-out \
+		--out data/recipe/calib --scenes 60 --scans-per-scene 10 --width 258 --height 193 \
+		--seed 9100 --overwrite && touch data/recipe/calib/.simulated; }
 	$(BIN)/binpose train data/recipe/train data/recipe/train_dr --out $(PRETRAINED_RUN) \
 		--head 24 --channels xyzin --epochs 45 --seed 0 --resume
 	$(BIN)/binpose evaluate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/test \
 		--refine icp --out $(PRETRAINED_RUN)/evaluation
+	$(BIN)/binpose calibrate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/calib
 	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
 
 clean-venv:

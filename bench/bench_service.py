@@ -3,17 +3,18 @@ the in-process work it wraps, measured in the same run.
 
     .venv/bin/python bench/bench_service.py [--checkpoint CKPT] [--requests 40]
         [--big-requests 12] [--sizes 516x386,2064x1544] [--torch-threads 1]
-        [--clients 4,8] [--throughput-requests 20]
+        [--clients 4,8] [--throughput-requests 20] [--no-onnx]
 
 For each scan size, the scans are simulated by ``data_tools.simulator`` and written in the
 dataset's real format (positions EXR + intensity PNG). Each timed round does, in turn:
 
 - **baseline (in process)**: decode the same files' bytes (held in memory) with binpose's
   decoders (``decode_positions_exr``, ``decode_intensity_png``, ``scan_from_arrays``) and
-  run the Predictor once (preprocess + one network forward + rotation decoding) — what the
-  service has to do anyway;
+  run the Predictor once (preprocess + one network forward + rotation decoding + the
+  pose's verification, ``refine="none"``) — what the service has to do anyway;
 - **service**: ``POST /predict`` of the same two files to a real ``binpose serve``
-  process on 127.0.0.1 (a keep-alive ``httpx`` client), until its JSON answer is parsed.
+  process on 127.0.0.1 (a keep-alive ``httpx`` client), until its JSON answer is parsed;
+  the server runs with ``BINPOSE_REFINE=none`` so that it does the baseline's work.
 
 The rounds interleave the two, so slow phases of a shared machine hit both alike. The
 ratio p50(service) / p50(baseline) is the service's own overhead (HTTP, multipart
@@ -21,6 +22,12 @@ parsing, spooling, queueing, JSON); the goal is <= 1.15. Both sides use the same
 thread count (``--torch-threads``) and the same checkpoint (default: an untrained
 gs6d-ere ResNet18 at the training default input of 256 x 192, XYZ + intensity: the same
 compute as a trained one).
+
+ONNX (unless ``--no-onnx``): the checkpoint is exported with ``binpose export --onnx``
+and the same two sides run with the ``.onnx`` (onnxruntime, as many intra-op threads as
+torch's) beside torch's, every round doing torch's pair then ONNX's on the same scan.
+Its row adds ``vs torch``: p50(ONNX baseline) / p50(torch baseline) of the same rounds,
+and the in-process network forward alone (``forward``, batch 1, interleaved likewise).
 
 Throughput: ``--clients`` concurrent clients (threads, one keep-alive connection each)
 post 516 x 386 scans; answers per second over the wall time, against the sequential
@@ -96,6 +103,16 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def export_onnx_model(checkpoint: Path, out: Path) -> Path:
+    """The checkpoint exported by ``binpose export`` (checked against torch)."""
+    from binpose.model.onnx_model import export_onnx
+
+    check = export_onnx(checkpoint, out).export["check"]
+    diffs = ", ".join(f"{k} {v:.2g}" for k, v in check["max_abs_diff"].items())
+    print(f"exported {out.name}: max |onnxruntime - torch| {diffs}")
+    return out
+
+
 def start_server(checkpoint: Path, threads: int, log: Path) -> tuple[subprocess.Popen, str]:
     import httpx
 
@@ -106,6 +123,8 @@ def start_server(checkpoint: Path, threads: int, log: Path) -> tuple[subprocess.
         "BINPOSE_PORT": str(port),
         "BINPOSE_TORCH_THREADS": str(threads),
         "BINPOSE_MAX_QUEUE": "64",
+        # the baseline's work: no ICP (the service's default is icp since poses are verified)
+        "BINPOSE_REFINE": "none",
         "BINPOSE_LOG_LEVEL": "warning",
     }
     with open(log, "wb") as fh:
@@ -130,42 +149,69 @@ def pct(values: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(values), q))
 
 
-def latency(predictor, scans, url: str, rounds: int) -> dict[str, list[float]]:
-    """Interleaved rounds: baseline (in process) then service, on the same scan."""
-    import httpx
+def latency(backends: dict, scans, rounds: int) -> dict[str, dict[str, list[float]]]:
+    """Interleaved rounds: per backend (``{name: (predictor, url)}``, in order) baseline
+    (in process) then service, all on the same scan; plus each predictor's bare network
+    forward (batch 1) on that scan's input."""
+    import contextlib
 
+    import httpx
+    import torch
+
+    from binpose.data import prepare_input
     from binpose.scans import decode_intensity_png, decode_positions_exr, scan_from_arrays
 
-    def baseline(s: dict[str, bytes]) -> None:
+    def baseline(predictor, s: dict[str, bytes]) -> None:
         xyz, _ = decode_positions_exr(s["positions"])
         gray = decode_intensity_png(s["intensity"])
         predictor.predict(scan_from_arrays(xyz, gray))
 
-    out: dict[str, list[float]] = {"baseline": [], "service": [], "server_total": [], "receive": []}
-    with httpx.Client(base_url=url, timeout=120) as client:
+    def forward_ms(predictor, x) -> float:
+        """Wall time (ms) of the predictor's network on x, (1, C, H, W) float32 input."""
+        with torch.inference_mode():
+            t0 = time.perf_counter()
+            predictor.model(x)
+            return (time.perf_counter() - t0) * 1e3
 
-        def service(s: dict[str, bytes]) -> dict:
+    keys = ("baseline", "service", "server_total", "receive", "forward")
+    out: dict[str, dict[str, list[float]]] = {n: {k: [] for k in keys} for n in backends}
+    with contextlib.ExitStack() as stack:
+        clients = {
+            name: stack.enter_context(httpx.Client(base_url=url, timeout=120))
+            for name, (_, url) in backends.items()
+        }
+
+        def service(name: str, s: dict[str, bytes]) -> dict:
             files = {
                 "positions": ("scan_positions.exr", s["positions"]),
                 "intensity": ("scan_intensitymap.png", s["intensity"]),
             }
-            r = client.post("/predict", files=files)
+            r = clients[name].post("/predict", files=files)
             r.raise_for_status()
             return r.json()
 
-        for s in scans:  # warm-up of both paths
-            baseline(s)
-            service(s)
+        inputs = []
+        for s in scans:  # warm-up of every path; the network inputs of the scans
+            for name, (predictor, _) in backends.items():
+                baseline(predictor, s)
+                service(name, s)
+            xyz, _ = decode_positions_exr(s["positions"])
+            scan = scan_from_arrays(xyz, decode_intensity_png(s["intensity"]))
+            spec = next(iter(backends.values()))[0].input_spec
+            inputs.append(torch.as_tensor(prepare_input(scan, spec))[None])
         for i in range(rounds):
             s = scans[i % len(scans)]
-            t0 = time.perf_counter()
-            baseline(s)
-            out["baseline"].append((time.perf_counter() - t0) * 1e3)
-            t0 = time.perf_counter()
-            answer = service(s)
-            out["service"].append((time.perf_counter() - t0) * 1e3)
-            out["server_total"].append(answer["timing_ms"]["total"])
-            out["receive"].append(answer["timing_ms"]["receive"])
+            for name, (predictor, _) in backends.items():
+                res = out[name]
+                t0 = time.perf_counter()
+                baseline(predictor, s)
+                res["baseline"].append((time.perf_counter() - t0) * 1e3)
+                t0 = time.perf_counter()
+                answer = service(name, s)
+                res["service"].append((time.perf_counter() - t0) * 1e3)
+                res["server_total"].append(answer["timing_ms"]["total"])
+                res["receive"].append(answer["timing_ms"]["receive"])
+                res["forward"].append(forward_ms(predictor, inputs[i % len(inputs)]))
     return out
 
 
@@ -223,6 +269,7 @@ def main() -> int:
     ap.add_argument("--torch-threads", type=int, default=1, help="both sides (default: 1)")
     ap.add_argument("--clients", default="4,8", help="concurrent clients (default: %(default)s)")
     ap.add_argument("--throughput-requests", type=int, default=20, help="per client (default: 20)")
+    ap.add_argument("--no-onnx", action="store_true", help="torch only (no exported .onnx row)")
     args = ap.parse_args()
 
     import torch
@@ -231,15 +278,22 @@ def main() -> int:
 
     torch.set_num_threads(args.torch_threads)
     work = Path(tempfile.mkdtemp(prefix="bench_service_"))
-    proc = None
+    procs: list[subprocess.Popen] = []
     try:
         ckpt = args.checkpoint or make_checkpoint(work / "model.pt")
         sizes = [parse_size(s) for s in args.sizes.split(",")]
         t0 = time.perf_counter()
         data = {wh: simulate(work, *wh, n=args.scans) for wh in sizes}
         print(f"simulated {args.scans} scans per size in {time.perf_counter() - t0:.1f} s")
-        predictor = Predictor.from_checkpoint(ckpt)
-        proc, url = start_server(ckpt, args.torch_threads, work / "server.log")
+        models = {"torch": ckpt}
+        if not args.no_onnx:
+            models["onnx"] = export_onnx_model(ckpt, work / "model.onnx")
+        backends = {}
+        for name, model in models.items():
+            proc, url = start_server(model, args.torch_threads, work / f"server_{name}.log")
+            procs.append(proc)
+            backends[name] = (Predictor.from_checkpoint(model), url)
+        predictor = backends["torch"][0]
         spec = predictor.input_spec
         print(
             f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, load average "
@@ -249,43 +303,54 @@ def main() -> int:
         )
         print("\n## Latency of one request (ms), sequential\n")
         print(
-            "| scan | upload (EXR + PNG) | baseline p50 | p95 | service p50 | p95 | ratio p50 "
-            "| ratio p95 | server: receive p50 | server: work p50 |"
+            "| scan | model | upload (EXR + PNG) | baseline p50 | p95 | service p50 | p95 "
+            "| ratio p50 | ratio p95 | server: receive p50 | server: work p50 | forward p50 "
+            "| vs torch: baseline p50 | forward p50 |"
         )
-        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for (w, h), scans in data.items():
             rounds = args.requests if w * h < 1_000_000 else args.big_requests
-            res = latency(predictor, scans, url, rounds)
+            res = latency(backends, scans, rounds)
             mib = np.mean([len(s["positions"]) + len(s["intensity"]) for s in scans]) / 2**20
-            b50, b95 = pct(res["baseline"], 50), pct(res["baseline"], 95)
-            s50, s95 = pct(res["service"], 50), pct(res["service"], 95)
-            print(
-                f"| {w}x{h} ({rounds} rounds) | {mib:.1f} MiB | {b50:.1f} | {b95:.1f} | {s50:.1f} "
-                f"| {s95:.1f} | {s50 / b50:.3f} | {s95 / b95:.3f} | "
-                f"{statistics.median(res['receive']):.1f} | "
-                f"{statistics.median(res['server_total']):.1f} |"
-            )
+            ref = res["torch"]
+            for name, r in res.items():
+                b50, b95 = pct(r["baseline"], 50), pct(r["baseline"], 95)
+                s50, s95 = pct(r["service"], 50), pct(r["service"], 95)
+                f50 = pct(r["forward"], 50)
+                print(
+                    f"| {w}x{h} ({rounds} rounds) | {name} | {mib:.1f} MiB | {b50:.1f} | "
+                    f"{b95:.1f} | {s50:.1f} | {s95:.1f} | {s50 / b50:.3f} | {s95 / b95:.3f} | "
+                    f"{statistics.median(r['receive']):.1f} | "
+                    f"{statistics.median(r['server_total']):.1f} | {f50:.1f} | "
+                    f"{b50 / pct(ref['baseline'], 50):.3f} | {f50 / pct(ref['forward'], 50):.3f} |"
+                )
         w, h = sizes[0]
         scans = data[sizes[0]]
-        base = latency(predictor, scans, url, 10)["baseline"]
-        seq_rate = 1e3 / statistics.mean(base)
+        base = latency(backends, scans, 10)
+        rates = {name: 1e3 / statistics.mean(r["baseline"]) for name, r in base.items()}
+        seq_rate = rates["torch"]
         print(
             f"\n## Throughput at {w}x{h} (answers/s), {args.throughput_requests} requests per "
             "client\n"
         )
-        print("| clients | answers/s | x in-process sequential | failures |")
-        print("|---:|---:|---:|---:|")
-        print(f"| in-process, 1 | {seq_rate:.1f} | 1.00 | 0 |")
-        for n in (int(c) for c in args.clients.split(",")):
-            rate, failures = throughput(url, scans, n, args.throughput_requests)
-            print(f"| {n} | {rate:.1f} | {rate / seq_rate:.2f} | {failures} |")
-        hwm = vm_hwm_mib(proc.pid)
-        if hwm is not None:
-            print(f"\nserver peak resident memory (VmHWM): {hwm:.0f} MiB")
+        print("| model | clients | answers/s | x torch in-process sequential | failures |")
+        print("|---|---:|---:|---:|---:|")
+        for name, (_, url) in backends.items():
+            print(
+                f"| {name} | in-process, 1 | {rates[name]:.1f} | {rates[name] / seq_rate:.2f} | 0 |"
+            )
+            for n in (int(c) for c in args.clients.split(",")):
+                rate, failures = throughput(url, scans, n, args.throughput_requests)
+                print(f"| {name} | {n} | {rate:.1f} | {rate / seq_rate:.2f} | {failures} |")
+        for name, proc in zip(backends, procs, strict=True):
+            hwm = vm_hwm_mib(proc.pid)
+            if hwm is not None:
+                print(f"\n{name} server peak resident memory (VmHWM): {hwm:.0f} MiB")
     finally:
-        if proc is not None and proc.poll() is None:
-            os.kill(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=60)
+        for proc in procs:
+            if proc.poll() is None:
+                os.kill(proc.pid, signal.SIGTERM)
+                proc.wait(timeout=60)
         shutil.rmtree(work, ignore_errors=True)
     return 0
 

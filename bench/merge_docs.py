@@ -19,10 +19,12 @@ ORDER = [
     "recipe",
     "inference",
     "accuracy",
+    "verify",
     "service",
     "viz",
     "renderer",
     "cube-bn",
+    "install",
 ]
 HEADER = """# Benchmarks
 

@@ -22,8 +22,13 @@ import numpy as np
 from binpose.symmetry import SymmetryGroup
 
 __all__ = [
+    "BOP_MSSD_THRESHOLDS",
     "accuracy_curve",
+    "add_s_mm",
+    "ar_mssd",
     "maa",
+    "model_diameter_mm",
+    "mssd_mm",
     "rotation_error_deg",
     "summarize_rotation_errors",
     "translation_error_mm",
@@ -184,3 +189,116 @@ def summarize_rotation_errors(errors_deg: Any) -> dict[str, float]:
         "maa10": maa(e, 10),
         "maa20": maa(e, 20),
     }
+
+
+# -- BOP's pose-error functions (Hodaň et al., BOP challenge) ---------------------------------
+BOP_MSSD_THRESHOLDS = np.arange(0.05, 0.51, 0.05)
+"""Thresholds of BOP's AR_MSSD, as fractions of the object's diameter."""
+
+
+def model_diameter_mm(points_mm: Any) -> float:
+    """The largest distance between two points of a model (BOP's ``diameter``), mm.
+
+    Args:
+        points_mm: (N, 3) model points (vertices), model frame, mm.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = _as_float64(points_mm, "points_mm").reshape(-1, 3)
+    try:  # the farthest pair lies on the convex hull
+        p = p[ConvexHull(p).vertices]
+    except (QhullError, ValueError):  # flat or tiny: use all points
+        pass
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=-1)
+    return float(d.max())
+
+
+def add_s_mm(
+    R_est: Any,
+    t_est: Any,
+    R_gt: Any,
+    t_gt: Any,
+    points_mm: Any,
+    surface: tuple[Any, Any] | None = None,
+) -> float:
+    """ADD-S (BOP's ``e_ADI``): the mean distance from each model point at the estimated
+    pose to the closest point of the model at the ground-truth pose, mm.
+
+    Indifferent to the object's symmetries (and so to the bin's 180-degree turn). BOP takes
+    the closest *vertex* of a dense scanned mesh; for a coarse mesh (a box bin has a few
+    dozen vertices) that overstates every error by the sampling gap, so with ``surface``
+    the distance is to the closest point of the mesh's surface (open3d ray-casting
+    scene), the limit of BOP's definition for an ever denser mesh.
+
+    Args:
+        R_est, t_est: (3, 3) rotation and (3,) translation (mm) of the estimate, model ->
+            camera (or any common frame).
+        R_gt, t_gt: the ground truth, same frame.
+        points_mm: (N, 3) points sampled on the model, model frame, mm.
+        surface: ``(vertices (V, 3) mm, triangles (F, 3) int)`` of the model, model frame;
+            None: the closest of ``points_mm`` at the ground-truth pose.
+    """
+    p = _as_float64(points_mm, "points_mm").reshape(-1, 3)
+    Rg, tg = _as_float64(R_gt, "R_gt"), _as_float64(t_gt, "t_gt").reshape(3)
+    est = p @ _as_float64(R_est, "R_est").T + _as_float64(t_est, "t_est").reshape(3)
+    if surface is None:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(p @ Rg.T + tg).query(est, k=1)
+        return float(np.mean(dist))
+    from binpose._deps import import_open3d
+
+    o3d = import_open3d()
+    scene = o3d.t.geometry.RaycastingScene()
+    vertices, triangles = surface
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.asarray(triangles, dtype=np.uint32)),
+    )
+    q = (est - tg) @ Rg  # the estimate's points in the ground truth's model frame
+    dist = scene.compute_distance(o3d.core.Tensor(q.astype(np.float32))).numpy()
+    return float(np.mean(dist))
+
+
+def mssd_mm(
+    R_est: Any,
+    t_est: Any,
+    R_gt: Any,
+    t_gt: Any,
+    vertices_mm: Any,
+    symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None = None,
+) -> float:
+    """MSSD (BOP): the maximum symmetry-aware surface distance, mm.
+
+    ``min over S of max over vertices v of ||(R_est v + t_est) - (R_gt S v + t_gt)||``, with
+    S over the object's symmetry group (right-acting, model frame; the identity included).
+
+    Args:
+        R_est, t_est: (3, 3) and (3,) mm, the estimate (model -> camera).
+        R_gt, t_gt: the ground truth, same frame.
+        vertices_mm: (N, 3) the model's vertices, model frame, mm.
+        symmetries: the symmetry group (e.g. ``BIN_SYMMETRY``), or None.
+    """
+    v = _as_float64(vertices_mm, "vertices_mm").reshape(-1, 3)
+    est = v @ _as_float64(R_est, "R_est").T + _as_float64(t_est, "t_est").reshape(3)
+    Rg, tg = _as_float64(R_gt, "R_gt"), _as_float64(t_gt, "t_gt").reshape(3)
+    best = np.inf
+    for S in _symmetry_elements(symmetries):
+        gt = v @ (Rg @ S).T + tg
+        best = min(best, float(np.max(np.linalg.norm(est - gt, axis=1))))
+    return best
+
+
+def ar_mssd(mssd: Any, diameter_mm: float) -> float:
+    """BOP's average recall of MSSD: the mean over thresholds 0.05, 0.10, ..., 0.50 of the
+    diameter of the share of errors below the threshold.
+
+    Args:
+        mssd: (N,) MSSD errors, mm.
+        diameter_mm: the object's diameter, mm (per scan when the models differ: pass the
+            errors already divided by their diameters and ``diameter_mm=1``).
+    """
+    e = _as_float64(mssd, "mssd").reshape(-1)
+    if e.size == 0:
+        return float("nan")
+    return float(np.mean([(e < t * diameter_mm).mean() for t in BOP_MSSD_THRESHOLDS]))

@@ -4,7 +4,9 @@
 view --checkpoint`` all go through :class:`Predictor`; none re-implements loading,
 preprocessing or decoding:
 
-- the checkpoint is loaded once (:func:`binpose.training.checkpoint.load_checkpoint`);
+- the checkpoint is loaded once (:func:`binpose.training.checkpoint.load_checkpoint`; an
+  ``.onnx`` written by ``binpose export`` through
+  :func:`binpose.model.onnx_model.load_onnx_checkpoint`, run by onnxruntime);
 - the scan becomes the network input through :func:`binpose.data.prepare_input` with the
   checkpoint's own :class:`~binpose.data.InputSpec` (the one preprocessing path of
   training, so there is no train/serve skew);
@@ -43,7 +45,7 @@ import numpy as np
 
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
-from binpose.transforms import rt_to_transform
+from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
 __all__ = [
     "MIN_VALID_FRACTION",
@@ -177,16 +179,6 @@ class Pose:
         }
 
 
-def _rotmat_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation -> (4,) unit quaternion (x, y, z, w), w >= 0 (binpose.rotations)."""
-    import torch
-
-    from binpose.rotations.conversions import rotmat_to_quat
-
-    q = rotmat_to_quat(torch.as_tensor(R, dtype=torch.float64))
-    return q.numpy().astype(np.float64).reshape(4)
-
-
 def _orthonormalize(R: np.ndarray) -> np.ndarray:
     """(..., 3, 3) nearest proper rotations (SVD), float64."""
     U, _, Vt = np.linalg.svd(R)
@@ -258,7 +250,9 @@ class Predictor:
         """Load a checkpoint once and build its network in eval mode.
 
         Args:
-            path: a binpose checkpoint (``best.pt``).
+            path: a binpose checkpoint (``best.pt``), ``"pretrained"``, or an ``.onnx``
+                model written by ``binpose export`` (run by onnxruntime on the CPU:
+                :mod:`binpose.model.onnx_model`).
             device: torch device for inference (``"cpu"``, ``"cuda"``, ``"cuda:1"``).
             refine: the default refinement of :meth:`predict` (``"none"`` or ``"icp"``).
             icp_config: :class:`binpose.refine.RefineConfig` (hypotheses, ICP,
@@ -276,10 +270,12 @@ class Predictor:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
             CalibrationError: a calibration file that cannot be read.
         """
+        from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
         from binpose.refine.confidence import load_calibration
         from binpose.training.checkpoint import load_checkpoint
 
-        ckpt = load_checkpoint(path)
+        # the one dispatch point: predict, evaluate, calibrate, view and serve load here
+        ckpt = load_onnx_checkpoint(path) if is_onnx_path(path) else load_checkpoint(path)
         if isinstance(calibration, str | Path):
             calibration = load_calibration(calibration)
         model = ckpt.build_model(device)
@@ -435,7 +431,7 @@ class Predictor:
         return Pose(
             R_cam_bin=R,
             t_cam_bin_mm=t,
-            quaternion_xyzw=_rotmat_to_quat_xyzw(R),
+            quaternion_xyzw=rotmat_to_quat_xyzw(R),
             symmetric_equivalent=R @ S,
             confidence=confidence,
             verified=verified,

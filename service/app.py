@@ -85,6 +85,9 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state = ServiceState(settings, ModelSlot(factory, settings.refine, threads))
         state.runner = InferenceRunner(settings.max_concurrency, settings.max_queue)
+        from binpose.frames import load_extrinsic
+
+        state.output_frame = load_extrinsic(settings.extrinsic, settings.units)
         if settings.rerun:
             from binpose.viz.logger import PredictionLogger
 

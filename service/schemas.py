@@ -19,6 +19,7 @@ __all__ = [
     "ModelInfo",
     "ModelSummary",
     "NetworkPose",
+    "OutputPose",
     "PredictResponse",
     "ReadyResponse",
     "Timing",
@@ -123,8 +124,28 @@ class DroppedPixels(_Model):
     )
 
 
+class OutputPose(_Model):
+    """The pose in the output frame the service was configured with (``--extrinsic``)."""
+
+    frame: str = Field(description="the frame's name (from the extrinsic file)")
+    units: Literal["mm", "m"] = Field(description="unit of the translation")
+    T: Matrix4 = Field(description="4x4 bin -> output frame")
+    rotation_matrix: Matrix3 = Field(description="R bin -> output frame")
+    quaternion_xyzw: Row4 = Field(description="unit quaternion (x, y, z, w) of rotation_matrix")
+    translation: Row3 = Field(description="bin origin in the output frame, in units")
+
+
 class PredictResponse(_Model):
     """The bin's pose in one scan."""
+
+    frame: Literal["camera"] = Field(
+        description="the frame of rotation_matrix, translation_mm, T_cam_bin: the scanner's "
+        "camera (optical: x right, y down, z forward)"
+    )
+    units: Literal["mm"] = Field(description="unit of translation_mm and T_cam_bin")
+    output: OutputPose | None = Field(
+        default=None, description="the pose in the robot's frame, when an extrinsic is set"
+    )
 
     rotation_matrix: Matrix3 = Field(
         description="R_cam_bin, 3x3 row-major: bin-model axes -> camera frame (proper rotation)"

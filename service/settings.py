@@ -39,6 +39,14 @@ class Settings(BaseSettings):
         description="default refinement of POST /predict (its ?refine= overrides): icp refines "
         "the network's pose and its hypotheses and keeps the best-verified one",
     )
+    extrinsic: Path | None = Field(
+        default=None,
+        description='camera -> robot-base transform file (JSON {"T_base_cam": 4x4, "units", '
+        '"frame"} or 16 numbers in mm): answers also give the pose in that frame',
+    )
+    units: Literal["mm", "m"] = Field(
+        default="mm", description="unit of the output frame's translation (m: ROS, REP 103)"
+    )
     z_range_mm: tuple[float, float] = Field(
         default=WORKING_RANGE_MM,
         description="the scanner's working range on Z (mm) as JSON, e.g. [458, 2118]; points "
@@ -78,6 +86,19 @@ class Settings(BaseSettings):
         description="log every served prediction to this .rrd file or viewer host:port",
     )
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+
+    @field_validator("extrinsic")
+    @classmethod
+    def _check_extrinsic(cls, v: Path | None) -> Path | None:
+        from binpose.errors import BinposeError
+        from binpose.frames import load_extrinsic
+
+        if v is not None:
+            try:
+                load_extrinsic(v)
+            except BinposeError as exc:
+                raise ValueError(str(exc)) from None
+        return v
 
     @field_validator("z_range_mm")
     @classmethod

@@ -27,12 +27,14 @@ class ServiceState:
         slot: the model (loading / ready / failed).
         runner: the bounded inference pool (None outside the lifespan).
         logger: the rerun :class:`binpose.viz.logger.PredictionLogger`, or None.
+        output_frame: the :class:`binpose.frames.OutputFrame` of the answers' ``output``.
     """
 
     settings: Settings
     slot: ModelSlot
     runner: InferenceRunner | None = None
     logger: Any = None
+    output_frame: Any = None
 
 
 def get_state(request: Request) -> ServiceState:

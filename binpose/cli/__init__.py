@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "binpose.cli.predict",
     "binpose.cli.view",
     "binpose.cli.serve",
+    "binpose.cli.export",
 )
 
 DESCRIPTION = """\

@@ -40,7 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "checkpoint", type=Path, help="a .pt file, or 'pretrained' (the model shipped with binpose)"
+        "checkpoint",
+        type=Path,
+        help="a .pt file, an .onnx from binpose export, or 'pretrained' (the shipped model)",
     )
     p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="annotated scans")
     p.add_argument(
@@ -61,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose._deps import require
     from binpose.errors import BinposeError
     from binpose.evaluation.calibrate import collect_calibration_samples
     from binpose.evaluation.evaluate import select_entries
@@ -70,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.5 <= args.precision <= 1.0:
         raise BinposeError(f"--precision must be in [0.5, 1], got {args.precision}")
+    require("sklearn", "binpose calibrate")  # before the predictions over --data
     checkpoint = resolve_checkpoint(args.checkpoint)
     out = args.out or calibration_path_for(checkpoint)
     if args.out is None and is_shipped_model(checkpoint):

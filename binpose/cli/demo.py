@@ -45,7 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scans-per-scene", type=int, default=DEFAULTS["scans_per_scene"])
     p.add_argument("--epochs", type=int, default=DEFAULTS["epochs"], help="fine-tuning epochs")
     p.add_argument("--seed", type=int, default=DEFAULTS["seed"])
-    p.add_argument("--no-refine", action="store_true", help="skip the ICP evaluation")
+    p.add_argument(
+        "--no-refine", action="store_true", help="skip refinement (evaluation and review)"
+    )
     p.set_defaults(func=run)
 
 
@@ -81,8 +83,11 @@ def _simulate(cli: Any, root: Path, preset: str, scenes: int, scans: int, seed: 
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose._deps import require
     from binpose.cli import main as cli
     from binpose.pretrained import PRETRAINED
+
+    require("rerun", "binpose demo")  # its last step records a review: fail now, not then
 
     out: Path = args.out
     data_train, data_test, runs = out / "data" / "train", out / "data" / "test", out / "runs"
@@ -139,7 +144,8 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = _step("4/4 writing a rerun review recording (binpose view)")
     rrd = out / "review.rrd"
-    rc = cli(["view", str(data_test), "--checkpoint", PRETRAINED, "--out", str(rrd)])
+    view_args = ["view", str(data_test), "--checkpoint", PRETRAINED, "--out", str(rrd)]
+    rc = cli(view_args + ([] if args.no_refine else ["--refine", "icp"]))
     if rc != 0:
         return rc
 
@@ -147,8 +153,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  datasets:     {data_test} (held-out)  {data_train} (fine-tuning)")
     print(f"  checkpoints:  pretrained (binpose/models/pretrained.pt), fine-tuned {runs}/")
     print(
-        f"  evaluation:   {out / 'evaluation'}/pretrained, /fine-tuned (table, accuracy "
-        "curves, per-scan CSV)"
+        f"  evaluation:   {out / 'evaluation'}/pretrained, /fine-tuned (table with the "
+        "share of poses verified, accuracy curves, risk-coverage plot, per-scan CSV)"
     )
     print(f"  recording:    {rrd}  (open with: rerun {rrd})")
     return 0

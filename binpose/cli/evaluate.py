@@ -5,13 +5,17 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 DESCRIPTION = """\
 Evaluate checkpoints on a dataset root and print the paper's table: Id, Representation,
 Loss, Mean, Median, mAA(5°), mAA(10°), mAA(20°) (symmetry-aware rotation error, degrees;
 mAA as fractions), plus the translation error (mean and median, mm). The best value of
 each column is bold. Writes to --out: table.md, table.csv, results.json, per_scan.csv
-(every scan's errors) and curves.png (accuracy curves, log x-axis).
+(every scan's errors, with the final pose's confidence and verified flag), curves.png
+(accuracy curves, log x-axis) and risk_coverage.png (the share of kept poses off by >= 5
+deg against the share kept, most confident first). table.md ends with the share of final
+poses verified and the accuracy of the verified and the unverified ones.
 
 Splits: test = the root used whole (the papers' test folder); val = the entries with
 i % 5 == 0 of the root's sorted order (the papers' validation split of a training
@@ -24,6 +28,11 @@ and the refined numbers are reported (JSON: under "icp").
 A scan that cannot be used (unreadable or corrupt files, a malformed annotation, too few
 valid points) is skipped with a warning and listed at the end of table.md and under
 "skipped" in results.json; --strict stops at the first one instead.
+
+Beside the paper's metrics, BOP's pose errors (ADD-S, MSSD, AR_MSSD) are reported.
+--bop-csv FILE writes the final poses in the BOP toolkit's results format; --extrinsic FILE
+(camera -> robot base) and --units m add each final pose in that frame and unit to
+per_scan.csv (column pose_out: frame, unit, 16 numbers).
 """
 
 EPILOG = """\
@@ -35,6 +44,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.cli._outputs import add_bop_arg, add_frame_args
     from binpose.evaluation.evaluate import SPLIT_CHOICES
 
     p = sub.add_parser(
@@ -49,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         type=Path,
         metavar="CHECKPOINT",
-        help=".pt files, or 'pretrained' (the model shipped with binpose)",
+        help=".pt files, .onnx files from binpose export, or 'pretrained' (the shipped model)",
     )
     p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="dataset root")
     p.add_argument(
@@ -77,10 +87,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stop at the first bad scan instead of skipping and listing it",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_frame_args(p)
+    add_bop_arg(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.bop import BinBopWriter
+    from binpose.cli._outputs import frame_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.evaluate import (
         evaluate_checkpoints,
@@ -92,7 +106,22 @@ def run(args: argparse.Namespace) -> int:
 
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
+    frame = frame_from_args(args)
     entries = select_entries(args.data, args.split, args.real_only)
+    writers: dict[int, BinBopWriter] = {}
+
+    def collect(predictor: Any, scan: Any, pose: Any) -> None:
+        if args.bop_csv is None:
+            return
+        if id(predictor) not in writers:
+            path = args.bop_csv
+            if len(args.checkpoints) > 1:  # one file per checkpoint
+                path = path.with_name(f"{path.stem}_{predictor.config.name}{path.suffix}")
+            writers[id(predictor)] = BinBopWriter(path)
+        writers[id(predictor)].add(
+            scan.path, pose, predictor.bin_model_for(scan), predictor.symmetry
+        )
+
     evals = evaluate_checkpoints(
         args.checkpoints,
         entries,
@@ -101,7 +130,11 @@ def run(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         progress=not args.no_progress and sys.stderr.isatty(),
         skip_bad=not args.strict,
+        output_frame=None if frame.is_camera else frame,
+        on_pose=collect,
     )
+    for writer in writers.values():
+        print(f"BOP results: {writer.write()[0]}", file=sys.stderr)
     skipped = evals[0].skipped
     if skipped and not evals[0].results:
         raise BinposeError(
@@ -122,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         print(results_json(evals))
     else:
         print(markdown_report(evals, title))
-        print(f"reports: {out} (table.md, table.csv, results.json, per_scan.csv, curves.png)")
+        print(f"reports: {out} ({', '.join(p.name for p in paths.values())})")
     if args.json:
         print(f"reports written to {paths['json'].parent}", file=sys.stderr)
     return 0

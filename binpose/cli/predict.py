@@ -10,11 +10,19 @@ from typing import Any
 
 DESCRIPTION = """\
 Estimate the bin's 6D pose in each scan with a checkpoint. SCAN is a scan's annotation
-scan_NNN.txt or its positions EXR scan_NNN_positions.exr (no annotation needed). Prints the
+scan_NNN.txt or its positions EXR (no annotation needed; any name, R/G/B or X/Y/Z
+channels), a NumPy .npy/.npz ((H, W, 3) XYZ mm or (H, W, 4) XYZ + intensity), an organised
+PCL .pcd or PhoXi .ply point cloud (--size WxH when the file does not say its size), or a
+folder: every scan in it. Prints the
 rotation matrix (bin -> camera), the quaternion (x y z w), the translation in mm (camera
 frame), the symmetric equivalent (R @ diag(-1, -1, 1) for a rectangular bin) and the
 timing; writes prediction_scan_NNN.txt beside each scan in the dataset's 16-number format
-unless --no-write.
+unless --no-write (--out DIR writes them, and predictions.json, to DIR instead).
+
+Outputs for a cell: --extrinsic FILE (camera -> robot base) and --units m (ROS, REP 103)
+add the pose in that frame and unit (JSON: "output", with its "frame" and "units"; the
+top-level fields stay in the camera frame, mm, and say so); --bop-csv FILE writes the
+poses in the BOP toolkit's results format with models_info.json beside it.
 
 With --refine icp (the default) the network's pose, its symmetric twin and the pose
 turned by 90 degrees about the bin's z axis are refined by point-to-plane ICP against the
@@ -37,10 +45,14 @@ EPILOG = """\
 examples:
   binpose predict runs/exp1/gs6d-ere/best.pt data/sim/scene_000/scan_003.txt
   binpose predict best.pt scans/*/scan_*_positions.exr --refine icp --json --no-write
+  binpose predict pretrained phoxi_frames/ --out results/ --bop-csv results/bop.csv
+  binpose predict pretrained frame.ply --size 2064x1544 --extrinsic cell.json --units m
 """
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.cli._outputs import add_bop_arg, add_frame_args
+
     p = sub.add_parser(
         "predict",
         help="estimate the bin pose in scans: refined, verified, with a confidence",
@@ -52,9 +64,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         "checkpoint",
         type=Path,
         metavar="CHECKPOINT",
-        help="a binpose .pt file, or 'pretrained' (the model shipped with binpose)",
+        help="a binpose .pt file, an .onnx from binpose export, or 'pretrained' (the shipped "
+        "model)",
     )
-    p.add_argument("scans", nargs="+", type=Path, metavar="SCAN", help="scan .txt or .exr")
+    p.add_argument(
+        "scans",
+        nargs="+",
+        type=Path,
+        metavar="SCAN",
+        help="a scan file (.txt/.exr of the dataset, any .exr, .npy/.npz, organised .pcd/.ply) "
+        "or a folder (every scan in it)",
+    )
+    p.add_argument(
+        "--size",
+        type=_size,
+        default=None,
+        metavar="WxH",
+        help="width x height of PLY/PCD point clouds that do not say it (one point per pixel, "
+        "row-major)",
+    )
     p.add_argument(
         "--refine",
         choices=("none", "icp"),
@@ -72,17 +100,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print a JSON list of poses")
     p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write the prediction files to DIR/<scan folder>/ and all poses to "
+        "DIR/predictions.json instead of beside the scans (for read-only datasets)",
+    )
+    p.add_argument(
         "--no-write", action="store_true", help="do not write prediction_scan_NNN.txt files"
     )
+    add_frame_args(p)
+    add_bop_arg(p)
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.set_defaults(func=run)
+
+
+def _size(text: str) -> tuple[int, int]:
+    from binpose.scans import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _fmt_matrix(M: Any, indent: str = "    ") -> str:
     return "\n".join(indent + " ".join(f"{v:+.6f}" for v in row) for row in M)
 
 
-def _human(pose: Any, written: Path | None) -> str:
+def _human(pose: Any, written: Path | None, frame: Any) -> str:
     q = pose.quaternion_xyzw
     t = pose.t_cam_bin_mm
     lines = [
@@ -94,6 +141,15 @@ def _human(pose: Any, written: Path | None) -> str:
         "  symmetric equivalent:",
         _fmt_matrix(pose.symmetric_equivalent),
     ]
+    if not frame.is_camera:
+        out = frame.pose_dict(pose.T_cam_bin)
+        qo, to = out["quaternion_xyzw"], out["translation"]
+        lines += [
+            f"  in frame {out['frame']} ({out['units']}):",
+            _fmt_matrix(out["rotation_matrix"]),
+            f"  quaternion (x y z w): {qo[0]:+.6f} {qo[1]:+.6f} {qo[2]:+.6f} {qo[3]:+.6f}",
+            f"  translation ({out['units']}): " + " ".join(f"{v:.6g}" for v in to),
+        ]
     state = "VERIFIED" if pose.verified else "NOT VERIFIED (have it looked at)"
     lines.append(f"  confidence: {pose.confidence:.3f}  {state}")
     if pose.refinement is not None:
@@ -116,29 +172,53 @@ def _human(pose: Any, written: Path | None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from binpose.bop import BinBopWriter
+    from binpose.cli._outputs import frame_from_args
     from binpose.errors import BinposeError
+    from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
-    from binpose.scans import read_scan, write_prediction
+    from binpose.scans import MissingSizeError, collect_scan_paths, read_any_scan, write_prediction
     from binpose.scans.validity import check_working_range
 
     try:
         z_range = check_working_range(args.z_range)
     except ValueError as exc:
         raise BinposeError(f"--z-range: {exc}") from None
+    frame = frame_from_args(args)
+    paths = collect_scan_paths(args.scans)
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
+    bop = None if args.bop_csv is None else BinBopWriter(args.bop_csv)
     results = []
-    for path in args.scans:
-        scan = read_scan(path, z_range_mm=z_range)
+    # a progress bar when a folder was given (on stderr, so --json stays clean)
+    many = any(Path(p).is_dir() for p in args.scans) and sys.stderr.isatty()
+    for path in tqdm(paths, desc="predict", unit="scan", disable=not many, leave=False):
+        try:
+            scan = read_any_scan(path, size=args.size, z_range_mm=z_range)
+        except MissingSizeError as exc:
+            raise BinposeError(f"{exc}; give --size WxH") from None
         pose = predictor.predict(scan)
-        written = None if args.no_write else write_prediction(scan.path, pose.T_cam_bin)
-        if args.json:
-            d = pose.to_dict()
-            d["path"] = str(path)
-            d["prediction_path"] = None if written is None else str(written)
-            results.append(d)
-        else:
-            print(_human(pose, written), flush=True)
+        written = None
+        if not args.no_write:
+            written = write_prediction(scan.path, pose.T_cam_bin, out_dir=args.out)
+        if bop is not None:
+            bop.add(scan.path, pose, predictor.bin_model_for(scan), predictor.symmetry)
+        d = pose.to_dict()
+        d["path"] = str(path)
+        d["frame"], d["units"] = "camera", "mm"  # the frame of the fields above
+        if not frame.is_camera:
+            d["output"] = frame.pose_dict(pose.T_cam_bin)
+        d["prediction_path"] = None if written is None else str(written)
+        results.append(d)
+        if not args.json:
+            print(_human(pose, written, frame), flush=True)
     if args.json:
         json.dump(results, sys.stdout, indent=2)
         sys.stdout.write("\n")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(args.out / "predictions.json", json.dumps(results, indent=2) + "\n")
+    if bop is not None:
+        print(f"BOP results: {bop.write()[0]}", file=sys.stderr)
     return 0

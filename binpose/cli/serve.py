@@ -44,6 +44,8 @@ _FIELDS = {
     "workers": "workers",
     "refine": "refine",
     "z_range": "z_range_mm",
+    "extrinsic": "extrinsic",
+    "units": "units",
     "rerun": "rerun",
     "device": "device",
     "max_upload_bytes": "max_upload_bytes",
@@ -71,7 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--checkpoint",
         type=Path,
         metavar="PATH",
-        help="binpose .pt file, or 'pretrained' for the model shipped with binpose "
+        help="binpose .pt file, an .onnx from binpose export, or 'pretrained' for the model "
+        "shipped with binpose "
         f"{_default('checkpoint', 'pretrained')}",
     )
     p.add_argument("--host", metavar="HOST", help=f"interface {_default('host', '127.0.0.1')}")
@@ -87,6 +90,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("icp", "none"),
         help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
         f"none: the network's pose); ?refine= overrides per request {_default('refine', 'icp')}",
+    )
+    p.add_argument(
+        "--extrinsic",
+        type=Path,
+        metavar="FILE",
+        help="camera -> robot-base transform: answers also give the pose in that frame "
+        f"{_default('extrinsic', 'none')}",
+    )
+    p.add_argument(
+        "--units",
+        choices=("mm", "m"),
+        help=f"unit of the output frame's translation (m for ROS) {_default('units', 'mm')}",
     )
     p.add_argument(
         "--z-range",
@@ -164,6 +179,10 @@ def resolve_settings(args: argparse.Namespace) -> Any:
     if not ckpt.is_file():
         raise BinposeError(f"{settings.checkpoint}: no such checkpoint file")
     settings = settings.model_copy(update={"checkpoint": ckpt})
+    if settings.rerun:
+        from binpose._deps import require
+
+        require("rerun", "binpose serve --rerun")
     if settings.rerun and settings.workers > 1 and settings.rerun.endswith(".rrd"):
         raise BinposeError(
             f"--rerun {settings.rerun} needs --workers 1 (each worker would write that file); "
@@ -197,6 +216,10 @@ def log_config(level: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose._deps import SERVE_MODULES, require
+
+    for module in SERVE_MODULES:  # the serve extra, checked before uvicorn starts a worker
+        require(module, "binpose serve")
     import uvicorn
 
     settings = resolve_settings(args)

@@ -185,9 +185,12 @@ def build_sources(args: argparse.Namespace) -> list:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose._deps import require
     from binpose.errors import BinposeError
     from binpose.viz.pipeline import ViewOptions, run_view
     from binpose.viz.review import ReviewThresholds
+
+    require("rerun", "binpose view")  # before any scan or checkpoint is read
 
     out = args.out
     if out is None and not args.spawn and args.connect is None:

@@ -94,6 +94,12 @@ class ScanResult:
         timing_ms: the Pose's timing (preprocess, inference, refine, total), ms.
         icp_rot_err_deg / icp_t_err_mm: the errors after ICP (None without ICP).
         icp_accepted / icp_fitness / icp_rmse_mm: ICP's decision and fit (None without).
+        diameter_mm: the bin model's diameter (BOP's: its largest extent), mm.
+        add_s_mm / mssd_mm: BOP's ADD-S and MSSD of the network's pose, mm
+            (:func:`binpose.metrics.add_s_mm`, :func:`binpose.metrics.mssd_mm`).
+        icp_add_s_mm / icp_mssd_mm: the same after ICP (None without).
+        pose_out: the final pose in the output frame (``frame units`` and 16 numbers of
+            the 4x4 transform, row-major), or "" when no output frame was asked for.
     """
 
     path: str
@@ -109,6 +115,12 @@ class ScanResult:
     icp_accepted: bool | None = None
     icp_fitness: float | None = None
     icp_rmse_mm: float | None = None
+    diameter_mm: float = math.nan
+    add_s_mm: float = math.nan
+    mssd_mm: float = math.nan
+    icp_add_s_mm: float | None = None
+    icp_mssd_mm: float | None = None
+    pose_out: str = ""
 
 
 @dataclass(frozen=True)
@@ -181,6 +193,29 @@ class CheckpointEvaluation:
             "final_lt5": share(np.ones_like(ver), 5.0),
         }
 
+    def bop_summary(self, icp: bool = False) -> dict[str, float]:
+        """BOP's pose errors of the network's poses (or after ICP): ADD-S mean and median
+        (mm), the share with ADD-S < 10 % of the diameter, MSSD mean and median (mm), and
+        AR_MSSD (recall averaged over 5 %..50 % of the diameter)."""
+        if icp and not self.has_icp:
+            raise ValueError(f"{self.checkpoint} was evaluated without ICP")
+        pre = "icp_" if icp else ""
+        add = np.array([getattr(r, pre + "add_s_mm") for r in self.results], dtype=np.float64)
+        mssd = np.array([getattr(r, pre + "mssd_mm") for r in self.results], dtype=np.float64)
+        diam = np.array([r.diameter_mm for r in self.results], dtype=np.float64)
+        if not len(add):
+            return {}
+        from binpose.metrics import ar_mssd
+
+        return {
+            "add_s_mean_mm": float(np.mean(add)),
+            "add_s_median_mm": float(np.median(add)),
+            "add_s_lt10pct": float(np.mean(add < 0.1 * diam)),
+            "mssd_mean_mm": float(np.mean(mssd)),
+            "mssd_median_mm": float(np.median(mssd)),
+            "ar_mssd": ar_mssd(mssd / diam, 1.0),
+        }
+
     def summary(self, icp: bool = False) -> dict[str, float]:
         """Mean, median, mAA(5/10/20°) and translation mean/median (see summarize_errors)."""
         if icp and not self.has_icp:
@@ -220,6 +255,9 @@ class CheckpointEvaluation:
             d["icp"] = icp
         if self.results:
             d["verification"] = self.verification_summary()
+            d["bop"] = self.bop_summary()
+            if self.has_icp:
+                d["icp"]["bop"] = self.bop_summary(icp=True)
         return d
 
 
@@ -231,6 +269,44 @@ def _errors(pose_R: np.ndarray, pose_t: np.ndarray, T_gt: np.ndarray, symmetry: 
     return rot, t
 
 
+class _ModelPoints:
+    """Per bin model (cached): ADD-S sample points, MSSD vertices, diameter (mm)."""
+
+    def __init__(self) -> None:
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, Any]] = {}
+
+    def __call__(self, model: Any) -> tuple[np.ndarray, np.ndarray, float]:
+        from binpose.metrics import model_diameter_mm
+        from binpose.refine.bin_model import sample_bin_model
+
+        hit = self._cache.get(id(model))
+        if hit is None or hit[3] is not model:
+            vertices = np.unique(model.vertices, axis=0)
+            points, _ = sample_bin_model(model, 2000, seed=0)
+            hit = (points, vertices, model_diameter_mm(vertices), model)
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[id(model)] = hit
+        return hit[0], hit[1], hit[2]
+
+
+def _bop_errors(
+    R: np.ndarray,
+    t: np.ndarray,
+    T_gt: np.ndarray,
+    points: np.ndarray,
+    vertices: np.ndarray,
+    symmetry: Any,
+    surface: tuple[np.ndarray, np.ndarray],
+) -> tuple[float, float]:
+    from binpose.metrics import add_s_mm, mssd_mm
+
+    return (
+        add_s_mm(R, t, T_gt[:3, :3], T_gt[:3, 3], points, surface=surface),
+        mssd_mm(R, t, T_gt[:3, :3], T_gt[:3, 3], vertices, symmetry),
+    )
+
+
 def evaluate_predictors(
     predictors: Sequence[Any],
     entries: Sequence[Any],
@@ -239,6 +315,8 @@ def evaluate_predictors(
     progress: bool = True,
     read: Callable[[Any], Any] | None = None,
     skip_bad: bool = False,
+    output_frame: Any = None,
+    on_pose: Callable[[Any, Any, Any], None] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Predict every entry with every predictor and score it against its annotation.
 
@@ -256,6 +334,10 @@ def evaluate_predictors(
         progress: show a tqdm progress bar (on stderr).
         read: how to load an entry (default: :func:`binpose.scans.read_scan` of its path).
         skip_bad: skip and list bad scans instead of raising.
+        output_frame: a :class:`binpose.frames.OutputFrame`: each final pose is also kept
+            in that frame and unit (``ScanResult.pose_out``, per_scan.csv's ``pose_out``).
+        on_pose: called as ``on_pose(predictor, scan, pose)`` for every final pose (e.g.
+            to collect BOP result rows).
 
     Returns:
         One :class:`CheckpointEvaluation` per predictor, results in entry order.
@@ -272,6 +354,7 @@ def evaluate_predictors(
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     read = read or (lambda e: read_scan(getattr(e, "txt_path", e)))
+    model_points = _ModelPoints()
     evals = []
     for p in predictors:
         ckpt = p.checkpoint
@@ -332,7 +415,24 @@ def evaluate_predictors(
                         verified=bool(pose.verified),
                         timing_ms=dict(pose.timing_ms),
                     )
+                    bin_model = p.bin_model_for(scan)
+                    pts, verts, res.diameter_mm = model_points(bin_model)
+                    surface = (bin_model.vertices, bin_model.triangles)
+                    res.add_s_mm, res.mssd_mm = _bop_errors(
+                        pose.R_network, pose.t_network_mm, T_gt, pts, verts, p.symmetry, surface
+                    )
+                    if output_frame is not None:
+                        res.pose_out = output_frame.csv_cell(pose.T_cam_bin)
                     if refine == "icp":
+                        res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(
+                            pose.R_cam_bin,
+                            pose.t_cam_bin_mm,
+                            T_gt,
+                            pts,
+                            verts,
+                            p.symmetry,
+                            surface,
+                        )
                         rot_i, t_i = _errors(pose.R_cam_bin, pose.t_cam_bin_mm, T_gt, p.symmetry)
                         info = pose.refinement or {}
                         res.icp_rot_err_deg, res.icp_t_err_mm = rot_i, t_i
@@ -340,6 +440,8 @@ def evaluate_predictors(
                         res.icp_fitness = info.get("fitness")
                         res.icp_rmse_mm = info.get("rmse_mm")
                     ev.results.append(res)
+                    if on_pose is not None:
+                        on_pose(p, scan, pose)
                     bar.update(1)
     finally:
         bar.close()
@@ -354,6 +456,8 @@ def evaluate_checkpoints(
     batch_size: int = 8,
     progress: bool = True,
     skip_bad: bool = False,
+    output_frame: Any = None,
+    on_pose: Callable[[Any, Any, Any], None] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`.
 
@@ -363,7 +467,16 @@ def evaluate_checkpoints(
     from binpose.predictor import Predictor
 
     predictors = [Predictor.from_checkpoint(c, device=device) for c in checkpoints]
-    return evaluate_predictors(predictors, entries, refine, batch_size, progress, skip_bad=skip_bad)
+    return evaluate_predictors(
+        predictors,
+        entries,
+        refine,
+        batch_size,
+        progress,
+        skip_bad=skip_bad,
+        output_frame=output_frame,
+        on_pose=on_pose,
+    )
 
 
 # -- reports -------------------------------------------------------------------------------
@@ -394,6 +507,7 @@ def markdown_report(evals: Sequence[CheckpointEvaluation], title: str = "") -> s
         )
         parts.append(f"\nICP accepted (per Id): {rates}\n")
     parts.append(verification_table(evals))
+    parts.append(bop_table(evals))
     if skipped:
         parts.append("\n## Skipped scans\n")
         parts.extend(f"- `{k.path}`: {k.reason}" for k in skipped[:MAX_LISTED_SKIPS])
@@ -428,6 +542,33 @@ def verification_table(evals: Sequence[CheckpointEvaluation]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def bop_table(evals: Sequence[CheckpointEvaluation]) -> str:
+    """Markdown: BOP's ADD-S and MSSD per checkpoint and stage (network, after ICP)."""
+    lines = [
+        "\n## BOP pose errors\n",
+        "ADD-S (mean distance to the closest model point, mm) and MSSD (maximum "
+        "symmetry-aware surface distance, mm) as the BOP toolkit defines them; "
+        "ADD-S < 0.1 d: share under 10 % of the bin's diameter; AR_MSSD: recall averaged "
+        "over 5 %..50 % of the diameter.\n",
+        "| Id | stage | ADD-S mean | ADD-S median | ADD-S < 0.1 d | MSSD mean | MSSD median "
+        "| AR_MSSD |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for e in evals:
+        if not e.results:
+            continue
+        for stage, icp in (("network", False), ("after ICP", True)):
+            if icp and not e.has_icp:
+                continue
+            b = e.bop_summary(icp)
+            lines.append(
+                f"| {e.config_id} | {stage} | {b['add_s_mean_mm']:.1f} | "
+                f"{b['add_s_median_mm']:.1f} | {b['add_s_lt10pct']:.3f} | "
+                f"{b['mssd_mean_mm']:.1f} | {b['mssd_median_mm']:.1f} | {b['ar_mssd']:.3f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 PER_SCAN_FIELDS = (
     "config",
     "id",
@@ -443,7 +584,13 @@ PER_SCAN_FIELDS = (
     "icp_rmse_mm",
     "confidence",
     "verified",
+    "diameter_mm",
+    "add_s_mm",
+    "mssd_mm",
+    "icp_add_s_mm",
+    "icp_mssd_mm",
     "time_total_ms",
+    "pose_out",
 )
 
 
@@ -470,6 +617,12 @@ def per_scan_csv(evals: Sequence[CheckpointEvaluation]) -> str:
                     "icp_rmse_mm": "" if r.icp_rmse_mm is None else repr(r.icp_rmse_mm),
                     "confidence": repr(float(r.confidence)),
                     "verified": int(bool(r.verified)),
+                    "diameter_mm": repr(float(r.diameter_mm)),
+                    "add_s_mm": repr(float(r.add_s_mm)),
+                    "mssd_mm": repr(float(r.mssd_mm)),
+                    "icp_add_s_mm": "" if r.icp_add_s_mm is None else repr(r.icp_add_s_mm),
+                    "icp_mssd_mm": "" if r.icp_mssd_mm is None else repr(r.icp_mssd_mm),
+                    "pose_out": r.pose_out,
                     "time_total_ms": repr(float(r.timing_ms.get("total", math.nan))),
                 }
             )
@@ -504,11 +657,14 @@ def write_reports(
     and ``risk_coverage.png``.
 
     Every file is written atomically. ``table.csv`` holds the network rows and, with ICP,
-    the after-ICP rows (column ``stage``: ``network`` / ``icp``).
+    the after-ICP rows (column ``stage``: ``network`` / ``icp``). Without matplotlib (the viz
+    extra) the two PNGs are left out, with a note on stderr: the tables are the result.
 
     Returns:
-        ``{"markdown", "csv", "json", "per_scan", "curves", "risk_coverage"}`` -> paths.
+        ``{"markdown", "csv", "json", "per_scan", "curves", "risk_coverage"}`` -> paths (of
+        the files written).
     """
+    from binpose._deps import optional
     from binpose.evaluation.plots import Curve, RiskCurve, plot_accuracy_curves, plot_risk_coverage
     from binpose.evaluation.tables import Column
 
@@ -533,6 +689,10 @@ def write_reports(
     atomic_write_text(paths["csv"], format_csv_table(rows, cols))
     atomic_write_text(paths["json"], results_json(evals) + "\n")
     atomic_write_text(paths["per_scan"], per_scan_csv(evals))
+    pngs = f"{paths['curves'].name} and {paths['risk_coverage'].name}"
+    if optional("matplotlib", "plotting", note=f"not drawing {pngs}") is None:
+        del paths["curves"], paths["risk_coverage"]
+        return paths
     curves = []
     for i, e in enumerate(evals):
         label = f"{e.config_id} {e.representation} {e.loss}"

@@ -67,6 +67,9 @@ def plot_accuracy_curves(curves: Sequence[Curve], path: str | Path, title: str =
     """
     if not curves:
         raise ValueError("plot_accuracy_curves needs at least one curve")
+    from binpose._deps import require
+
+    require("matplotlib", "plotting")
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -166,6 +169,9 @@ def plot_risk_coverage(
     """
     if not curves:
         raise ValueError("plot_risk_coverage needs at least one curve")
+    from binpose._deps import require
+
+    require("matplotlib", "plotting")
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -189,7 +195,7 @@ def plot_risk_coverage(
                     f"verified {x:.0%}",
                     (x, y),
                     textcoords="offset points",
-                    xytext=(4, 6),
+                    xytext=(-70 if x > 0.8 else 4, 6),
                     fontsize="small",
                     color=color,
                 )

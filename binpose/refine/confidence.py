@@ -234,7 +234,11 @@ def fit_calibration(
 
     Raises:
         CalibrationError: too few poses, or only correct / only wrong ones.
+        MissingExtraError: scikit-learn (the calibrate extra) is not installed.
     """
+    from binpose._deps import require
+
+    require("sklearn", "fitting a calibration")
     from sklearn.linear_model import LogisticRegression
 
     f = np.asarray(features, dtype=np.float64)

@@ -3,9 +3,9 @@
 A structured scan is organised: pixel (u, v) holds the point the scanner measured along
 that pixel's ray. So the scan itself tells where each pixel looks, without a calibration
 file: a valid pixel's ray is the direction of its point, and the rays of the pixels
-without a measurement come from a pinhole model fitted to the valid ones (least squares
-of ``u = fx * X / Z + cx`` and ``v = fy * Y / Z + cy``; when that fit does not explain the
-grid to half a pixel, e.g. for an unorganised cloud, only the valid pixels are used).
+without a measurement come from a pinhole model fitted to the valid ones
+(:func:`binpose.scans.pinhole.fit_pinhole`; when that fit does not explain the grid to
+half a pixel, e.g. for an unorganised cloud, only the valid pixels are used).
 
 :class:`PoseVerifier` casts these rays (every ``stride``-th pixel, at most
 :attr:`VerifyConfig.max_rays`) against the bin mesh posed at ``T_cam_bin`` (open3d
@@ -40,6 +40,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from binpose.refine.bin_model import BinModel
+from binpose.scans.pinhole import fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 
 __all__ = [
@@ -50,9 +51,6 @@ __all__ = [
     "VerifyConfig",
     "scan_rays",
 ]
-
-PINHOLE_MAX_RMS_PX = 0.5
-"""A fitted pinhole explains an organised grid when its RMS residual is below this (px)."""
 
 FEATURE_NAMES = (
     "inlier_share",
@@ -162,28 +160,6 @@ class ScanRays:
     shape: tuple[int, int]
 
 
-def _fit_pinhole(xyz: np.ndarray, valid: np.ndarray) -> tuple[float, float, float, float] | None:
-    """(fx, fy, cx, cy) in px explaining the organised grid, or None (see module docstring)."""
-    v_idx, u_idx = np.nonzero(valid & (xyz[..., 2] > 0))
-    if len(u_idx) < 50:
-        return None
-    if len(u_idx) > 20_000:  # a regular subsample is plenty for four numbers
-        step = len(u_idx) // 20_000 + 1
-        v_idx, u_idx = v_idx[::step], u_idx[::step]
-    p = xyz[v_idx, u_idx].astype(np.float64)
-    a, b = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
-    out = []
-    for coord, pix in ((a, u_idx), (b, v_idx)):
-        A = np.stack([coord, np.ones_like(coord)], axis=1)
-        sol, *_ = np.linalg.lstsq(A, pix.astype(np.float64), rcond=None)
-        rms = float(np.sqrt(np.mean((A @ sol - pix) ** 2)))
-        if not (rms < PINHOLE_MAX_RMS_PX and sol[0] > 0):
-            return None
-        out.append(sol)
-    (fx, cx), (fy, cy) = out
-    return float(fx), float(fy), float(cx), float(cy)
-
-
 def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> ScanRays:
     """Sample the pixel rays of an organised scan (every ``stride``-th row and column).
 
@@ -205,12 +181,12 @@ def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> Sca
     ok = valid[::stride, ::stride].reshape(-1)
     dist = np.linalg.norm(sub, axis=1)
     ok &= dist > 0
-    pin = _fit_pinhole(xyz, valid)
+    pin = fit_pinhole(xyz, valid)
     if pin is None:
         directions = sub[ok] / dist[ok, None]
         observed = dist[ok]
     else:
-        fx, fy, cx, cy = pin
+        fx, fy, cx, cy = pin.fx, pin.fy, pin.cx, pin.cy
         vv, uu = np.mgrid[0:H:stride, 0:W:stride]
         d = np.stack(
             [(uu.reshape(-1) - cx) / fx, (vv.reshape(-1) - cy) / fy, np.ones(uu.size)], axis=1

@@ -4,13 +4,23 @@ OpenCV (with ``OPENCV_IO_ENABLE_OPENEXR``, see :func:`binpose._deps.import_cv2`)
 dataset's EXRs as (H, W, 3) float32 in the order [X, Y, Z] (its B, G, R slots) and writes
 them back the same way, so reading and writing through OpenCV keeps the channel order of
 the reference code. Invalid pixels are (0, 0, 0); NaN/inf are treated as invalid too.
+
+Other scanner SDKs name the channels ``X``, ``Y``, ``Z``; OpenCV reads only R, G, B (an
+X/Y/Z file comes back as one luminance channel, or not at all when it is half float; of a
+multi-part file only the first part). So the header is looked at first (with OpenEXR, tens
+of microseconds): a file whose first part has R, G, B channels is read the dataset's way,
+through OpenCV; otherwise the first part with channels named ``X``, ``Y``, ``Z`` (any case;
+or ``<layer>.X``, ``<layer>.Y``, ``<layer>.Z`` of one layer) is read with the OpenEXR
+package; any other file goes to OpenCV, whose checks say what is wrong with it.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator
+import io
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,14 +30,17 @@ from binpose.io_utils import atomic_path
 from binpose.scans.validity import sanitize_positions
 
 __all__ = [
+    "EXR_MAGIC",
     "decode_positions_exr",
     "decode_positions_exr_raw",
     "positions_to_valid",
     "read_positions_exr",
+    "read_xyz_channels",
     "write_positions_exr",
 ]
 
-_EXR_MAGIC = b"\x76\x2f\x31\x01"
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+"""The first bytes of an OpenEXR file."""
 
 
 @contextlib.contextmanager
@@ -96,7 +109,7 @@ def positions_to_valid(
 
 def _check_decoded(img: np.ndarray | None, name: str | Path, raw: bytes | None) -> np.ndarray:
     if img is None:
-        if raw is not None and not raw.startswith(_EXR_MAGIC):
+        if raw is not None and not raw.startswith(EXR_MAGIC):
             raise ScanFormatError(name, "not an OpenEXR file (missing EXR magic number)")
         raise ScanFormatError(name, "unreadable positions EXR (truncated or corrupt)")
     if img.ndim == 2 or (img.ndim == 3 and img.shape[2] != 3):
@@ -115,11 +128,111 @@ def _check_decoded(img: np.ndarray | None, name: str | Path, raw: bytes | None) 
     return img
 
 
-def read_positions_exr(path: str | Path) -> np.ndarray:
+def _xyz_channel_names(names: list[str]) -> tuple[str, str, str] | None:
+    """The names of the X, Y, Z channels among ``names`` (any case), or None.
+
+    Bare ``X``, ``Y``, ``Z`` first; else ``<layer>.X``, ``<layer>.Y``, ``<layer>.Z`` when
+    exactly one layer has all three.
+    """
+    lower = {n.lower(): n for n in names}
+    if all(c in lower for c in "xyz"):
+        return lower["x"], lower["y"], lower["z"]
+    layers = {n.rpartition(".")[0] for n in lower if n.rpartition(".")[2] in ("x", "y", "z")}
+    found = [
+        layer for layer in sorted(layers) if layer and all(f"{layer}.{c}" in lower for c in "xyz")
+    ]
+    if len(found) != 1:
+        return None
+    x, y, z = (lower[f"{found[0]}.{c}"] for c in "xyz")
+    return x, y, z
+
+
+def _open_exr(source: Path | bytes, header_only: bool) -> Any:
+    import OpenEXR
+
+    target: Any = str(source) if isinstance(source, Path) else io.BytesIO(source)
+    return OpenEXR.File(target, separate_channels=True, header_only=header_only)
+
+
+def read_xyz_channels(
+    source: Path | bytes,
+    name: str | Path,
+    check_size: Callable[[int, int], None] | None = None,
+) -> np.ndarray | None:
+    """Read an EXR's channels named X, Y, Z (any case) with the OpenEXR package.
+
+    The header is read first to decide: a file whose first part has channels R, G and B is
+    the dataset's (None: OpenCV reads it); otherwise the first part with X, Y, Z channels
+    is read (module docstring).
+
+    Args:
+        source: the EXR's path, or its bytes (an upload).
+        name: how to name the file in error messages.
+        check_size: called with ``(width, height)`` from the header before any pixel memory
+            is allocated; it may raise (the service's pixel limit).
+
+    Returns:
+        (H, W, 3) float32 ``[X, Y, Z]``, camera frame, mm, as stored (NaN kept; half floats
+        widened); None when the file is an R, G, B one, OpenEXR cannot read its header, or
+        no part has X, Y, Z channels (the caller then reads it with OpenCV, whose checks
+        report what is wrong).
+
+    Raises:
+        ScanFormatError: X, Y, Z channels that are truncated, sub-sampled, of different
+            sizes, empty or not floats.
+    """
+    import OpenEXR
+
+    try:
+        head = _open_exr(source, header_only=True)
+        parts = [
+            [c.name for c in head.header(i).get("channels", [])] for i in range(len(head.parts))
+        ]
+    except (RuntimeError, ValueError, OSError, OpenEXR.error):
+        return None
+    if not parts or {"R", "G", "B"} <= set(parts[0]):
+        return None
+    hits = [(i, xyz) for i, xyz in enumerate(map(_xyz_channel_names, parts)) if xyz is not None]
+    if not hits:
+        return None
+    part, names = hits[0]
+    lo, hi = head.header(part)["dataWindow"]
+    if check_size is not None:
+        check_size(int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1))
+    try:
+        channels = _open_exr(source, header_only=False).channels(part)
+    except (RuntimeError, ValueError, OSError, OpenEXR.error) as exc:
+        raise ScanFormatError(
+            name, f"unreadable positions EXR (truncated or corrupt: {exc})"
+        ) from None
+    planes = []
+    for n in names:
+        ch = channels[n]
+        if ch.xSampling != 1 or ch.ySampling != 1:
+            raise ScanFormatError(
+                name, f"positions EXR channel {n!r} is sub-sampled; X, Y, Z must be full size"
+            )
+        px = np.asarray(ch.pixels)
+        if not np.issubdtype(px.dtype, np.floating):
+            raise ScanFormatError(
+                name, f"positions EXR must hold float32 values (mm), found {px.dtype} in {n!r}"
+            )
+        planes.append(px.astype(np.float32, copy=False))
+    if len({p.shape for p in planes}) != 1:
+        raise ScanFormatError(name, "positions EXR channels X, Y, Z differ in size")
+    return _check_decoded(np.ascontiguousarray(np.stack(planes, axis=-1)), name, None)
+
+
+def read_positions_exr(
+    path: str | Path, check_size: Callable[[int, int], None] | None = None
+) -> np.ndarray:
     """Read a positions EXR as written by the scanner (raw values, NaN kept).
 
     Args:
-        path: ``scan_NNN_positions.exr``.
+        path: ``scan_NNN_positions.exr``, or any EXR with R, G, B channels (the dataset's
+            layout, through OpenCV) or channels named X, Y, Z (through OpenEXR).
+        check_size: for the X, Y, Z path, called with ``(width, height)`` before the pixels
+            are read; it may raise.
 
     Returns:
         (H, W, 3) float32, [X, Y, Z] in the camera frame, mm.
@@ -134,6 +247,9 @@ def read_positions_exr(path: str | Path) -> np.ndarray:
     try:
         with open(path, "rb") as fh:
             head = fh.read(4)
+        xyz = read_xyz_channels(path, path, check_size) if head == EXR_MAGIC else None
+        if xyz is not None:
+            return xyz
         with quiet_opencv():
             img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     except (cv2.error, OSError) as exc:
@@ -141,8 +257,21 @@ def read_positions_exr(path: str | Path) -> np.ndarray:
     return _check_decoded(img, path, head)
 
 
-def decode_positions_exr_raw(data: bytes, name: str = "positions") -> np.ndarray:
+def decode_positions_exr_raw(
+    data: bytes,
+    name: str = "positions",
+    check_size: Callable[[int, int], None] | None = None,
+) -> np.ndarray:
     """Decode an uploaded positions EXR held in memory, values as stored (NaN kept).
+
+    R, G, B channels are decoded by OpenCV, channels named X, Y, Z by OpenEXR (module
+    docstring).
+
+    Args:
+        data: the bytes of an EXR file.
+        name: how to name the input in error messages.
+        check_size: for the X, Y, Z path, called with ``(width, height)`` before the pixels
+            are read; it may raise.
 
     Returns:
         (H, W, 3) float32, [X, Y, Z] in the camera frame, mm.
@@ -150,6 +279,10 @@ def decode_positions_exr_raw(data: bytes, name: str = "positions") -> np.ndarray
     Raises:
         ScanFormatError: as :func:`decode_positions_exr`.
     """
+    if isinstance(data, (bytes, bytearray, memoryview)) and bytes(data[:4]) == EXR_MAGIC:
+        xyz = read_xyz_channels(bytes(data), name, check_size)
+        if xyz is not None:
+            return xyz
     raw, img = decode_image_bytes(data, name, "positions EXR")
     return _check_decoded(img, name, raw)
 
@@ -157,7 +290,8 @@ def decode_positions_exr_raw(data: bytes, name: str = "positions") -> np.ndarray
 def decode_positions_exr(data: bytes, name: str = "positions") -> tuple[np.ndarray, np.ndarray]:
     """Decode an uploaded positions EXR held in memory.
 
-    ``cv2.imdecode`` handles EXR (OpenCV spools it to a temporary file internally).
+    ``cv2.imdecode`` handles R, G, B EXRs (OpenCV spools it to a temporary file internally);
+    channels named X, Y, Z are read with OpenEXR (module docstring).
 
     Args:
         data: the bytes of an EXR file.
@@ -170,9 +304,7 @@ def decode_positions_exr(data: bytes, name: str = "positions") -> tuple[np.ndarr
     Raises:
         ScanFormatError: empty, not an EXR, truncated/corrupt, not 3 float channels.
     """
-    raw, img = decode_image_bytes(data, name, "positions EXR")
-    img = _check_decoded(img, name, raw)
-    return positions_to_valid(img)
+    return positions_to_valid(decode_positions_exr_raw(data, name))
 
 
 def write_positions_exr(path: str | Path, xyz: np.ndarray) -> Path:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from binpose.errors import ScanFormatError
 from binpose.io_utils import atomic_write_text
 from binpose.scans.annotation import format_annotation, format_transform_line
 from binpose.scans.exr import write_positions_exr
@@ -109,17 +110,30 @@ def write_scan(
     return files.annotation
 
 
-def write_prediction(scan_path: str | Path, T_cam_bin: np.ndarray) -> Path:
-    """Write ``prediction_scan_NNN.txt`` beside a scan (same 16-number column-major line).
+def write_prediction(
+    scan_path: str | Path, T_cam_bin: np.ndarray, out_dir: str | Path | None = None
+) -> Path:
+    """Write ``prediction_scan_NNN.txt`` (same 16-number column-major line as annotations).
 
     Args:
-        scan_path: the scan's annotation ``scan_NNN.txt`` or positions EXR.
+        scan_path: the scan's file: the annotation ``scan_NNN.txt`` or positions EXR (the
+            prediction is ``prediction_scan_NNN.txt``), or any other scan file
+            (``prediction_<stem>.txt``).
         T_cam_bin: (4, 4) predicted bin -> camera transform, mm.
+        out_dir: None writes beside the scan; a folder writes to
+            ``out_dir/<scan's folder name>/`` instead (nothing beside the scan).
 
     Returns:
         The prediction file's path.
     """
     T = _check_transform(T_cam_bin, "T_cam_bin")
-    target = scan_files(scan_path).prediction
+    scan_path = Path(scan_path)
+    try:
+        target = scan_files(scan_path).prediction
+    except ScanFormatError:  # not named as in the dataset
+        target = scan_path.with_name(f"prediction_{scan_path.name.split('.')[0]}.txt")
+    if out_dir is not None:
+        target = Path(out_dir) / scan_path.parent.name / target.name
+        target.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(target, format_transform_line(T) + "\n")
     return target

@@ -25,6 +25,11 @@ def load_init_checkpoint(ref: str) -> Any:
     """
     from binpose.training.checkpoint import load_checkpoint
 
+    if str(ref).lower().endswith(".onnx"):
+        raise BinposeError(
+            f"--init {ref}: an ONNX model holds no trainable weights; start from the .pt "
+            "it was exported from"
+        )
     try:
         ckpt = load_checkpoint(ref)
         _ = ckpt.config, ckpt.input_spec  # validate the parts a run takes over

@@ -78,8 +78,13 @@ def read_metrics_csv(path: str | Path) -> list[dict[str, float | int | None]]:
 def plot_curves(path: str | Path, history: Sequence[dict[str, Any]], title: str = "") -> None:
     """Train and validation rotation error (mean, degrees) per epoch; translation beside.
 
-    Uses matplotlib's Agg backend (no display needed).
+    Uses matplotlib's Agg backend (no display needed). Without matplotlib (the viz extra)
+    it draws nothing and says so once on stderr: training does not need the plot.
     """
+    from binpose._deps import optional
+
+    if optional("matplotlib", "plotting", note=f"not drawing {Path(path).name}") is None:
+        return
     import matplotlib
 
     matplotlib.use("Agg")

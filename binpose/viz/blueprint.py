@@ -1,7 +1,8 @@
 """The layout a review recording opens on.
 
 Left, most of the width: the 3D view of the camera frame (scan points, annotated and
-predicted bins). Right, top to bottom: the intensity image, the error plots (rotation,
+predicted bins). Right, top to bottom: the intensity image seen through the scanner's
+pinhole camera (the boxes projected onto it), the error plots (rotation,
 translation, annotation checks, as tabs) and the per-scan text entry. The time panel is
 on the ``scan`` timeline, so scrubbing steps through the scans.
 """
@@ -34,7 +35,9 @@ def review_blueprint(*, has_predictions: bool = True) -> Any:
         rrb.Horizontal(
             rrb.Spatial3DView(origin=paths.WORLD, name="scan and bins (camera frame, mm)"),
             rrb.Vertical(
-                rrb.Spatial2DView(origin="image", name="intensity"),
+                rrb.Spatial2DView(
+                    origin=paths.CAMERA, name="intensity, boxes projected (scanner camera)"
+                ),
                 rrb.Tabs(*plots),
                 rrb.TextDocumentView(origin=paths.INFO, name="scan"),
                 row_shares=[3, 3, 2],

@@ -79,6 +79,9 @@ class PredictionLogger:
         axis_length_mm: float = 150.0,
         application_id: str = "binpose_serve",
     ) -> None:
+        from binpose._deps import require
+
+        require("rerun", "logging served predictions (--rerun)")
         import rerun as rr
 
         from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM

@@ -5,8 +5,11 @@ Layout of a recording (entity paths are constants of this module, the tests read
 - ``world``: the **camera frame** (x right, y down, z forward: ``ViewCoordinates.RDF``),
   mm throughout; ``world/axes`` its axes, logged once (static).
 - ``world/scan``: the valid points of the scan, thinned to a budget, gray by intensity
-  (depth-coloured without an intensity image); ``image/intensity`` the intensity image
-  (``image/depth`` the depth image when a scan has no intensity).
+  (depth-coloured without an intensity image);
+- ``world/camera``: the scanner as a ``Pinhole`` (intrinsics fitted to the organised scan,
+  :func:`binpose.scans.pinhole.fit_pinhole`; at the world's origin, RDF), with the
+  intensity image ``world/camera/intensity`` (``world/camera/depth`` when a scan has no
+  intensity) in its image plane, so the annotated and predicted boxes project onto it.
 - ``world/annotation``: the annotated bin frame (``Transform3D`` bin -> camera +
   ``TransformAxes3D``) with its box ``.../box`` (bin frame) and, when the scene has a
   ``bin.stl``, the mesh ``.../mesh``; ``world/annotation_corners`` the corners as written
@@ -47,6 +50,7 @@ __all__ = [
     "ANNOTATION_MESH",
     "ANNOTATION_RAW",
     "ANNOTATION_SYMMETRIC",
+    "CAMERA",
     "CORNER_CHECK",
     "DEPTH_IMAGE",
     "INFO",
@@ -69,8 +73,9 @@ TIMELINE = "scan"
 WORLD = "world"
 WORLD_AXES = "world/axes"
 POINTS = "world/scan"
-INTENSITY_IMAGE = "image/intensity"
-DEPTH_IMAGE = "image/depth"
+CAMERA = "world/camera"
+INTENSITY_IMAGE = "world/camera/intensity"
+DEPTH_IMAGE = "world/camera/depth"
 ANNOTATION = "world/annotation"
 ANNOTATION_BOX = "world/annotation/box"
 ANNOTATION_MESH = "world/annotation/mesh"
@@ -143,6 +148,9 @@ def open_stream(
         blueprint: the default blueprint sent with the sinks.
         stack: owns the stream: closing it flushes, disconnects and renames the file.
     """
+    from binpose._deps import require
+
+    require("rerun", "a rerun recording")
     import rerun as rr
 
     rec = rr.RecordingStream(application_id)
@@ -199,15 +207,32 @@ def log_scan_data(rec: rr.RecordingStream, scan: Scan, max_points: int) -> list[
     """
     import rerun as rr
 
+    from binpose.scans.pinhole import fit_pinhole
+
     points, gray = downsample_valid(scan.xyz, scan.valid, max_points, scan.intensity)
     colors = gray_colors(gray) if gray is not None else depth_colors(points[:, 2])
     rec.log(POINTS, rr.Points3D(points, colors=colors, radii=-1.5))
+    logged = [POINTS]
+    pin = fit_pinhole(scan.xyz, scan.valid)
+    if pin is not None:  # the camera at the world's origin: images project boxes
+        rec.log(
+            CAMERA,
+            rr.Pinhole(
+                focal_length=[pin.fx, pin.fy],
+                principal_point=[pin.cx + 0.5, pin.cy + 0.5],  # rerun: pixel corners at 0
+                width=pin.width,
+                height=pin.height,
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=300.0,
+            ),
+        )
+        logged.append(CAMERA)
     if scan.intensity is not None:
         rec.log(INTENSITY_IMAGE, rr.Image(intensity_to_uint8(scan.intensity)))
-        return [POINTS, INTENSITY_IMAGE]
+        return [*logged, INTENSITY_IMAGE]
     depth = np.where(scan.valid, scan.xyz[..., 2], 0.0).astype(np.float32)
     rec.log(DEPTH_IMAGE, rr.DepthImage(depth, meter=1000.0))
-    return [POINTS, DEPTH_IMAGE]
+    return [*logged, DEPTH_IMAGE]
 
 
 def log_bin(

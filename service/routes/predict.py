@@ -37,13 +37,20 @@ _FILE_FIELD = {"type": "string", "format": "binary"}
 REQUEST_BODY: dict[str, Any] = {
     "required": True,
     "description": (
-        "Either `positions` (the scanner's positions EXR: 3 float32 channels X, Y, Z in mm, "
-        "camera frame, (0, 0, 0) = no measurement) with an `intensity` (the "
+        "Either `positions` (the scanner's positions EXR, told by its content: 3 float32 "
+        "channels in mm, camera frame, (0, 0, 0) = no measurement, as R, G, B = X, Y, Z like "
+        "the dataset's, or named X, Y, Z like other SDKs write them) with an `intensity` (the "
         "intensity PNG, 8- or 16-bit gray, same size; required by models whose input includes "
         "intensity, xyzi/xyzin, as the pretrained model's does; a 422 names it when "
-        "missing), or `scan`: one NumPy `.npy` array "
+        "missing), or `scan`, one file told by its content: a NumPy `.npy` array "
         "(H, W, 3) XYZ in mm or (H, W, 4) XYZ + intensity in [0, 1], float32, or an `.npz` "
-        "holding such an array (or `xyz` (H, W, 3) and `intensity` (H, W))."
+        "holding such an array (or `xyz` (H, W, 3) and `intensity` (H, W)); or an organised "
+        "point cloud, camera frame, mm: a PCL `.pcd` (ASCII, binary or binary_compressed; "
+        "WIDTH x HEIGHT with HEIGHT > 1, NaN = no measurement; fields x, y, z and optionally "
+        "intensity or rgb) or a PhoXi-style `.ply` (one vertex per pixel, row-major, "
+        "(0, 0, 0) = no measurement; the size in a header comment `width W height H` or in "
+        "PhoXi's phoxi_frame_params element; intensity, red/green/blue or Texture32). A point "
+        "cloud that does not carry its size is a 422."
     ),
     "content": {
         "multipart/form-data": {
@@ -52,7 +59,10 @@ REQUEST_BODY: dict[str, Any] = {
                 "properties": {
                     "positions": {**_FILE_FIELD, "description": "scan_NNN_positions.exr"},
                     "intensity": {**_FILE_FIELD, "description": "scan_NNN_intensitymap.png"},
-                    "scan": {**_FILE_FIELD, "description": ".npy / .npz (H, W, 3|4) float32"},
+                    "scan": {
+                        **_FILE_FIELD,
+                        "description": ".npy / .npz (H, W, 3|4) float32, or organised .pcd / .ply",
+                    },
                 },
                 "additionalProperties": False,
             },
@@ -85,6 +95,15 @@ RESPONSES: dict[int | str, dict[str, Any]] = {
     500: {"model": ErrorResponse, "description": "a bug (logged)"},
 }
 
+SizeQuery = Annotated[
+    str | None,
+    Query(
+        pattern=r"^[1-9][0-9]*x[1-9][0-9]*$",
+        description="WxH of an unorganised PCD/PLY sent as 'scan' (one point per pixel, "
+        "row-major) when the file does not say it",
+    ),
+]
+
 RefineQuery = Annotated[
     Literal["icp", "none"] | None,
     Query(description="refinement: icp (point-to-plane ICP) or none; default: the server's"),
@@ -113,7 +132,11 @@ def _collect(form: Any) -> list[tuple[str, UploadFile]]:
 
 
 def _run_job(
-    state: ServiceState, predictor: Any, files: list[tuple[str, UploadFile]], mode: str
+    state: ServiceState,
+    predictor: Any,
+    files: list[tuple[str, UploadFile]],
+    mode: str,
+    size: tuple[int, int] | None = None,
 ) -> tuple[Any, Any, float]:
     """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
     t0 = time.perf_counter()
@@ -121,7 +144,9 @@ def _run_job(
     for field, f in files:
         f.file.seek(0)
         uploads[field] = Upload(field, f.filename, f.file.read())
-    scan = uploads_to_scan(uploads, state.settings.max_image_pixels, state.settings.z_range_mm)
+    scan = uploads_to_scan(
+        uploads, state.settings.max_image_pixels, state.settings.z_range_mm, size
+    )
     del uploads
     decode_ms = (time.perf_counter() - t0) * 1e3
     source = "scan" if any(field == "scan" for field, _ in files) else "positions"
@@ -138,11 +163,19 @@ def _run_job(
 
 
 def _response(
-    predictor: Any, scan: Any, pose: Any, mode: str, times: dict[str, float]
+    predictor: Any,
+    scan: Any,
+    pose: Any,
+    mode: str,
+    times: dict[str, float],
+    frame: Any = None,
 ) -> dict[str, Any]:
     ckpt = predictor.checkpoint
     tm = pose.timing_ms
     return {
+        "frame": "camera",
+        "units": "mm",
+        "output": None if frame is None or frame.is_camera else frame.pose_dict(pose.T_cam_bin),
         "rotation_matrix": pose.R_cam_bin.tolist(),
         "quaternion_xyzw": pose.quaternion_xyzw.tolist(),
         "translation_mm": pose.t_cam_bin_mm.tolist(),
@@ -192,9 +225,16 @@ async def predict(
     request: Request,
     state: Annotated[ServiceState, Depends(get_state)],
     refine: RefineQuery = None,
+    size: SizeQuery = None,
 ) -> dict[str, Any]:
     """Upload a scan, get the bin's 6D pose in the camera frame (mm)."""
+    from binpose.scans import parse_size
+
     predictor = ready_predictor(state)
+    try:
+        wh = None if size is None else parse_size(size)
+    except ValueError as exc:
+        raise ServiceError(422, f"size: {exc}", "size") from None
     runner = state.runner
     assert runner is not None  # ready_predictor checked it
     try:
@@ -208,7 +248,7 @@ async def predict(
         files = _collect(form)
         try:
             (scan, pose, decode_ms), queue_ms = await runner.run(
-                lambda: _run_job(state, predictor, files, mode)
+                lambda: _run_job(state, predictor, files, mode, wh)
             )
         except QueueFull as exc:
             raise ServiceError(
@@ -220,4 +260,4 @@ async def predict(
         "decode": decode_ms,
         "total": (time.perf_counter() - t0) * 1e3,
     }
-    return _response(predictor, scan, pose, mode, times)
+    return _response(predictor, scan, pose, mode, times, state.output_frame)

@@ -98,6 +98,7 @@ def test_cli_json_table_and_files(sim_root, tiny_ckpts, tmp_path, capsys):
     for name in ("table.md", "table.csv", "results.json", "per_scan.csv", "curves.png"):
         assert (out / name).is_file(), name
     assert (out / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "risk_coverage.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((out / "results.json").read_text()) == res
     md = (out / "table.md").read_text()
     assert "| Id | Representation | Loss | Mean | Median | mAA(5°)" in md and "**" in md
@@ -106,6 +107,13 @@ def test_cli_json_table_and_files(sim_root, tiny_ckpts, tmp_path, capsys):
     assert len(rows) == 12
     errs = np.array([float(r["rot_err_deg"]) for r in rows if r["config"] == "gs6d-ere"])
     assert float(np.mean(errs)) == pytest.approx(res[0]["mean"], abs=1e-9)
+    # every final pose has its confidence and verified flag; the table and JSON count them
+    ver = np.array([int(r["verified"]) for r in rows if r["config"] == "gs6d-ere"])
+    conf = np.array([float(r["confidence"]) for r in rows if r["config"] == "gs6d-ere"])
+    assert np.all((conf >= 0) & (conf <= 1)) and set(ver) <= {0, 1}
+    assert res[0]["verification"]["n_verified"] == int(ver.sum())
+    assert res[0]["verification"]["verified_share"] == pytest.approx(ver.mean())
+    assert "## Verification of the final poses" in md and "| 18 |" in md.split("Verification")[1]
 
     # the Markdown table goes to stdout without --json
     argv = ["evaluate", str(tiny_ckpts[0]), "--data", str(sim_root), "--split", "val"]
@@ -196,3 +204,14 @@ def test_bad_scans_are_skipped_listed_and_left_out_of_the_numbers(
     assert main([*argv, "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "none of the 6 scans" in err and len(err.strip().splitlines()) == 1
+
+
+def test_risk_coverage_curve():
+    from binpose.evaluation.plots import risk_coverage
+
+    conf = np.array([0.9, 0.2, 0.8, 0.5])
+    wrong = np.array([False, True, True, False])
+    cov, risk = risk_coverage(conf, wrong)
+    np.testing.assert_allclose(cov, [0.25, 0.5, 0.75, 1.0])
+    # kept most confident first: 0.9 (ok), 0.8 (wrong), 0.5 (ok), 0.2 (wrong)
+    np.testing.assert_allclose(risk, [0.0, 0.5, 1 / 3, 0.5])

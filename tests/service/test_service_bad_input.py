@@ -99,7 +99,7 @@ CASES: list[tuple[str, Callable[[dict], Files], int, str | None, str]] = [
         np.dstack(_scan_arrays())))}, 422, "scan", "not both"),
     ("scan-not-array", lambda s: {"scan": ("s.npy", b"\x00\x01\x02 garbage")}, 415, "scan",
      "NumPy"),
-    ("scan-exr-as-scan", lambda s: {"scan": s["positions"]}, 415, "scan", "OpenEXR"),
+    ("scan-png-as-scan", lambda s: {"scan": s["intensity"]}, 415, "scan", "a PNG image"),
     ("scan-2-channels", lambda s: {"scan": ("s.npy", _npy(_scan_arrays()[0][..., :2]))}, 422,
      "scan", "(H, W, 3)"),
     ("scan-2d", lambda s: {"scan": ("s.npy", _npy(_scan_arrays()[0][..., 2]))}, 422, "scan",

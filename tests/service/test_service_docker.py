@@ -5,8 +5,9 @@
   checkpoint path, HEALTHCHECK, CMD);
 - its commands run in a fresh virtual environment built from exactly the files the image
   copies (pyproject.toml, README.md, the four packages): the requirements extraction of the
-  build stage, ``pip install --no-deps .``, then the image's CMD with the image's ENV
-  (checkpoint path, host and port swapped for the test's) and its HEALTHCHECK command.
+  build stage (the core pins and the serve extra's), ``pip install --no-deps .``, then the
+  image's CMD with the image's ENV (checkpoint path, host and port swapped for the test's)
+  and its HEALTHCHECK command.
   The pinned dependencies themselves are not downloaded again: the fresh environment sees
   the project's installed ones (a ``.pth`` file), and ``pip install --dry-run -r
   requirements.txt`` there must find every pin already satisfied.
@@ -139,8 +140,9 @@ def test_commands_in_a_fresh_venv(stages, checkpoint: Path, scans: list[Path], t
         cwd=ctx, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert req.returncode == 0, req.stderr
-    pinned = tomllib.loads((ctx / "pyproject.toml").read_text())["project"]["dependencies"]
-    assert req.stdout.split() == pinned
+    project = tomllib.loads((ctx / "pyproject.toml").read_text())["project"]
+    pinned = project["dependencies"] + project["optional-dependencies"]["serve"]
+    assert req.stdout.split() == pinned  # core + the serve extra, nothing of viz or dev
     (ctx / "requirements.txt").write_text(req.stdout)
     dry = subprocess.run(
         [*pip, "install", "--dry-run", "--no-index", "-r", "requirements.txt"],

@@ -30,12 +30,12 @@ def test_recording_layout_one_step_per_scan(review_data: ReviewData, tmp_path: P
     assert len(result.logged) == n
     assert len(rrd.recordings) == 1 and len(rrd.blueprints) == 1  # the default layout
     assert {
-        ("3D", "world"), ("2D", "image"), ("TimeSeries", "errors/rotation_deg"),
+        ("3D", "world"), ("2D", "world/camera"), ("TimeSeries", "errors/rotation_deg"),
         ("TimeSeries", "errors/translation_mm"), ("TimeSeries", "checks"), ("TextDocument", "info"),
     } == rrd.views()  # fmt: skip
     assert rrd.blueprint_rows["TimePanelBlueprint:timeline"] == [["scan"]]
     expected = {
-        "/world", "/world/axes", "/world/scan", "/image/intensity", "/world/annotation",
+        "/world", "/world/axes", "/world/scan", "/world/camera/intensity", "/world/annotation",
         "/world/annotation/box", "/world/annotation/mesh", "/world/annotation_corners",
         "/world/annotation_raw", "/world/annotation_symmetric", "/world/predictions/file",
         "/world/predictions/file/box", "/errors/rotation_deg/file",
@@ -106,8 +106,8 @@ def test_points_thinned_to_budget_and_invalid_dropped(review_data: ReviewData, t
         assert len(p) == min(budget, int(scan.valid.sum()))
         assert not np.any(np.all(p == 0.0, axis=1))  # no invalid (0, 0, 0) point
         assert len(colors[step]) == len(p)
-    image = rrd.steps("/image/intensity", "Image:buffer")
-    fmt = rrd.steps("/image/intensity", "Image:format")
+    image = rrd.steps("/world/camera/intensity", "Image:buffer")
+    fmt = rrd.steps("/world/camera/intensity", "Image:format")
     assert sorted(image) == list(range(len(review_data.paths)))
     assert len(image[0][0]) == 24 * 32  # the (H, W) uint8 intensity image
     assert (fmt[0][0]["width"], fmt[0][0]["height"]) == (32, 24)
@@ -229,3 +229,59 @@ def test_a_crash_leaves_no_recording(review_data: ReviewData, tmp_path: Path):
     with pytest.raises(RuntimeError, match="bug in a source"):
         run_view(review_data.paths, [Boom()], ViewOptions(out=out, progress=False))
     assert list(tmp_path.glob("*crash*")) == []  # neither the file nor its temporary
+
+
+def test_unverified_poses_come_first_in_the_report(tmp_path: Path):
+    from binpose.viz.review import PoseEstimate, ReviewThresholds, ScanReview, write_report
+
+    T = np.eye(4)
+    T[2, 3] = 1000.0
+
+    def review(name: str, verified: bool, confidence: float, err_deg: float) -> ScanReview:
+        r = ScanReview(
+            path=tmp_path / name / "scan_000.txt", has_annotation=True, valid_fraction=0.5
+        )
+        c, s = np.cos(np.radians(err_deg)), np.sin(np.radians(err_deg))
+        est = PoseEstimate("m+icp", np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]), T[:3, 3],
+                           refined=True, confidence=confidence, verified=verified)  # fmt: skip
+        r.add_estimate(est, T)
+        r.apply_thresholds(ReviewThresholds())
+        return r
+
+    reviews = [
+        review("far_but_verified", True, 0.95, 40.0),  # (a wrong label, say)
+        review("unsure", False, 0.6, 1.0),
+        review("fine", True, 0.99, 0.5),
+        review("very_unsure", False, 0.1, 2.0),
+    ]
+    md, csv_path = tmp_path / "review.md", tmp_path / "review.csv"
+    flagged = write_report(reviews, md, csv_path, ReviewThresholds())
+    assert [r.path.parent.name for r in flagged] == ["very_unsure", "unsure", "far_but_verified"]
+    assert "unverified m+icp (confidence 0.10)" in flagged[0].flags
+    text = md.read_text()
+    assert text.index("very_unsure") < text.index("unsure/") < text.index("far_but_verified")
+    assert "fine" not in text
+
+
+def test_the_scanner_is_a_pinhole_so_boxes_project_onto_the_image(tmp_path: Path):
+    """A simulated (truly organised) scan: its fitted pinhole is logged at world/camera."""
+    from binpose.scans.pinhole import fit_pinhole
+    from data_tools.simulator import simulate_dataset
+
+    root = tmp_path / "sim"
+    simulate_dataset(root, scenes=1, scans_per_scene=1, width=64, height=48, seed=5,
+                     synthetic_share=0.0, progress=False)  # fmt: skip
+    paths = sorted(root.glob("*/scan_000.txt"))
+    out = tmp_path / "review.rrd"
+    run_view(paths, [], ViewOptions(out=out, progress=False))
+    rrd = Rrd(out)
+    pin = fit_pinhole(read_scan(paths[0]).xyz, read_scan(paths[0]).valid)
+    assert pin is not None and pin.rms_px < 0.5
+    (K,) = rrd.steps("/world/camera", "Pinhole:image_from_camera").values()
+    K = np.array(K, dtype=np.float64).reshape(3, 3).T  # rerun stores it column-major
+    np.testing.assert_allclose([K[0, 0], K[1, 1]], [pin.fx, pin.fy], rtol=1e-5)
+    np.testing.assert_allclose(K[:2, 2], [pin.cx + 0.5, pin.cy + 0.5], atol=1e-3)
+    # the simulator's camera is the PhoXi's scaled to 64 px: fx = 2362 * 64 / 2064
+    assert abs(pin.fx - 2362 * 64 / 2064) < 0.5
+    assert rrd.steps("/world/camera/intensity", "Image:buffer")
+    assert ("2D", "world/camera") in rrd.views()

@@ -1,0 +1,149 @@
+"""Pose results in the BOP toolkit's format, and the bin's ``models_info.json`` entry.
+
+The BOP results CSV (https://github.com/thodan/bop_toolkit, ``docs/bop_challenge``):
+one header line ``scene_id,im_id,obj_id,score,R,t,time`` and one row per estimate, with
+``R`` the 9 numbers of the rotation matrix (model -> camera) row-major and ``t`` the 3 of
+the translation in mm, each space-separated, and ``time`` the seconds spent on the image
+(the same for every estimate of an image; -1 when unknown). binpose writes one row per
+scan: ``obj_id`` 1 (the bin), ``score`` the pose's calibrated confidence.
+
+``scene_id`` is the index of the scan's scene folder in the sorted list of the folders
+seen, ``im_id`` the scan's number (``scan_NNN`` -> NNN, else its index in the folder);
+the mapping is written beside the CSV (``<csv stem>_scenes.json``) so the folders can be
+converted to a BOP dataset with the same ids. ``models_info.json`` (BOP's per-object
+diameter, bounding box and ``symmetries_discrete``: the bin's 180-degree turn about its z
+axis as a row-major 4x4 with translation in mm) is written beside the CSV.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from binpose.io_utils import atomic_write_text
+
+__all__ = ["BOP_HEADER", "BinBopWriter", "models_info"]
+
+BOP_HEADER = "scene_id,im_id,obj_id,score,R,t,time"
+BIN_OBJ_ID = 1
+_SCAN_NUMBER = re.compile(r"scan_(\d+)")
+
+
+def models_info(model: Any, symmetry: Any) -> dict[str, Any]:
+    """BOP's ``models_info.json`` content for the bin (object id 1).
+
+    Args:
+        model: the bin mesh (:class:`binpose.refine.BinModel`, bin frame, mm).
+        symmetry: the bin's symmetry group (:class:`binpose.symmetry.SymmetryGroup`).
+
+    Returns:
+        ``{"1": {"diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z",
+        "symmetries_discrete"}}`` (mm; each symmetry a flat row-major 4x4, identity left out).
+    """
+    from binpose.metrics import model_diameter_mm
+
+    lo, hi = model.bounds
+    sym = []
+    for S in symmetry.elements:
+        if np.allclose(S, np.eye(3)):
+            continue
+        T = np.eye(4)
+        T[:3, :3] = S
+        sym.append([float(v) for v in T.reshape(-1)])
+    entry = {
+        "diameter": model_diameter_mm(model.vertices),
+        "min_x": float(lo[0]),
+        "min_y": float(lo[1]),
+        "min_z": float(lo[2]),
+        "size_x": float(hi[0] - lo[0]),
+        "size_y": float(hi[1] - lo[1]),
+        "size_z": float(hi[2] - lo[2]),
+        "symmetries_discrete": sym,
+    }
+    return {str(BIN_OBJ_ID): entry}
+
+
+@dataclass
+class _Row:
+    scene: str
+    im_id: int | None
+    order: int
+    score: float
+    R: np.ndarray
+    t_mm: np.ndarray
+    time_s: float
+
+
+class BinBopWriter:
+    """Collects one estimate per scan and writes the BOP CSV, the scene map and
+    ``models_info.json`` (all atomically).
+
+    Args:
+        path: the CSV to write.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.rows: list[_Row] = []
+        self.info: dict[str, Any] | None = None
+
+    def add(self, scan_path: str | Path, pose: Any, model: Any, symmetry: Any) -> None:
+        """Record the final pose of one scan.
+
+        Args:
+            scan_path: the scan's file (its folder is the scene, ``scan_NNN`` its image id).
+            pose: a :class:`binpose.predictor.Pose` (camera frame, mm; its ``confidence``
+                is the score, its ``timing_ms["total"]`` the time).
+            model: the bin model used (for ``models_info.json``; the first one is kept).
+            symmetry: the bin's symmetry group.
+        """
+        p = Path(scan_path)
+        m = _SCAN_NUMBER.search(p.name)
+        conf = float(pose.confidence)
+        self.rows.append(
+            _Row(
+                scene=str(p.parent),
+                im_id=int(m.group(1)) if m else None,
+                order=len(self.rows),
+                score=conf if np.isfinite(conf) else 0.0,
+                R=np.asarray(pose.R_cam_bin, dtype=np.float64),
+                t_mm=np.asarray(pose.t_cam_bin_mm, dtype=np.float64),
+                time_s=float(pose.timing_ms.get("total", -1000.0)) / 1e3,
+            )
+        )
+        if self.info is None:
+            self.info = models_info(model, symmetry)
+
+    def write(self) -> list[Path]:
+        """Write ``path``, ``<stem>_scenes.json`` and ``models_info.json`` beside it.
+
+        Returns:
+            The paths written.
+        """
+        scenes = sorted({r.scene for r in self.rows})
+        scene_id = {s: i for i, s in enumerate(scenes)}
+        seen: dict[str, int] = {}
+        lines = [BOP_HEADER]
+        for r in self.rows:
+            n = seen.get(r.scene, 0)
+            seen[r.scene] = n + 1
+            im_id = r.im_id if r.im_id is not None else n
+            R = " ".join(f"{v:.9g}" for v in r.R.reshape(-1))
+            t = " ".join(f"{v:.6f}" for v in r.t_mm)
+            lines.append(
+                f"{scene_id[r.scene]},{im_id},{BIN_OBJ_ID},{r.score:.6f},{R},{t},{r.time_s:.6f}"
+            )
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.path, "\n".join(lines) + "\n")
+        scenes_path = self.path.with_name(self.path.stem + "_scenes.json")
+        atomic_write_text(
+            scenes_path, json.dumps({str(i): s for s, i in scene_id.items()}, indent=2) + "\n"
+        )
+        info_path = self.path.with_name("models_info.json")
+        atomic_write_text(info_path, json.dumps(self.info or {}, indent=2) + "\n")
+        return [self.path, scenes_path, info_path]

@@ -1,0 +1,45 @@
+"""Command-line options shared by predict and evaluate: the output frame, BOP results."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+
+def add_frame_args(p: argparse.ArgumentParser) -> None:
+    """``--extrinsic FILE`` and ``--units mm|m``."""
+    p.add_argument(
+        "--extrinsic",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help='camera -> robot-base transform (JSON {"T_base_cam": 4x4, "units": "mm"|"m", '
+        '"frame": NAME}, or 16 numbers in mm): poses are also given in that frame',
+    )
+    p.add_argument(
+        "--units",
+        choices=("mm", "m"),
+        default="mm",
+        help="unit of the translations given in the output frame; m for ROS (REP 103) "
+        "(default: mm)",
+    )
+
+
+def frame_from_args(args: argparse.Namespace) -> Any:
+    """The :class:`binpose.frames.OutputFrame` the options ask for (camera, mm by default)."""
+    from binpose.frames import load_extrinsic
+
+    return load_extrinsic(args.extrinsic, args.units)
+
+
+def add_bop_arg(p: argparse.ArgumentParser) -> None:
+    """``--bop-csv FILE``."""
+    p.add_argument(
+        "--bop-csv",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="also write the poses in the BOP toolkit's results format (camera frame, mm; "
+        "score = confidence), with models_info.json and the scene-id map beside it",
+    )
