@@ -1,10 +1,20 @@
-"""Command-line options shared by predict and evaluate: the output frame, BOP results."""
+"""Command-line options shared by several commands: the checkpoint, the output frame, BOP."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 from typing import Any
+
+CHECKPOINT_HELP = (
+    "a binpose .pt file, an .onnx from binpose export, or 'pretrained' (the model shipped "
+    "with binpose)"
+)
+
+
+def add_checkpoint_arg(p: argparse.ArgumentParser, help: str = CHECKPOINT_HELP) -> None:
+    """The positional ``CHECKPOINT``."""
+    p.add_argument("checkpoint", type=Path, metavar="CHECKPOINT", help=help)
 
 
 def add_frame_args(p: argparse.ArgumentParser) -> None:

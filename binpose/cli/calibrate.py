@@ -32,6 +32,8 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.cli._outputs import add_checkpoint_arg
+
     p = sub.add_parser(
         "calibrate",
         help="fit a checkpoint's confidence and verified threshold on annotated scans",
@@ -39,11 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument(
-        "checkpoint",
-        type=Path,
-        help="a .pt file, an .onnx from binpose export, or 'pretrained' (the shipped model)",
-    )
+    add_checkpoint_arg(p)
     p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="annotated scans")
     p.add_argument(
         "--out",

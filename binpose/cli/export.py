@@ -34,6 +34,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.cli._outputs import add_checkpoint_arg
     from binpose.model.onnx_model import DEFAULT_TOLERANCE
 
     p = sub.add_parser(
@@ -43,12 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument(
-        "checkpoint",
-        type=Path,
-        metavar="CHECKPOINT",
-        help="a binpose .pt file, or 'pretrained' (the model shipped with binpose)",
-    )
+    add_checkpoint_arg(p, "a binpose .pt file, or 'pretrained' (the model shipped with binpose)")
     p.add_argument(
         "--onnx", type=Path, required=True, metavar="OUT.onnx", help="the ONNX file to write"
     )

@@ -51,7 +51,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_bop_arg, add_frame_args
+    from binpose.cli._outputs import add_bop_arg, add_checkpoint_arg, add_frame_args
 
     p = sub.add_parser(
         "predict",
@@ -60,13 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument(
-        "checkpoint",
-        type=Path,
-        metavar="CHECKPOINT",
-        help="a binpose .pt file, an .onnx from binpose export, or 'pretrained' (the shipped "
-        "model)",
-    )
+    add_checkpoint_arg(p)
     p.add_argument(
         "scans",
         nargs="+",

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,6 +30,19 @@ ROTATION_THRESHOLDS_DEG = np.geomspace(0.1, 180.0, 200)
 
 TRANSLATION_THRESHOLDS_MM = np.geomspace(0.5, 1000.0, 200)
 """Thresholds of the translation curve, mm (log-spaced)."""
+
+
+def _figure_class() -> Any:
+    """matplotlib's ``Figure`` with the non-interactive Agg backend (the viz extra)."""
+    from binpose._deps import require
+
+    require("matplotlib", "plotting")
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.figure import Figure
+
+    return Figure
 
 
 @dataclass(frozen=True)
@@ -67,13 +81,7 @@ def plot_accuracy_curves(curves: Sequence[Curve], path: str | Path, title: str =
     """
     if not curves:
         raise ValueError("plot_accuracy_curves needs at least one curve")
-    from binpose._deps import require
-
-    require("matplotlib", "plotting")
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
+    Figure = _figure_class()
 
     from binpose.metrics import accuracy_curve
 
@@ -169,13 +177,7 @@ def plot_risk_coverage(
     """
     if not curves:
         raise ValueError("plot_risk_coverage needs at least one curve")
-    from binpose._deps import require
-
-    require("matplotlib", "plotting")
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.figure import Figure
+    Figure = _figure_class()
 
     fig = Figure(figsize=(6.5, 4.5), layout="constrained")
     ax = fig.subplots()
