@@ -26,7 +26,9 @@ $(STAMP): pyproject.toml
 demo: setup
 	$(BIN)/binpose demo
 
-test: setup
+# the README's test command (what CI runs): lint first (ruff check, ruff format --check,
+# mypy), then the whole test suite
+test: lint
 	$(BIN)/python -m pytest -q
 
 lint: setup

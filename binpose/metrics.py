@@ -63,15 +63,10 @@ def _symmetry_elements(symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | 
 
 
 def _geodesic_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
-    """Geodesic angle (degrees) via atan2, exact near 0 and 180 deg (float64)."""
-    M = np.swapaxes(R_gt, -1, -2) @ R_pred
-    skew = np.stack(
-        (M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0], M[..., 1, 0] - M[..., 0, 1]),
-        axis=-1,
-    )
-    sin = np.linalg.norm(skew, axis=-1) / 2.0
-    cos = (np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.degrees(np.arctan2(sin, cos))
+    """Geodesic angle (degrees): :func:`binpose.transforms.geodesic_deg`."""
+    from binpose.transforms import geodesic_deg
+
+    return geodesic_deg(R_pred, R_gt)
 
 
 def rotation_error_deg(

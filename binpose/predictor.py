@@ -45,7 +45,7 @@ import numpy as np
 
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
-from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
+from binpose.transforms import orthonormalize, rotmat_to_quat_xyzw, rt_to_transform
 
 __all__ = [
     "MIN_VALID_FRACTION",
@@ -177,14 +177,6 @@ class Pose:
             "translation_source": self.translation_source,
             "timing_ms": dict(self.timing_ms),
         }
-
-
-def _orthonormalize(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) nearest proper rotations (SVD), float64."""
-    U, _, Vt = np.linalg.svd(R)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt
 
 
 class Predictor:
@@ -351,7 +343,7 @@ class Predictor:
             t_all = None if t_mm is None else t_mm.double().cpu().numpy().reshape(-1, 3)
         infer_ms = (time.perf_counter() - t0) * 1e3 / len(scans)
 
-        R_all = _orthonormalize(R_all)
+        R_all = orthonormalize(R_all)
         poses = []
         for i, scan in enumerate(scans):
             poses.append(

@@ -122,7 +122,8 @@ def geodesic_deg(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
     """Geodesic angle e_RE between rotations, in degrees (float64, robust everywhere).
 
     With M = R1ᵀ·R2: θ = atan2(‖M - Mᵀ‖_F / (2√2), (tr M - 1) / 2), exact near 0° and
-    180° where ``acos`` of the trace loses precision (``rotations.md``).
+    180° where ``acos`` of the trace loses precision (``rotations.md``); computed by
+    :func:`binpose.transforms.geodesic_deg`.
 
     Args:
         R1: (..., 3, 3) rotation matrices.
@@ -131,12 +132,11 @@ def geodesic_deg(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
     Returns:
         (...,) float64 angles in [0, 180] degrees.
     """
+    from binpose.transforms import geodesic_deg as _geodesic
+
     R1 = _check_last(R1, (3, 3), "R1")
     R2 = _check_last(R2, (3, 3), "R2")
-    M = np.swapaxes(R1, -1, -2) @ R2
-    skew = np.linalg.norm(M - np.swapaxes(M, -1, -2), axis=(-2, -1)) / (2.0 * np.sqrt(2.0))
-    cos = (np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0
-    return np.degrees(np.arctan2(skew, cos))
+    return _geodesic(R2, R1)  # binpose's one implementation (the angle is symmetric)
 
 
 def nearest_rotation_deg(

@@ -46,6 +46,7 @@ import numpy as np
 
 from binpose.refine.bin_model import BinModel, sample_bin_model
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+from binpose.transforms import apply, invert, orthonormalize, with_rotation
 
 __all__ = [
     "FitScore",
@@ -188,14 +189,6 @@ def _check_T(T: np.ndarray, name: str) -> np.ndarray:
     return T
 
 
-def _invert(T: np.ndarray) -> np.ndarray:
-    R, t = T[:3, :3], T[:3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T
-    out[:3, 3] = -R.T @ t
-    return out
-
-
 def crop_mask(
     points_cam: np.ndarray, T_cam_bin: np.ndarray, bounds_mm: np.ndarray, margin_mm: float
 ) -> np.ndarray:
@@ -253,8 +246,8 @@ def visible_model_points(
 
     o3d = import_open3d()
     T = _check_T(T_cam_bin, "T_cam_bin")
-    v_cam = model.vertices @ T[:3, :3].T + T[:3, 3]
-    p_cam = np.asarray(points_bin, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
+    v_cam = apply(T, model.vertices)
+    p_cam = apply(T, points_bin)
     dist = np.linalg.norm(p_cam, axis=1)
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(
@@ -330,7 +323,7 @@ def fit_score(
     o3d = import_open3d()
     mp, mn = sample_bin_model(model, model_points, seed)
     T = _check_T(T_cam_bin, "T_cam_bin")
-    return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), _invert(T), float(tau_mm))
+    return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), invert(T), float(tau_mm))
 
 
 class IcpProblem:
@@ -391,7 +384,7 @@ class IcpProblem:
     def score(self, T_cam_bin: np.ndarray) -> FitScore:
         """The truncated least-squares :class:`FitScore` of a pose on the cropped points."""
         T = _check_T(T_cam_bin, "T_cam_bin")
-        return _score(self.o3d, self.source, self.full_target, _invert(T), self.tau_mm)
+        return _score(self.o3d, self.source, self.full_target, invert(T), self.tau_mm)
 
     def run(self, T_start: np.ndarray) -> tuple[np.ndarray, FitScore]:
         """Coarse-to-fine point-to-plane ICP from one start.
@@ -415,7 +408,7 @@ class IcpProblem:
         # the model points the scanner could see from this start (self-occlusion)
         visible = visible_model_points(self.model, T_start, mp)
         target = _pcd(o3d, mp[visible], mn[visible]) if visible.sum() >= 3 else self.full_target
-        T_bin_cam = _invert(T_start)
+        T_bin_cam = invert(T_start)
         for dist in cfg.distances_mm:
             if cfg.robust_kernel_mm > 0:
                 kernel = reg.TukeyLoss(k=min(dist, cfg.robust_kernel_mm))
@@ -426,11 +419,9 @@ class IcpProblem:
             if np.all(np.isfinite(res.transformation)):
                 T_bin_cam = np.asarray(res.transformation, dtype=np.float64)
         score = _score(o3d, self.source, self.full_target, T_bin_cam, self.tau_mm)
-        T_ref = _invert(T_bin_cam)
+        T_ref = invert(T_bin_cam)
         # re-orthonormalise (ICP's transforms are rigid up to round-off)
-        U, _, Vt = np.linalg.svd(T_ref[:3, :3])
-        T_ref[:3, :3] = U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-        return T_ref, score
+        return with_rotation(T_ref, orthonormalize(T_ref[:3, :3])), score
 
 
 def symmetric_starts(T: np.ndarray, symmetry: SymmetryGroup = BIN_SYMMETRY) -> list[np.ndarray]:
@@ -444,12 +435,7 @@ def symmetric_starts(T: np.ndarray, symmetry: SymmetryGroup = BIN_SYMMETRY) -> l
         One (4, 4) pose per group element, the identity's first.
     """
     T = _check_T(T, "T")
-    out = []
-    for S in symmetry.elements:
-        T_s = T.copy()
-        T_s[:3, :3] = T[:3, :3] @ S
-        out.append(T_s)
-    return out
+    return [with_rotation(T, T[:3, :3] @ S) for S in symmetry.elements]
 
 
 def refine_pose_icp(

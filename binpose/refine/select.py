@@ -35,6 +35,7 @@ from binpose.refine.bin_model import BinModel
 from binpose.refine.icp import FitScore, IcpConfig, IcpProblem, symmetric_starts
 from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+from binpose.transforms import rot_z, with_rotation
 
 __all__ = ["Candidate", "RefineConfig", "Selection", "refine_and_select", "verify_pose"]
 
@@ -137,12 +138,6 @@ class Selection:
         }
 
 
-def _rot_z_deg(angle_deg: float) -> np.ndarray:
-    a = math.radians(angle_deg)
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _check_scan(xyz: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     xyz = np.asarray(xyz)
     valid = np.asarray(valid, dtype=bool)
@@ -207,8 +202,7 @@ def refine_and_select(
 
     hypotheses = [("network", T_init)]
     for angle in cfg.yaw_turns_deg:
-        T_h = T_init.copy()
-        T_h[:3, :3] = T_init[:3, :3] @ _rot_z_deg(angle)
+        T_h = with_rotation(T_init, T_init[:3, :3] @ rot_z(math.radians(angle)))
         hypotheses.append((f"yaw{angle:g}", T_h))
     starts = []
     for name, T_h in hypotheses:

@@ -42,6 +42,7 @@ import numpy as np
 from binpose.refine.bin_model import BinModel
 from binpose.scans.pinhole import fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+from binpose.transforms import rot_z, with_rotation
 
 __all__ = [
     "FEATURE_NAMES",
@@ -203,11 +204,6 @@ def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> Sca
     )
 
 
-def _rot_z(angle_rad: float) -> np.ndarray:
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 class PoseVerifier:
     """Verification of any number of poses of one bin model in one scan.
 
@@ -299,15 +295,11 @@ class PoseVerifier:
         T = np.asarray(T_cam_bin, dtype=np.float64)
         best: Verification | None = None
         for k, S in enumerate(self.symmetry.elements):
-            T_s = T.copy()
-            T_s[:3, :3] = T[:3, :3] @ S
-            v = self._verify_one(T_s, k)
+            v = self._verify_one(with_rotation(T, T[:3, :3] @ S), k)
             if best is None or v.score > best.score:
                 best = v
         assert best is not None
         if not turn_margin:
             return best
-        T_turn = T.copy()
-        T_turn[:3, :3] = T[:3, :3] @ _rot_z(math.pi / 2)
-        turned = self.verify(T_turn)
+        turned = self.verify(with_rotation(T, T[:3, :3] @ rot_z(math.pi / 2)))
         return Verification(**{**asdict(best), "turn_margin": best.score - turned.score})

@@ -167,13 +167,14 @@ def rot_z(angle_rad: float) -> np.ndarray:
 
 
 def make_transform(R: np.ndarray | None = None, t: Iterable[float] | None = None) -> np.ndarray:
-    """(4, 4) float64 rigid transform from a (3, 3) rotation and a (3,) translation (mm)."""
-    T = np.eye(4)
-    if R is not None:
-        T[:3, :3] = R
-    if t is not None:
-        T[:3, 3] = np.asarray(list(t), dtype=np.float64)
-    return T
+    """(4, 4) float64 rigid transform from a (3, 3) rotation and a (3,) translation (mm)
+    (:func:`binpose.transforms.rt_to_transform`; either part may be left out)."""
+    from binpose.transforms import rt_to_transform
+
+    return rt_to_transform(
+        np.eye(3) if R is None else R,
+        np.zeros(3) if t is None else np.asarray(list(t), dtype=np.float64),
+    )
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, roll_rad: float = 0.0) -> np.ndarray:
