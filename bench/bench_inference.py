@@ -29,7 +29,7 @@ def baseline_checkpoint(shipped, out: Path) -> Path:
     """A 4-channel (xyzi) checkpoint of the shipped model's head, size and trunk."""
     from binpose.data import InputSpec
     from binpose.model import build_model
-    from binpose.training.checkpoint import save_checkpoint
+    from binpose.checkpoint import save_checkpoint
 
     spec = shipped.input_spec
     if not spec.channel_names[:4] == ("x_mm", "y_mm", "z_mm", "intensity"):
@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     from binpose.predictor import Predictor
     from binpose.pretrained import PRETRAINED
     from binpose.scans import read_scan
-    from binpose.training.checkpoint import load_checkpoint
+    from binpose.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     scans = [read_scan(e.txt_path) for e in select_entries(args.data, "test")[: args.scans]]

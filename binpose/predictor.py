@@ -4,7 +4,7 @@
 view --checkpoint`` all go through :class:`Predictor`; none re-implements loading,
 preprocessing or decoding:
 
-- the checkpoint is loaded once (:func:`binpose.training.checkpoint.load_checkpoint`; an
+- the checkpoint is loaded once (:func:`binpose.checkpoint.load_checkpoint`; an
   ``.onnx`` written by ``binpose export`` through
   :func:`binpose.model.onnx_model.load_onnx_checkpoint`, run by onnxruntime);
 - the scan becomes the network input through :func:`binpose.data.prepare_input` with the
@@ -183,7 +183,7 @@ class Predictor:
     """Pose estimation with one checkpoint (see the module docstring).
 
     Build it with :meth:`from_checkpoint`. Attributes (read-only after construction):
-    ``checkpoint`` (the loaded :class:`~binpose.training.checkpoint.Checkpoint`),
+    ``checkpoint`` (the loaded :class:`~binpose.checkpoint.Checkpoint`),
     ``config`` (its RotationConfig), ``input_spec``, ``symmetry``, ``device``, ``refine``.
     """
 
@@ -264,7 +264,7 @@ class Predictor:
         """
         from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
         from binpose.refine.confidence import load_calibration
-        from binpose.training.checkpoint import load_checkpoint
+        from binpose.checkpoint import load_checkpoint
 
         # the one dispatch point: predict, evaluate, calibrate, view and serve load here
         ckpt = load_onnx_checkpoint(path) if is_onnx_path(path) else load_checkpoint(path)

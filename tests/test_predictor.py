@@ -54,7 +54,7 @@ def _scans(root):
 
 def test_predictor_is_prepare_input_forward_decode(root, ckpt_path):
     from binpose.data import prepare_input
-    from binpose.training.checkpoint import load_checkpoint
+    from binpose.checkpoint import load_checkpoint
 
     scan = _scans(root)[0]
     pose = Predictor.from_checkpoint(ckpt_path).predict(scan)
@@ -255,3 +255,20 @@ def test_predict_cli_refuses_impossible_points_in_one_line(tmp_path, ckpt_path, 
     ]
     assert main([*argv, "--z-range", "4000", "400"]) == 2
     assert "--z-range" in capsys.readouterr().err
+
+
+def test_inference_does_not_import_training(root):
+    """The Predictor reads checkpoints through binpose.checkpoint (the core), not training."""
+    import subprocess
+    import sys
+
+    scan = sorted(root.glob("*/scan_000.txt"))[0]
+    code = (
+        "import sys\n"
+        "from binpose.predictor import Predictor\n"
+        "from binpose.scans import read_scan\n"
+        f"pose = Predictor.from_checkpoint('pretrained', refine='icp').predict(read_scan({str(scan)!r}))\n"
+        "print(sorted(m for m in sys.modules if m.startswith('binpose.training')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

@@ -108,7 +108,7 @@ def save_tiny_checkpoint(
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.training.checkpoint import save_checkpoint
+    from binpose.checkpoint import save_checkpoint
 
     cfg = get_config(config_id)
     n = len(channels)

@@ -20,7 +20,7 @@ strings; JSON where noted)::
     binpose.graph_sha256   short sha256 of the serialised graph (checked on load)
 
 :func:`load_onnx_checkpoint` reads such a file into an :class:`OnnxCheckpoint`: a
-:class:`binpose.training.checkpoint.Checkpoint` whose descriptive parts (``config``,
+:class:`binpose.checkpoint.Checkpoint` whose descriptive parts (``config``,
 ``input_spec``, ``symmetry``, ``model_kwargs``, ``metrics``, ``meta``, ``fingerprint``,
 ``path``) are validated exactly as a ``.pt`` file's are, and whose :meth:`build_model`
 returns an :class:`OnnxNetwork`: called like the torch network, run by an onnxruntime
@@ -39,7 +39,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from binpose.errors import BinposeError, CheckpointError
-from binpose.training.checkpoint import Checkpoint
+from binpose.checkpoint import Checkpoint
 
 if TYPE_CHECKING:
     import torch
@@ -473,7 +473,7 @@ def export_onnx(
     from binpose import __version__
     from binpose.io_utils import atomic_write
     from binpose.pretrained import resolve_checkpoint
-    from binpose.training.checkpoint import load_checkpoint, to_jsonable
+    from binpose.checkpoint import load_checkpoint, to_jsonable
 
     out = Path(out)
     if not is_onnx_path(out):

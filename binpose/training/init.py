@@ -23,7 +23,7 @@ def load_init_checkpoint(ref: str) -> Any:
     Raises:
         BinposeError: the file is missing or unusable (the message names it).
     """
-    from binpose.training.checkpoint import load_checkpoint
+    from binpose.checkpoint import load_checkpoint
 
     if str(ref).lower().endswith(".onnx"):
         raise BinposeError(

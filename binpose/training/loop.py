@@ -29,7 +29,7 @@ import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
 from binpose.errors import BinposeError, CheckpointError
-from binpose.training.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
+from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.training.distributed import DistInfo, all_gather_objects, barrier
 from binpose.training.metrics_log import plot_curves, write_metrics_csv
 from binpose.training.rng import capture_rng_state, restore_rng_state

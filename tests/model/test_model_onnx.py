@@ -31,7 +31,7 @@ from binpose.model.onnx_model import (
 )
 from binpose.predictor import Predictor
 from binpose.scans import read_scan
-from binpose.training.checkpoint import load_checkpoint
+from binpose.checkpoint import load_checkpoint
 
 MAX_ROT_DEG = 0.1
 MAX_T_MM = 1.0

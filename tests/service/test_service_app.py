@@ -22,7 +22,7 @@ from service.settings import Settings
 
 
 def test_healthz_readyz_and_model(client, checkpoint: Path):
-    from binpose.training.checkpoint import load_checkpoint
+    from binpose.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(checkpoint)
     assert client.get("/healthz").json() == {"status": "ok", "model": "ready"}
@@ -44,7 +44,7 @@ def test_healthz_readyz_and_model(client, checkpoint: Path):
 
 def test_no_checkpoint_serves_the_shipped_pretrained_model():
     from binpose.pretrained import pretrained_path
-    from binpose.training.checkpoint import load_checkpoint
+    from binpose.checkpoint import load_checkpoint
 
     shipped = load_checkpoint(pretrained_path())
     with TestClient(create_app(Settings(checkpoint=None))) as c:

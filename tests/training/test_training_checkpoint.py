@@ -14,7 +14,7 @@ import torch
 from binpose.errors import CheckpointError
 from binpose.model import build_model
 from binpose.symmetry import BIN_SYMMETRY
-from binpose.training.checkpoint import (
+from binpose.checkpoint import (
     FORMAT_VERSION,
     load_checkpoint,
     save_checkpoint,
@@ -104,7 +104,7 @@ def test_loads_alone_in_a_fresh_process(tmp_path, gs6d_config, tiny_spec):
         expected = model(x)
     code = (
         "import sys, torch\n"
-        "from binpose.training.checkpoint import load_checkpoint\n"
+        "from binpose.checkpoint import load_checkpoint\n"
         "ck = load_checkpoint(sys.argv[1])\n"
         "m = ck.build_model()\n"
         "x = torch.load(sys.argv[2], weights_only=True)\n"

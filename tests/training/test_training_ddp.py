@@ -6,7 +6,7 @@ import os
 import subprocess
 import sys
 
-from binpose.training.checkpoint import load_checkpoint
+from binpose.checkpoint import load_checkpoint
 from binpose.training.metrics_log import read_metrics_csv
 
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from binpose.cli import main
-from binpose.training.checkpoint import load_checkpoint
+from binpose.checkpoint import load_checkpoint
 
 TINY = ["--batch-size", "4", "--no-progress", "--epochs", "1"]
 

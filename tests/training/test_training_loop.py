@@ -11,7 +11,7 @@ from binpose.errors import BinposeError
 from binpose.model import build_model
 from binpose.rotations import get_config
 from binpose.symmetry import BIN_SYMMETRY
-from binpose.training.checkpoint import load_checkpoint
+from binpose.checkpoint import load_checkpoint
 from binpose.training.loop import FitSettings, fit, validate
 from binpose.training.metrics_log import CSV_COLUMNS, read_metrics_csv
 from binpose.training.rng import seed_everything

@@ -23,7 +23,7 @@ def checkpoint(tmp_path: Path) -> Path:
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.training.checkpoint import save_checkpoint
+    from binpose.checkpoint import save_checkpoint
 
     torch.manual_seed(0)
     cfg = get_config(18)

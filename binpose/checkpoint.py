@@ -1,5 +1,9 @@
 """Self-describing checkpoints, saved and loaded without running pickled code.
 
+In the core (not in :mod:`binpose.training`): training writes checkpoints, and inference
+(:class:`binpose.predictor.Predictor`, the service, the viewer) reads them without
+importing anything of training.
+
 A checkpoint is one ``torch.save`` file holding only tensors and JSON-able containers
 (dict, list, str, int, float, bool, None), so :func:`load_checkpoint` reads it with
 ``torch.load(weights_only=True)``: a foreign or malicious file cannot execute code. It
