@@ -27,9 +27,9 @@ from pathlib import Path
 
 def baseline_checkpoint(shipped, out: Path) -> Path:
     """A 4-channel (xyzi) checkpoint of the shipped model's head, size and trunk."""
+    from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
     from binpose.model import build_model
-    from binpose.checkpoint import save_checkpoint
 
     spec = shipped.input_spec
     if not spec.channel_names[:4] == ("x_mm", "y_mm", "z_mm", "intensity"):
@@ -76,11 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "1")
     import torch
 
+    from binpose.checkpoint import load_checkpoint
     from binpose.evaluation import select_entries
     from binpose.predictor import Predictor
     from binpose.pretrained import PRETRAINED
     from binpose.scans import read_scan
-    from binpose.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
     scans = [read_scan(e.txt_path) for e in select_entries(args.data, "test")[: args.scans]]

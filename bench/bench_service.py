@@ -66,11 +66,11 @@ def make_checkpoint(path: Path) -> Path:
     """An untrained gs6d-ere ResNet18 (256 x 192, xyzi) saved with binpose's own saver."""
     import torch
 
+    from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.checkpoint import save_checkpoint
 
     torch.manual_seed(0)
     cfg = get_config("gs6d-ere")

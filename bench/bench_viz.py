@@ -67,11 +67,11 @@ def write_predictions(paths: list[Path]) -> None:
 def tiny_checkpoint(folder: Path) -> Path:
     import torch
 
+    from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.checkpoint import save_checkpoint
 
     torch.manual_seed(0)
     cfg = get_config(18)

@@ -262,9 +262,9 @@ class Predictor:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
             CalibrationError: a calibration file that cannot be read.
         """
+        from binpose.checkpoint import load_checkpoint
         from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
         from binpose.refine.confidence import load_calibration
-        from binpose.checkpoint import load_checkpoint
 
         # the one dispatch point: predict, evaluate, calibrate, view and serve load here
         ckpt = load_onnx_checkpoint(path) if is_onnx_path(path) else load_checkpoint(path)

@@ -53,8 +53,8 @@ def _scans(root):
 
 
 def test_predictor_is_prepare_input_forward_decode(root, ckpt_path):
-    from binpose.data import prepare_input
     from binpose.checkpoint import load_checkpoint
+    from binpose.data import prepare_input
 
     scan = _scans(root)[0]
     pose = Predictor.from_checkpoint(ckpt_path).predict(scan)

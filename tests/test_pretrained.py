@@ -7,9 +7,9 @@ import re
 
 import pytest
 
+from binpose.checkpoint import load_checkpoint
 from binpose.errors import CheckpointError
 from binpose.pretrained import PRETRAINED, pretrained_card, pretrained_path, resolve_checkpoint
-from binpose.checkpoint import load_checkpoint
 
 MAX_BYTES = 12 * 1024 * 1024
 

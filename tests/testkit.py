@@ -104,11 +104,11 @@ def save_tiny_checkpoint(
     """
     import torch
 
+    from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.checkpoint import save_checkpoint
 
     cfg = get_config(config_id)
     n = len(channels)

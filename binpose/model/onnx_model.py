@@ -38,8 +38,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from binpose.errors import BinposeError, CheckpointError
 from binpose.checkpoint import Checkpoint
+from binpose.errors import BinposeError, CheckpointError
 
 if TYPE_CHECKING:
     import torch
@@ -471,9 +471,9 @@ def export_onnx(
     import torch
 
     from binpose import __version__
+    from binpose.checkpoint import load_checkpoint, to_jsonable
     from binpose.io_utils import atomic_write
     from binpose.pretrained import resolve_checkpoint
-    from binpose.checkpoint import load_checkpoint, to_jsonable
 
     out = Path(out)
     if not is_onnx_path(out):

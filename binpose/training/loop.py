@@ -28,8 +28,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
-from binpose.errors import BinposeError, CheckpointError
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
+from binpose.errors import BinposeError, CheckpointError
 from binpose.training.distributed import DistInfo, all_gather_objects, barrier
 from binpose.training.metrics_log import plot_curves, write_metrics_csv
 from binpose.training.rng import capture_rng_state, restore_rng_state

@@ -17,6 +17,7 @@ import pytest
 import torch
 from testkit import save_tiny_checkpoint
 
+from binpose.checkpoint import load_checkpoint
 from binpose.cli import main
 from binpose.errors import BinposeError, CheckpointError
 from binpose.metrics import rotation_error_deg
@@ -31,7 +32,6 @@ from binpose.model.onnx_model import (
 )
 from binpose.predictor import Predictor
 from binpose.scans import read_scan
-from binpose.checkpoint import load_checkpoint
 
 MAX_ROT_DEG = 0.1
 MAX_T_MM = 1.0

@@ -43,8 +43,8 @@ def test_healthz_readyz_and_model(client, checkpoint: Path):
 
 
 def test_no_checkpoint_serves_the_shipped_pretrained_model():
-    from binpose.pretrained import pretrained_path
     from binpose.checkpoint import load_checkpoint
+    from binpose.pretrained import pretrained_path
 
     shipped = load_checkpoint(pretrained_path())
     with TestClient(create_app(Settings(checkpoint=None))) as c:

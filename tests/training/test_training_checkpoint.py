@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from binpose.errors import CheckpointError
-from binpose.model import build_model
-from binpose.symmetry import BIN_SYMMETRY
 from binpose.checkpoint import (
     FORMAT_VERSION,
     load_checkpoint,
     save_checkpoint,
     weights_fingerprint,
 )
+from binpose.errors import CheckpointError
+from binpose.model import build_model
+from binpose.symmetry import BIN_SYMMETRY
 
 
 def _trained_model(config, spec, steps=2):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from binpose.cli import main
 from binpose.checkpoint import load_checkpoint
+from binpose.cli import main
 from binpose.training.metrics_log import read_metrics_csv
 
 TINY = ["--width", "32", "--height", "24", "--batch-size", "4", "--no-progress"]

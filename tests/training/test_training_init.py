@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from binpose.cli import main
 from binpose.checkpoint import load_checkpoint
+from binpose.cli import main
 
 TINY = ["--batch-size", "4", "--no-progress", "--epochs", "1"]
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
+from binpose.checkpoint import load_checkpoint
 from binpose.data import AugmentConfig
 from binpose.errors import BinposeError
 from binpose.model import build_model
 from binpose.rotations import get_config
 from binpose.symmetry import BIN_SYMMETRY
-from binpose.checkpoint import load_checkpoint
 from binpose.training.loop import FitSettings, fit, validate
 from binpose.training.metrics_log import CSV_COLUMNS, read_metrics_csv
 from binpose.training.rng import seed_everything

@@ -19,11 +19,11 @@ from binpose.cli import main
 
 @pytest.fixture
 def checkpoint(tmp_path: Path) -> Path:
+    from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
-    from binpose.checkpoint import save_checkpoint
 
     torch.manual_seed(0)
     cfg = get_config(18)
