@@ -267,7 +267,8 @@ def test_inference_does_not_import_training(root):
         "import sys\n"
         "from binpose.predictor import Predictor\n"
         "from binpose.scans import read_scan\n"
-        f"pose = Predictor.from_checkpoint('pretrained', refine='icp').predict(read_scan({str(scan)!r}))\n"
+        "p = Predictor.from_checkpoint('pretrained', refine='icp')\n"
+        f"pose = p.predict(read_scan({str(scan)!r}))\n"
         "print(sorted(m for m in sys.modules if m.startswith('binpose.training')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
