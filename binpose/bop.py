@@ -8,8 +8,10 @@ the translation in mm, each space-separated, and ``time`` the seconds spent on t
 scan: ``obj_id`` 1 (the bin), ``score`` the pose's calibrated confidence.
 
 ``scene_id`` is the index of the scan's scene folder in the sorted list of the folders
-seen, ``im_id`` the scan's number (``scan_NNN`` -> NNN, else its index in the folder);
-the mapping is written beside the CSV (``<csv stem>_scenes.json``) so the folders can be
+seen, ``im_id`` the scan's number (``scan_NNN`` -> NNN; files without a number get the
+ids after the scene's largest, in order; two scans of one scene with the same number are
+refused); the mapping (``{"scenes": {scene_id: folder}, "images": {scene_id: {im_id:
+file}}}``) is written beside the CSV (``<csv stem>_scenes.json``) so the folders can be
 converted to a BOP dataset with the same ids. ``models_info.json`` (BOP's per-object
 diameter, bounding box and ``symmetries_discrete``: the bin's 180-degree turn about its z
 axis as a row-major 4x4 with translation in mm) is written beside the CSV.
@@ -43,7 +45,9 @@ def models_info(model: Any, symmetry: Any) -> dict[str, Any]:
 
     Returns:
         ``{"1": {"diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z",
-        "symmetries_discrete"}}`` (mm; each symmetry a flat row-major 4x4, identity left out).
+        "symmetries_discrete"}}`` (mm; each symmetry a flat row-major 4x4, identity left out,
+        with zero translation: the bin frame's origin lies on the symmetry axis, as the
+        dataset's and binpose's symmetry group assume).
     """
     from binpose.metrics import model_diameter_mm
 
@@ -71,6 +75,7 @@ def models_info(model: Any, symmetry: Any) -> dict[str, Any]:
 @dataclass
 class _Row:
     scene: str
+    file: str
     im_id: int | None
     order: int
     score: float
@@ -108,6 +113,7 @@ class BinBopWriter:
         self.rows.append(
             _Row(
                 scene=str(p.parent),
+                file=p.name,
                 im_id=int(m.group(1)) if m else None,
                 order=len(self.rows),
                 score=conf if np.isfinite(conf) else 0.0,
@@ -119,6 +125,37 @@ class BinBopWriter:
         if self.info is None:
             self.info = models_info(model, symmetry)
 
+    def _image_ids(self) -> dict[int, int]:
+        """Row order -> im_id: a scan's number; unnumbered files after a scene's numbers.
+
+        Raises:
+            BinposeError: two scans of one scene with the same number.
+        """
+        from binpose.errors import BinposeError
+
+        ids: dict[int, int] = {}
+        by_scene: dict[str, list[_Row]] = {}
+        for r in self.rows:
+            by_scene.setdefault(r.scene, []).append(r)
+        for scene, rows in by_scene.items():
+            taken: dict[int, str] = {}
+            for r in rows:
+                if r.im_id is None:
+                    continue
+                if r.im_id in taken:
+                    raise BinposeError(
+                        f"{self.path}: scans {taken[r.im_id]} and {r.file} in {scene} share the "
+                        f"image id {r.im_id}; BOP needs one estimate per image"
+                    )
+                taken[r.im_id] = r.file
+                ids[r.order] = r.im_id
+            nxt = max(taken, default=-1) + 1
+            for r in rows:
+                if r.im_id is None:
+                    ids[r.order] = nxt
+                    nxt += 1
+        return ids
+
     def write(self) -> list[Path]:
         """Write ``path``, ``<stem>_scenes.json`` and ``models_info.json`` beside it.
 
@@ -127,12 +164,10 @@ class BinBopWriter:
         """
         scenes = sorted({r.scene for r in self.rows})
         scene_id = {s: i for i, s in enumerate(scenes)}
-        seen: dict[str, int] = {}
+        im_ids = self._image_ids()
         lines = [BOP_HEADER]
         for r in self.rows:
-            n = seen.get(r.scene, 0)
-            seen[r.scene] = n + 1
-            im_id = r.im_id if r.im_id is not None else n
+            im_id = im_ids[r.order]
             R = " ".join(f"{v:.9g}" for v in r.R.reshape(-1))
             t = " ".join(f"{v:.6f}" for v in r.t_mm)
             lines.append(
@@ -141,9 +176,14 @@ class BinBopWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.path, "\n".join(lines) + "\n")
         scenes_path = self.path.with_name(self.path.stem + "_scenes.json")
-        atomic_write_text(
-            scenes_path, json.dumps({str(i): s for s, i in scene_id.items()}, indent=2) + "\n"
-        )
+        images: dict[str, dict[str, str]] = {str(i): {} for i in scene_id.values()}
+        for r in self.rows:
+            images[str(scene_id[r.scene])][str(im_ids[r.order])] = r.file
+        doc = {
+            "scenes": {str(i): s for s, i in scene_id.items()},
+            "images": images,
+        }
+        atomic_write_text(scenes_path, json.dumps(doc, indent=2) + "\n")
         info_path = self.path.with_name("models_info.json")
         atomic_write_text(info_path, json.dumps(self.info or {}, indent=2) + "\n")
         return [self.path, scenes_path, info_path]

@@ -34,6 +34,7 @@ translations in mm, quaternions (x, y, z, w).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -117,6 +118,9 @@ class Pose:
         head_confidence: the rotation head's own score (Sym 10D's eigenvalue gap), or None.
         dropped_pixels: pixels dropped as physically impossible, by reason
             (:meth:`binpose.scans.DroppedPixels.to_dict`), or None when not known.
+        calibration: ``{"source", "fitted_for_this_model"}``: the calibration file the
+            confidence came from, and whether it was fitted for this checkpoint (else it is
+            binpose's default: fit one with ``binpose calibrate``).
         path: the scan's file, when known.
         config: the checkpoint's rotation config name (e.g. ``"gs6d-ere"``).
         translation_source: ``"network"`` or ``"scan_median"`` (a model without a
@@ -141,6 +145,7 @@ class Pose:
     verification: dict[str, Any] | None = None
     head_confidence: float | None = None
     dropped_pixels: dict[str, Any] | None = None
+    calibration: dict[str, Any] | None = None
 
     @property
     def T_cam_bin(self) -> np.ndarray:
@@ -168,6 +173,7 @@ class Pose:
             "head_confidence": self.head_confidence,
             "valid_pixel_fraction": self.valid_pixel_fraction,
             "dropped_pixels": self.dropped_pixels,
+            "calibration": self.calibration,
             "refined": self.refined,
             "network": {
                 "rotation_matrix": self.R_network.tolist(),
@@ -177,6 +183,14 @@ class Pose:
             "translation_source": self.translation_source,
             "timing_ms": dict(self.timing_ms),
         }
+
+
+@functools.lru_cache(maxsize=16)
+def _box_model(bounds: tuple[tuple[float, ...], ...]) -> Any:
+    """The (immutable, shared) box bin model of these outer bounds (mm, bin frame)."""
+    from binpose.refine.bin_model import box_bin_model
+
+    return box_bin_model(np.asarray(bounds, dtype=np.float64))
 
 
 class Predictor:
@@ -219,6 +233,15 @@ class Predictor:
             self.calibration = None
         else:
             self.calibration = calibration or calibration_for(getattr(checkpoint, "path", None))
+        fitted_on = None if self.calibration is None else self.calibration.info
+        self.calibration_info = {
+            "source": None if self.calibration is None else self.calibration.source,
+            # a calibration is fitted for one model's poses; another model's is only a default
+            "fitted_for_this_model": bool(
+                fitted_on
+                and fitted_on.get("checkpoint_fingerprint") == getattr(checkpoint, "fingerprint", 0)
+            ),
+        }
         if bin_box_mm is None:
             bin_box_mm = (checkpoint.meta or {}).get("bin_box_mm")
         self.bin_box_mm = None if bin_box_mm is None else np.asarray(bin_box_mm, float)
@@ -362,11 +385,7 @@ class Predictor:
     # -- internals -------------------------------------------------------------------------
     def bin_model_for(self, scan: Scan) -> Any:
         """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""
-        from binpose.refine.bin_model import (
-            DEFAULT_BOX_BOUNDS_MM,
-            box_bin_model,
-            load_bin_model_cached,
-        )
+        from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, load_bin_model_cached
 
         path = getattr(scan, "path", None)
         if path is not None:
@@ -374,7 +393,7 @@ class Predictor:
             if stl.is_file():
                 return load_bin_model_cached(stl)
         bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
-        return box_bin_model(bounds)
+        return _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
 
     def _finish(
         self,
@@ -417,7 +436,8 @@ class Predictor:
             confidence, verified = math.nan, False
         else:
             confidence = self.calibration.confidence(verification)
-            verified = self.calibration.verified(confidence)
+            # rays from the origin that no pinhole explains: the verification is unreliable
+            verified = self.calibration.verified(confidence) and verification.pinhole
         S = self.symmetry.elements[1] if len(self.symmetry) > 1 else np.eye(3)
         path = getattr(scan, "path", None)
         return Pose(
@@ -444,4 +464,5 @@ class Predictor:
             verification=verification.to_dict(),
             head_confidence=head_confidence,
             dropped_pixels=None if scan.dropped is None else scan.dropped.to_dict(),
+            calibration=dict(self.calibration_info),
         )

@@ -110,6 +110,10 @@ class Verification(_Model):
     turn_margin: float | None = Field(
         description="score minus the score of the pose turned by 90 deg about the bin's z axis"
     )
+    pinhole: bool = Field(
+        description="the scan's pixel grid is explained by a pinhole at the camera's origin; "
+        "when false the verification is unreliable and the pose is never verified"
+    )
 
 
 class DroppedPixels(_Model):
@@ -169,6 +173,10 @@ class PredictResponse(_Model):
         "precision on held-out scans): act on this pose; false: have it looked at"
     )
     verification: Verification = Field(description="the final pose checked against the scan")
+    calibration: dict[str, Any] = Field(
+        description="source: the calibration file of the confidence; fitted_for_this_model: "
+        "false when it is binpose's default for another model (fit one: binpose calibrate)"
+    )
     head_confidence: float | None = Field(
         default=None, description="the rotation head's own score (Sym 10D only), else null"
     )

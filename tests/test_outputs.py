@@ -118,11 +118,13 @@ def test_predict_out_bop_and_robot_frame(sim, tmp_path, capsys):
     assert json.loads((out / "predictions.json").read_text()) == res
     rows = list(csv.reader(bop.read_text().splitlines()))
     assert ",".join(rows[0]) == BOP_HEADER and len(rows) == 1 + len(scans)
-    scenes = json.loads((bop.parent / "binpose_bins-test_scenes.json").read_text())
+    ids = json.loads((bop.parent / "binpose_bins-test_scenes.json").read_text())
+    scenes = ids["scenes"]
     assert sorted(scenes.values()) == sorted({str(s.parent) for s in scans})
     for row, r, s in zip(rows[1:], res, scans, strict=True):
         scene_id, im_id, obj_id, score = int(row[0]), int(row[1]), int(row[2]), float(row[3])
         assert scenes[str(scene_id)] == str(s.parent) and im_id == int(s.stem.split("_")[1])
+        assert ids["images"][str(scene_id)][str(im_id)] == s.name
         assert obj_id == 1 and score == pytest.approx(r["confidence"], abs=1e-6)
         R = np.array(row[4].split(), dtype=float).reshape(3, 3)
         np.testing.assert_allclose(R, r["rotation_matrix"], atol=1e-8)
@@ -168,10 +170,36 @@ def test_predict_takes_a_folder_of_any_scan_files(sim, tmp_path, capsys):
     body = np.dstack([scan.xyz, scan.intensity]).astype("<f4").tobytes()
     (folder / "frame_b.ply").write_bytes(header.encode() + body)
     argv = ["predict", str(ckpt), str(folder), "--refine", "none", "--json", "--no-write"]
-    assert main(argv) == 2
+    assert main(argv) == 0  # one bad file of two: skipped with a warning, the other done
+    captured = capsys.readouterr()
+    assert [r["path"] for r in json.loads(captured.out)] == [str(folder / "frame_a.npy")]
+    warning = [line for line in captured.err.splitlines() if "frame_b.ply" in line]
+    assert len(warning) == 1 and "--size" in warning[0]
+    assert main([*argv[:2], str(folder / "frame_b.ply"), *argv[3:]]) == 2  # alone: an error
     err = capsys.readouterr().err
     assert "frame_b.ply" in err and "--size" in err and len(err.strip().splitlines()) == 1
     assert main([*argv, "--size", f"{w}x{h}"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert [r["path"] for r in res] == [str(folder / "frame_a.npy"), str(folder / "frame_b.ply")]
     np.testing.assert_allclose(res[0]["rotation_matrix"], res[1]["rotation_matrix"], atol=1e-6)
+
+
+def test_bop_image_ids_never_collide(tmp_path):
+    from types import SimpleNamespace
+
+    from binpose.bop import BinBopWriter
+
+    pose = SimpleNamespace(
+        confidence=0.9, R_cam_bin=np.eye(3), t_cam_bin_mm=np.zeros(3), timing_ms={"total": 5.0}
+    )
+    w = BinBopWriter(tmp_path / "r.csv")
+    for name in ("scan_000.ply", "a.ply", "scan_001.ply", "b.npy"):
+        w.add(tmp_path / "scene" / name, pose, MODEL, BIN_SYMMETRY)
+    w.write()
+    rows = [line.split(",") for line in (tmp_path / "r.csv").read_text().splitlines()[1:]]
+    assert [int(r[1]) for r in rows] == [0, 2, 1, 3]  # unnumbered files after the numbers
+    images = json.loads((tmp_path / "r_scenes.json").read_text())["images"]["0"]
+    assert images == {"0": "scan_000.ply", "2": "a.ply", "1": "scan_001.ply", "3": "b.npy"}
+    w.add(tmp_path / "scene" / "scan_001.npy", pose, MODEL, BIN_SYMMETRY)
+    with pytest.raises(BinposeError, match="share the image id 1"):
+        w.write()

@@ -115,8 +115,9 @@ def run(args: argparse.Namespace) -> int:
             return
         if id(predictor) not in writers:
             path = args.bop_csv
-            if len(args.checkpoints) > 1:  # one file per checkpoint
-                path = path.with_name(f"{path.stem}_{predictor.config.name}{path.suffix}")
+            if len(args.checkpoints) > 1:  # one file per checkpoint, in the given order
+                tag = f"{len(writers)}_{predictor.config.name}"
+                path = path.with_name(f"{path.stem}_{tag}{path.suffix}")
             writers[id(predictor)] = BinBopWriter(path)
         writers[id(predictor)].add(
             scan.path, pose, predictor.bin_model_for(scan), predictor.symmetry

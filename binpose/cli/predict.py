@@ -146,6 +146,11 @@ def _human(pose: Any, written: Path | None, frame: Any) -> str:
         ]
     state = "VERIFIED" if pose.verified else "NOT VERIFIED (have it looked at)"
     lines.append(f"  confidence: {pose.confidence:.3f}  {state}")
+    if pose.calibration and not pose.calibration.get("fitted_for_this_model"):
+        lines.append(
+            "  (the confidence uses binpose's default calibration, fitted for the shipped "
+            "model: fit this model's with binpose calibrate)"
+        )
     if pose.refinement is not None:
         lines.append(f"  refinement: {pose.refinement['reason']}")
     dropped = pose.dropped_pixels or {}
@@ -170,7 +175,7 @@ def run(args: argparse.Namespace) -> int:
 
     from binpose.bop import BinBopWriter
     from binpose.cli._outputs import frame_from_args
-    from binpose.errors import BinposeError
+    from binpose.errors import BinposeError, ScanFormatError
     from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
     from binpose.scans import MissingSizeError, collect_scan_paths, read_any_scan, write_prediction
@@ -187,12 +192,21 @@ def run(args: argparse.Namespace) -> int:
     results = []
     # a progress bar when a folder was given (on stderr, so --json stays clean)
     many = any(Path(p).is_dir() for p in args.scans) and sys.stderr.isatty()
+    skipped: list[str] = []
     for path in tqdm(paths, desc="predict", unit="scan", disable=not many, leave=False):
         try:
-            scan = read_any_scan(path, size=args.size, z_range_mm=z_range)
-        except MissingSizeError as exc:
-            raise BinposeError(f"{exc}; give --size WxH") from None
-        pose = predictor.predict(scan)
+            try:
+                scan = read_any_scan(path, size=args.size, z_range_mm=z_range)
+            except MissingSizeError as exc:
+                raise ScanFormatError(exc.path, f"{exc.message}; give --size WxH") from None
+            pose = predictor.predict(scan)
+        except ScanFormatError as exc:
+            if len(paths) == 1:
+                raise
+            # one bad file of many: say so, keep the others
+            print(f"warning: skipped {exc}", file=sys.stderr)
+            skipped.append(str(path))
+            continue
         written = None
         if not args.no_write:
             written = write_prediction(scan.path, pose.T_cam_bin, out_dir=args.out)
@@ -207,6 +221,10 @@ def run(args: argparse.Namespace) -> int:
         results.append(d)
         if not args.json:
             print(_human(pose, written, frame), flush=True)
+    if not results:
+        raise BinposeError(f"none of the {len(paths)} scans could be used (see the warnings)")
+    if skipped:
+        print(f"warning: skipped {len(skipped)} of {len(paths)} scans", file=sys.stderr)
     if args.json:
         json.dump(results, sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -107,7 +107,9 @@ def collect_calibration_samples(
             final.append(c.source == sel.chosen.source)
             rot.append(r)
             trans.append(t)
-    width = len(feats[0]) if feats else 0
+    from binpose.refine.verify import FEATURE_NAMES
+
+    width = len(FEATURE_NAMES)
     return CalibrationSamples(
         features=np.asarray(feats, dtype=np.float64).reshape(-1, width),
         correct=np.asarray(correct, dtype=bool),

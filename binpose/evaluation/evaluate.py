@@ -347,29 +347,13 @@ def evaluate_predictors(
     """
     from tqdm import tqdm
 
-    from binpose.errors import ScanFormatError
-    from binpose.predictor import check_enough_points
     from binpose.scans import read_scan
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
     read = read or (lambda e: read_scan(getattr(e, "txt_path", e)))
     model_points = _ModelPoints()
-    evals = []
-    for p in predictors:
-        ckpt = p.checkpoint
-        evals.append(
-            CheckpointEvaluation(
-                checkpoint=str(ckpt.path),
-                config_id=int(p.config.id),
-                config_name=str(p.config.name),
-                representation=str(p.config.representation.label),
-                loss=str(p.config.loss_label),
-                fingerprint=str(ckpt.fingerprint),
-                refine=refine,
-                threshold=None if p.calibration is None else float(p.calibration.threshold),
-            )
-        )
+    evals = [_new_evaluation(p, refine) for p in predictors]
     bar = tqdm(
         total=len(entries) * len(predictors),
         desc="evaluate",
@@ -379,73 +363,106 @@ def evaluate_predictors(
     )
     try:
         for start in range(0, len(entries), batch_size):
-            scans = []
-            for entry in entries[start : start + batch_size]:
-                try:
-                    scan = read(entry)
-                    if scan.T_cam_bin is None:
-                        raise ScanFormatError(scan.path, "no annotation to evaluate against")
-                    check_enough_points(scan)
-                except ScanFormatError as exc:
-                    if not skip_bad:
-                        raise
-                    where = Path(getattr(entry, "txt_path", entry))
-                    # name the file at fault where it is not the annotation (an EXR, a PNG)
-                    at = exc.path
-                    reason = exc.message if at in (None, where) else f"{at.name}: {exc.message}"
-                    for ev in evals:
-                        ev.skipped.append(SkippedScan(str(where), reason))
-                    bar.update(len(predictors))
-                    continue
-                scans.append(scan)
+            batch = entries[start : start + batch_size]
+            scans = _read_batch(batch, read, evals, skip_bad)
+            bar.update((len(batch) - len(scans)) * len(predictors))
             if not scans:
                 continue
             for p, ev in zip(predictors, evals, strict=True):
                 poses = p.predict_batch(scans, refine=refine)
                 for scan, pose in zip(scans, poses, strict=True):
-                    T_gt = np.asarray(scan.T_cam_bin)  # checked above: never None here
-                    rot, t = _errors(pose.R_network, pose.t_network_mm, T_gt, p.symmetry)
-                    res = ScanResult(
-                        path=str(scan.path),
-                        scene=Path(scan.path).parent.name,
-                        synthetic=bool(scan.synthetic),
-                        rot_err_deg=rot,
-                        t_err_mm=t,
-                        confidence=float(pose.confidence),
-                        verified=bool(pose.verified),
-                        timing_ms=dict(pose.timing_ms),
+                    ev.results.append(
+                        _score_pose(p, scan, pose, refine, model_points, output_frame)
                     )
-                    bin_model = p.bin_model_for(scan)
-                    pts, verts, res.diameter_mm = model_points(bin_model)
-                    surface = (bin_model.vertices, bin_model.triangles)
-                    res.add_s_mm, res.mssd_mm = _bop_errors(
-                        pose.R_network, pose.t_network_mm, T_gt, pts, verts, p.symmetry, surface
-                    )
-                    if output_frame is not None:
-                        res.pose_out = output_frame.csv_cell(pose.T_cam_bin)
-                    if refine == "icp":
-                        res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(
-                            pose.R_cam_bin,
-                            pose.t_cam_bin_mm,
-                            T_gt,
-                            pts,
-                            verts,
-                            p.symmetry,
-                            surface,
-                        )
-                        rot_i, t_i = _errors(pose.R_cam_bin, pose.t_cam_bin_mm, T_gt, p.symmetry)
-                        info = pose.refinement or {}
-                        res.icp_rot_err_deg, res.icp_t_err_mm = rot_i, t_i
-                        res.icp_accepted = bool(pose.refined)
-                        res.icp_fitness = info.get("fitness")
-                        res.icp_rmse_mm = info.get("rmse_mm")
-                    ev.results.append(res)
                     if on_pose is not None:
                         on_pose(p, scan, pose)
                     bar.update(1)
     finally:
         bar.close()
     return evals
+
+
+def _new_evaluation(p: Any, refine: str) -> CheckpointEvaluation:
+    """The empty :class:`CheckpointEvaluation` of one predictor."""
+    return CheckpointEvaluation(
+        checkpoint=str(p.checkpoint.path),
+        config_id=int(p.config.id),
+        config_name=str(p.config.name),
+        representation=str(p.config.representation.label),
+        loss=str(p.config.loss_label),
+        fingerprint=str(p.checkpoint.fingerprint),
+        refine=refine,
+        threshold=None if p.calibration is None else float(p.calibration.threshold),
+    )
+
+
+def _read_batch(
+    batch: Sequence[Any],
+    read: Callable[[Any], Any],
+    evals: Sequence[CheckpointEvaluation],
+    skip_bad: bool,
+) -> list[Any]:
+    """Read a batch of entries; a bad one raises, or (``skip_bad``) is listed and left out."""
+    from binpose.errors import ScanFormatError
+    from binpose.predictor import check_enough_points
+
+    scans = []
+    for entry in batch:
+        try:
+            scan = read(entry)
+            if scan.T_cam_bin is None:
+                raise ScanFormatError(scan.path, "no annotation to evaluate against")
+            check_enough_points(scan)
+        except ScanFormatError as exc:
+            if not skip_bad:
+                raise
+            where = Path(getattr(entry, "txt_path", entry))
+            # name the file at fault where it is not the annotation (an EXR, a PNG)
+            at = exc.path
+            reason = exc.message if at in (None, where) else f"{at.name}: {exc.message}"
+            for ev in evals:
+                ev.skipped.append(SkippedScan(str(where), reason))
+            continue
+        scans.append(scan)
+    return scans
+
+
+def _score_pose(
+    p: Any, scan: Any, pose: Any, refine: str, model_points: _ModelPoints, output_frame: Any
+) -> ScanResult:
+    """One scan's :class:`ScanResult`: the network's and (with ICP) the final pose's errors
+    against the annotation, BOP's errors, the confidence, the output-frame pose."""
+    T_gt = np.asarray(scan.T_cam_bin)  # checked when read: never None here
+    rot, t = _errors(pose.R_network, pose.t_network_mm, T_gt, p.symmetry)
+    res = ScanResult(
+        path=str(scan.path),
+        scene=Path(scan.path).parent.name,
+        synthetic=bool(scan.synthetic),
+        rot_err_deg=rot,
+        t_err_mm=t,
+        confidence=float(pose.confidence),
+        verified=bool(pose.verified),
+        timing_ms=dict(pose.timing_ms),
+    )
+    bin_model = p.bin_model_for(scan)
+    pts, verts, res.diameter_mm = model_points(bin_model)
+    surface = (bin_model.vertices, bin_model.triangles)
+    res.add_s_mm, res.mssd_mm = _bop_errors(
+        pose.R_network, pose.t_network_mm, T_gt, pts, verts, p.symmetry, surface
+    )
+    if output_frame is not None:
+        res.pose_out = output_frame.csv_cell(pose.T_cam_bin)
+    if refine == "icp":
+        R, t_mm = pose.R_cam_bin, pose.t_cam_bin_mm
+        res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(
+            R, t_mm, T_gt, pts, verts, p.symmetry, surface
+        )
+        res.icp_rot_err_deg, res.icp_t_err_mm = _errors(R, t_mm, T_gt, p.symmetry)
+        info = pose.refinement or {}
+        res.icp_accepted = bool(pose.refined)
+        res.icp_fitness = info.get("fitness")
+        res.icp_rmse_mm = info.get("rmse_mm")
+    return res
 
 
 def evaluate_checkpoints(

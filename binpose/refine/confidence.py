@@ -120,8 +120,9 @@ class Calibration:
         return float(self.confidence_from_features(verification.features())[0])
 
     def verified(self, confidence: float) -> bool:
-        """Whether a pose of this confidence is marked verified."""
-        return bool(confidence >= self.threshold)
+        """Whether a pose of this confidence is marked verified (never with a threshold of
+        1: no precise enough threshold was found on the calibration scans)."""
+        return bool(self.threshold < 1.0 and confidence >= self.threshold)
 
     def to_json(self) -> str:
         d = asdict(self)

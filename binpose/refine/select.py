@@ -9,7 +9,8 @@ posed model:
 1. hypotheses: the network's pose ``T``, and ``T`` turned about the bin's z axis by each
    angle of :attr:`RefineConfig.yaw_turns_deg` (default 90 degrees), each with its
    symmetric twins (``R @ S`` for S in the bin's symmetry group): 4 ICP starts for a
-   rectangular bin; :attr:`RefineConfig.max_icp_runs` bounds the work per scan;
+   rectangular bin, and a fifth, robust refinement of the network's pose (Tukey kernel,
+   tighter crop: :data:`ROBUST_ICP`); :attr:`RefineConfig.max_icp_runs` bounds the work;
 2. every start is refined by the coarse-to-fine ICP of :class:`binpose.refine.IcpProblem`
    (one crop and voxel pyramid per scan, shared by all starts);
 3. the candidates, the unrefined network pose among them, are verified and the highest
@@ -37,7 +38,18 @@ from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rot_z, with_rotation
 
-__all__ = ["Candidate", "RefineConfig", "Selection", "refine_and_select", "verify_pose"]
+__all__ = [
+    "ROBUST_ICP",
+    "Candidate",
+    "RefineConfig",
+    "Selection",
+    "refine_and_select",
+    "verify_pose",
+]
+
+
+ROBUST_ICP = IcpConfig(robust_kernel_mm=30.0, crop_margin_mm=60.0)
+"""The robust refinement of the network's pose: Tukey kernel 30 mm, crop margin 60 mm."""
 
 
 @dataclass(frozen=True)
@@ -49,6 +61,9 @@ class RefineConfig:
         verify: the verification of every candidate.
         yaw_turns_deg: extra hypotheses, the network's pose turned about the bin's z axis
             by these angles (degrees); () refines the network's pose (and its twins) only.
+        robust_icp: a second refinement of the network's own pose, with a robust (Tukey)
+            kernel and a tighter crop (:data:`ROBUST_ICP`): where clutter or a neighbouring
+            bin pulls the plain ICP away, it stays; None leaves it out.
         max_icp_runs: at most this many ICP starts per scan (hypotheses x symmetric twins,
             in that order: the network's own first).
     """
@@ -56,6 +71,7 @@ class RefineConfig:
     icp: IcpConfig = field(default_factory=IcpConfig)
     verify: VerifyConfig = field(default_factory=VerifyConfig)
     yaw_turns_deg: tuple[float, ...] = (90.0,)
+    robust_icp: IcpConfig | None = field(default_factory=lambda: ROBUST_ICP)
     max_icp_runs: int = 8
 
     def __post_init__(self) -> None:
@@ -209,6 +225,7 @@ def refine_and_select(
         for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
             starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
     starts = starts[: cfg.max_icp_runs]
+    robust = cfg.robust_icp is not None and len(starts) < cfg.max_icp_runs
 
     candidates = [Candidate("network", T_init.copy(), verifier.verify(T_init))]
     n_points = 0
@@ -222,6 +239,11 @@ def refine_and_select(
                 candidates.append(Candidate(name, T_ref, verifier.verify(T_ref), fit))
         else:
             note = f"; only {n_points} scan points near the bin (< {cfg.icp.min_points}), no ICP"
+    if robust and cfg.robust_icp is not None:
+        tight = IcpProblem(xyz[valid], [T_init], model, cfg.robust_icp)
+        if tight.enough_points:
+            T_ref, fit = tight.run(T_init)
+            candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
     best = candidates[0]
     for c in candidates[1:]:
         if c.verification.score > best.verification.score:

@@ -102,9 +102,13 @@ class Verification:
         violation_share: share seen through (observed farther than the model by > ``tau``).
         occluded_share: share with something in front (observed nearer by > ``tau``).
         missing_share: share without a measurement.
-        inlier_rmse_mm: RMS of ``r`` over the inliers, mm (``tau`` when there are none).
+        inlier_rmse_mm: RMS of ``r`` over the inliers, mm (0 when there are none).
         symmetry_index: the element of the symmetry group that scored best.
         stride: the pixel stride the rays were sampled at.
+        pinhole: whether the scan's pixel grid was explained by a pinhole at the origin
+            (:class:`ScanRays`). When not (an unorganised cloud, or an organised one not in
+            the camera frame), the rays are only the valid points' directions from the
+            origin and the pose is never marked verified.
         turn_margin: ``score`` minus the score of the same pose turned by 90 degrees about
             the bin's z axis (how clearly the scan tells the bin's orientation); None
             until :meth:`PoseVerifier.verify` is asked for it.
@@ -120,6 +124,7 @@ class Verification:
     symmetry_index: int = 0
     stride: int = 1
     turn_margin: float | None = None
+    pinhole: bool = True
 
     def features(self) -> np.ndarray:
         """(len(FEATURE_NAMES),) float64 in the order of :data:`FEATURE_NAMES`."""
@@ -261,14 +266,16 @@ class PoseVerifier:
         seen = np.isfinite(d_model)
         n = int(seen.sum())
         if n < cfg.min_model_pixels:
-            return Verification(-1.0, n, 0.0, 0.0, 0.0, 0.0, cfg.inlier_mm, k, self.rays.stride)
+            return Verification(
+                -1.0, n, 0.0, 0.0, 0.0, 0.0, 0.0, k, self.rays.stride, pinhole=self.rays.pinhole
+            )
         d_obs = self.rays.observed_mm[seen].astype(np.float64)
         measured = np.isfinite(d_obs)
         r = d_obs[measured] - d_model[seen][measured]
         inl = np.abs(r) <= cfg.inlier_mm
         n_in, n_viol = int(inl.sum()), int((r > cfg.inlier_mm).sum())
         n_occ = int((r < -cfg.inlier_mm).sum())
-        rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else cfg.inlier_mm
+        rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else 0.0
         return Verification(
             score=(n_in - n_viol) / n,
             model_pixels=n,
@@ -279,6 +286,7 @@ class PoseVerifier:
             inlier_rmse_mm=rmse,
             symmetry_index=k,
             stride=self.rays.stride,
+            pinhole=self.rays.pinhole,
         )
 
     def verify(self, T_cam_bin: np.ndarray, turn_margin: bool = False) -> Verification:

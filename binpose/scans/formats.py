@@ -6,8 +6,9 @@ A scan is an organised point cloud: per pixel of the camera, the measured point 
 
 - the dataset's annotation ``scan_NNN.txt`` or positions ``scan_NNN_positions.exr``:
   :func:`binpose.scans.read_scan` (intensity PNG and annotation beside it);
-- any other EXR: its R, G, B channels (the dataset's layout, through OpenCV) or channels
-  named X, Y, Z (through OpenEXR; :mod:`binpose.scans.exr`). The intensity is read from a
+- any other EXR: the dataset's layout (three float channels, X in B, Y in G, Z in R, as
+  OpenCV reads and writes them) or channels named X, Y, Z (through OpenEXR;
+  :mod:`binpose.scans.exr`). The intensity is read from a
   PNG beside it only when named after it (:func:`intensity_beside`); no annotation;
 - ``.npy`` / ``.npz``: (H, W, 3) XYZ or (H, W, 4) XYZ + intensity in [0, 1], or an
   ``.npz`` with ``xyz`` + ``intensity`` (:mod:`binpose.scans.arrays`);
@@ -20,8 +21,9 @@ A scan is an organised point cloud: per pixel of the camera, the measured point 
 A file whose name ends otherwise is recognised by its first bytes (:func:`scan_kind`).
 Whatever the format, validity is that of the dataset's EXRs
 (:func:`binpose.scans.validity.sanitize_positions`): non-finite points, points at z <= 0 and
-points outside the working range are dropped and counted in ``Scan.dropped`` (the NaN of a
-PCD's unmeasured pixels are counted there as non-finite).
+points outside the working range are dropped and counted in ``Scan.dropped`` (a PCD's
+all-NaN points are PCL's "no measurement": unmeasured, like the dataset's (0, 0, 0), not
+counted).
 
 **Intensity** of a point cloud, scaled to [0, 1] (``intensity_to_unit``): a PCD field or PLY
 property ``intensity``; else the gray of ``rgb`` (PCD) or ``red``/``green``/``blue`` (PLY),
@@ -552,6 +554,15 @@ def _ply_header(data: bytes, name: str | Path) -> tuple[str, list[str], list[_Pl
             fmt = words[0]
         elif key == "element" and len(words) == 2 and words[1].isdigit():
             elements.append(_PlyElement(words[0], int(words[1]), []))
+        elif (
+            key == "property"
+            and elements
+            and len(words) >= 2
+            and words[-1] in (prop[0] for prop in elements[-1].props)
+        ):
+            raise ScanFormatError(
+                name, f"PLY header: element {elements[-1].name!r} repeats property {words[-1]!r}"
+            )
         elif key == "property" and elements and len(words) == 2 and words[0] in _PLY_TYPES:
             elements[-1].props.append((words[1], words[0], None))
         elif (
@@ -855,7 +866,10 @@ def read_any_scan(
         raise _not_a_scan(path)
     if kind == "exr":
         return _read_other_exr(path, z_range_mm, check_size)
-    xyz, gray = _decode(data, kind, path, size, check_size, file=path)
+    try:
+        xyz, gray = _decode(data, kind, path, size, check_size, file=path)
+    except MemoryError:  # a header claiming more pixels than this machine holds
+        raise ScanFormatError(path, "the file claims a scan too large to hold in memory") from None
     scan = scan_from_arrays(xyz, gray, path=path, z_range_mm=z_range_mm)
     return dataclasses.replace(scan, positions_path=path)
 

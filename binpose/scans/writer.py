@@ -118,7 +118,7 @@ def write_prediction(
     Args:
         scan_path: the scan's file: the annotation ``scan_NNN.txt`` or positions EXR (the
             prediction is ``prediction_scan_NNN.txt``), or any other scan file
-            (``prediction_<stem>.txt``).
+            (``prediction_<file name>.txt``, e.g. ``prediction_frame.ply.txt``).
         T_cam_bin: (4, 4) predicted bin -> camera transform, mm.
         out_dir: None writes beside the scan; a folder writes to
             ``out_dir/<scan's folder name>/`` instead (nothing beside the scan).
@@ -130,8 +130,8 @@ def write_prediction(
     scan_path = Path(scan_path)
     try:
         target = scan_files(scan_path).prediction
-    except ScanFormatError:  # not named as in the dataset
-        target = scan_path.with_name(f"prediction_{scan_path.name.split('.')[0]}.txt")
+    except ScanFormatError:  # not named as in the dataset: the whole name (a.ply != a.pcd)
+        target = scan_path.with_name(f"prediction_{scan_path.name}.txt")
     if out_dir is not None:
         target = Path(out_dir) / scan_path.parent.name / target.name
         target.parent.mkdir(parents=True, exist_ok=True)

@@ -38,9 +38,10 @@ REQUEST_BODY: dict[str, Any] = {
     "required": True,
     "description": (
         "Either `positions` (the scanner's positions EXR, told by its content: 3 float32 "
-        "channels in mm, camera frame, (0, 0, 0) = no measurement, as R, G, B = X, Y, Z like "
-        "the dataset's, or named X, Y, Z like other SDKs write them) with an `intensity` (the "
-        "intensity PNG, 8- or 16-bit gray, same size; required by models whose input includes "
+        "channels in mm, camera frame, (0, 0, 0) = no measurement, X in B, Y in G, Z in R as "
+        "the dataset's (OpenCV's order), or named X, Y, Z like other SDKs write them) "
+        "with an `intensity` (the intensity PNG, 8- or 16-bit gray, same size; required by "
+        "models whose input includes "
         "intensity, xyzi/xyzin, as the pretrained model's does; a 422 names it when "
         "missing), or `scan`, one file told by its content: a NumPy `.npy` array "
         "(H, W, 3) XYZ in mm or (H, W, 4) XYZ + intensity in [0, 1], float32, or an `.npz` "
@@ -186,6 +187,7 @@ def _response(
         "verified": bool(pose.verified),
         "verification": finite_json(pose.verification),
         "head_confidence": pose.head_confidence,
+        "calibration": pose.calibration or {},
         "dropped_pixels": pose.dropped_pixels or scan.dropped.to_dict(),
         "refined": bool(pose.refined),
         "refine": mode,

@@ -173,6 +173,7 @@ def test_an_unorganised_cloud_falls_back_to_its_valid_pixels(bin_scan):
     assert not rays.pinhole
     v = PoseVerifier(xyz_s, valid_s, MODEL).verify(T)
     assert v.missing_share == 0.0 and v.score > 0.96
+    assert not v.pinhole  # so the Predictor never marks such a pose verified
 
 
 def test_turn_margin_and_features(bin_scan):
@@ -201,7 +202,7 @@ def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
     assert sel.chosen.source.startswith("yaw90")
     assert sel.verification.score > 0.9
     assert err(old.T_cam_bin) > 45.0  # ICP alone from there stays turned
-    assert len(sel.candidates) == 5  # the network's pose + 2 hypotheses x 2 twins
+    assert len(sel.candidates) == 6  # the network's pose + 2 hypotheses x 2 twins + robust
 
 
 def test_selection_work_is_bounded(bin_scan):
