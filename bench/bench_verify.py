@@ -73,6 +73,11 @@ def run_root(predictor, root: Path, limit: int | None) -> dict:
     return {"root": str(root), "shape": scan.xyz.shape[:2], "rows": rows}
 
 
+def _pct_or_dash(x: float) -> str:
+    """A table cell: ``x`` as a percentage, or a dash when there is nothing to measure."""
+    return "– |" if x != x else f"{100 * x:.1f} % |"
+
+
 def summary(res: dict) -> dict:
     rows = res["rows"]
 
@@ -146,7 +151,7 @@ def main() -> None:
             f"{s['old_ms']:.0f} | {s['new_ms']:.0f} | {s['new_ms'] / s['old_ms']:.2f} | "
             f"{100 * s['verified']:.1f} % ({s['n_verified']}) | "
             f"{100 * s['verified_lt5']:.2f} % ({s['verified_wrong']} wrong) | "
-            f"{100 * s['unverified_lt5']:.1f} % |"
+            + _pct_or_dash(s["unverified_lt5"])
         )
         print(s)
     lines.append("")
