@@ -203,3 +203,16 @@ def test_bop_image_ids_never_collide(tmp_path):
     w.add(tmp_path / "scene" / "scan_001.npy", pose, MODEL, BIN_SYMMETRY)
     with pytest.raises(BinposeError, match="share the image id 1"):
         w.write()
+
+
+def test_evaluate_and_calibrate_take_the_working_range(sim, tmp_path, capsys):
+    root, ckpt = sim
+    argv = ["evaluate", str(ckpt), "--data", str(root), "--split", "all", "--out", str(tmp_path)]
+    assert main([*argv, "--z-range", "100", "200"]) == 2  # every point outside: none usable
+    err = capsys.readouterr().err
+    assert "outside the working range z 100..200 mm" in err
+    assert main([*argv, "--z-range", "300", "3000", "--json"]) == 0
+    (res,) = json.loads(capsys.readouterr().out)
+    assert res["n"] == 4 and not res["skipped"]
+    assert main(["calibrate", str(ckpt), "--data", str(root), "--z-range", "9", "3"]) == 2
+    assert "--z-range" in capsys.readouterr().err

@@ -53,3 +53,31 @@ def add_bop_arg(p: argparse.ArgumentParser) -> None:
         help="also write the poses in the BOP toolkit's results format (camera frame, mm; "
         "score = confidence), with models_info.json and the scene-id map beside it",
     )
+
+
+def add_z_range_arg(p: argparse.ArgumentParser) -> None:
+    """``--z-range LO HI``: the scanner's working range (points outside it are dropped)."""
+    p.add_argument(
+        "--z-range",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=None,
+        help="the scanner's working range on z in mm; points outside it are dropped "
+        "(default: 458 2118, the PhoXi range)",
+    )
+
+
+def z_range_from_args(args: argparse.Namespace) -> tuple[float, float]:
+    """The validated ``--z-range`` (mm), or the PhoXi range.
+
+    Raises:
+        BinposeError: not ``0 <= LO < HI``.
+    """
+    from binpose.errors import BinposeError
+    from binpose.scans.validity import check_working_range
+
+    try:
+        return check_working_range(args.z_range)
+    except ValueError as exc:
+        raise BinposeError(f"--z-range: {exc}") from None

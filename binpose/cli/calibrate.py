@@ -32,7 +32,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_checkpoint_arg
+    from binpose.cli._outputs import add_checkpoint_arg, add_z_range_arg
 
     p = sub.add_parser(
         "calibrate",
@@ -55,6 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.995,
         help="share of verified poses that must be correct on these scans (default: 0.995)",
     )
+    add_z_range_arg(p)
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -62,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from binpose._deps import require
+    from binpose.cli._outputs import z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.calibrate import collect_calibration_samples
     from binpose.evaluation.evaluate import select_entries
@@ -81,7 +83,9 @@ def run(args: argparse.Namespace) -> int:
         )
     entries = select_entries(args.data)
     predictor = Predictor.from_checkpoint(checkpoint, device=args.device, calibration=False)
-    samples = collect_calibration_samples(predictor, entries, progress=not args.no_progress)
+    samples = collect_calibration_samples(
+        predictor, entries, progress=not args.no_progress, z_range_mm=z_range_from_args(args)
+    )
     for path, reason in samples.skipped:
         print(f"warning: skipped {path}: {reason}", file=sys.stderr)
     command = "binpose calibrate " + " ".join(shlex.quote(a) for a in sys.argv[2:])

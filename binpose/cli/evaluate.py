@@ -44,7 +44,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_bop_arg, add_frame_args
+    from binpose.cli._outputs import add_bop_arg, add_frame_args, add_z_range_arg
     from binpose.evaluation.evaluate import SPLIT_CHOICES
 
     p = sub.add_parser(
@@ -89,12 +89,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_frame_args(p)
     add_bop_arg(p)
+    add_z_range_arg(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import frame_from_args
+    from binpose.cli._outputs import frame_from_args, z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.evaluate import (
         evaluate_checkpoints,
@@ -133,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         skip_bad=not args.strict,
         output_frame=None if frame.is_camera else frame,
         on_pose=collect,
+        z_range_mm=z_range_from_args(args),
     )
     for writer in writers.values():
         print(f"BOP results: {writer.write()[0]}", file=sys.stderr)

@@ -51,7 +51,12 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_bop_arg, add_checkpoint_arg, add_frame_args
+    from binpose.cli._outputs import (
+        add_bop_arg,
+        add_checkpoint_arg,
+        add_frame_args,
+        add_z_range_arg,
+    )
 
     p = sub.add_parser(
         "predict",
@@ -84,14 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="icp: refine the hypotheses and keep the best-verified pose; none: the network's "
         "pose as it is (still verified) (default: icp)",
     )
-    p.add_argument(
-        "--z-range",
-        type=float,
-        nargs=2,
-        metavar=("LO", "HI"),
-        default=None,
-        help="the scanner's working range on z in mm (default: 458 2118, the PhoXi range)",
-    )
+    add_z_range_arg(p)
     p.add_argument("--json", action="store_true", help="print a JSON list of poses")
     p.add_argument(
         "--out",
@@ -174,17 +172,13 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import frame_from_args
+    from binpose.cli._outputs import frame_from_args, z_range_from_args
     from binpose.errors import BinposeError, ScanFormatError
     from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
     from binpose.scans import MissingSizeError, collect_scan_paths, read_any_scan, write_prediction
-    from binpose.scans.validity import check_working_range
 
-    try:
-        z_range = check_working_range(args.z_range)
-    except ValueError as exc:
-        raise BinposeError(f"--z-range: {exc}") from None
+    z_range = z_range_from_args(args)
     frame = frame_from_args(args)
     paths = collect_scan_paths(args.scans)
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)

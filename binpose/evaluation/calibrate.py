@@ -50,7 +50,10 @@ class CalibrationSamples:
 
 
 def collect_calibration_samples(
-    predictor: Any, entries: Sequence[Any], progress: bool = True
+    predictor: Any,
+    entries: Sequence[Any],
+    progress: bool = True,
+    z_range_mm: tuple[float, float] | None = None,
 ) -> CalibrationSamples:
     """Run the refinement on every scan and keep every candidate as a sample.
 
@@ -58,6 +61,7 @@ def collect_calibration_samples(
         predictor: a :class:`binpose.predictor.Predictor` (its refinement settings are used).
         entries: annotated scan entries (or annotation paths).
         progress: show a tqdm progress bar.
+        z_range_mm: the scanner's working range on z (mm); None: the PhoXi range.
 
     Returns:
         The :class:`CalibrationSamples`; unreadable scans or scans with too few points are
@@ -76,7 +80,7 @@ def collect_calibration_samples(
     for entry in tqdm(entries, desc="calibrate", unit="scan", disable=not progress):
         path = getattr(entry, "txt_path", entry)
         try:
-            scan = read_scan(path)
+            scan = read_scan(path, z_range_mm=z_range_mm)
             if scan.T_cam_bin is None:
                 raise ScanFormatError(path, "no annotation")
             pose = predictor.predict(scan, refine="none")

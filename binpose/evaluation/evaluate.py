@@ -475,8 +475,10 @@ def evaluate_checkpoints(
     skip_bad: bool = False,
     output_frame: Any = None,
     on_pose: Callable[[Any, Any, Any], None] | None = None,
+    z_range_mm: tuple[float, float] | None = None,
 ) -> list[CheckpointEvaluation]:
-    """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`.
+    """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`, reading
+    every scan with the working range ``z_range_mm`` (None: the PhoXi range).
 
     Raises:
         CheckpointError: a missing or corrupt checkpoint (before any scan is read).
@@ -484,12 +486,15 @@ def evaluate_checkpoints(
     from binpose.predictor import Predictor
 
     predictors = [Predictor.from_checkpoint(c, device=device) for c in checkpoints]
+    from binpose.scans import read_scan
+
     return evaluate_predictors(
         predictors,
         entries,
         refine,
         batch_size,
         progress,
+        read=lambda e: read_scan(getattr(e, "txt_path", e), z_range_mm=z_range_mm),
         skip_bad=skip_bad,
         output_frame=output_frame,
         on_pose=on_pose,
