@@ -24,6 +24,7 @@ default for other models too, and ``binpose calibrate`` fits one for yours).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -276,12 +277,4 @@ def fit_calibration(
         "precision_at_threshold": precision,
         "coverage_at_threshold": coverage,
     }
-    return Calibration(
-        features=FEATURE_NAMES,
-        mean=cal.mean,
-        scale=cal.scale,
-        coef=cal.coef,
-        intercept=cal.intercept,
-        threshold=threshold,
-        info=meta,
-    )
+    return dataclasses.replace(cal, threshold=threshold, info=meta)

@@ -248,13 +248,13 @@ def refine_and_select(
     for c in candidates[1:]:
         if c.verification.score > best.verification.score:
             best = c
-    final = verifier.verify(best.T_cam_bin, turn_margin=True)
+    final = verifier.with_turn_margin(best.verification, best.T_cam_bin)
     if all_margins:
         candidates = [
             Candidate(
                 c.source,
                 c.T_cam_bin,
-                final if c is best else verifier.verify(c.T_cam_bin, turn_margin=True),
+                final if c is best else verifier.with_turn_margin(c.verification, c.T_cam_bin),
                 c.fit,
             )
             for c in candidates

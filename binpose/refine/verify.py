@@ -34,6 +34,7 @@ distances along unit rays from the camera centre, mm.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -307,7 +308,16 @@ class PoseVerifier:
             if best is None or v.score > best.score:
                 best = v
         assert best is not None
-        if not turn_margin:
-            return best
+        return self.with_turn_margin(best, T) if turn_margin else best
+
+    def with_turn_margin(self, verification: Verification, T_cam_bin: np.ndarray) -> Verification:
+        """``verification`` (of the pose ``T_cam_bin``) with its :attr:`~Verification.
+        turn_margin` filled in: only the pose turned by 90 degrees is cast, not the pose again.
+
+        Args:
+            verification: :meth:`verify` of ``T_cam_bin`` in this scan.
+            T_cam_bin: (4, 4) the pose, bin -> camera, mm.
+        """
+        T = np.asarray(T_cam_bin, dtype=np.float64)
         turned = self.verify(with_rotation(T, T[:3, :3] @ rot_z(math.pi / 2)))
-        return Verification(**{**asdict(best), "turn_margin": best.score - turned.score})
+        return dataclasses.replace(verification, turn_margin=verification.score - turned.score)
