@@ -52,7 +52,7 @@ from binpose._deps import import_cv2, import_open3d
 from binpose.errors import ScanFormatError
 from binpose.scans.arrays import NPY_MAGIC, NPZ_MAGICS, SizeCheck, decode_scan_array
 from binpose.scans.exr import EXR_MAGIC, decode_positions_exr_raw, read_positions_exr
-from binpose.scans.images import read_intensity_png
+from binpose.scans.images import intensity_to_unit, read_intensity_png
 from binpose.scans.reader import read_scan, scan_from_arrays
 from binpose.scans.types import Scan
 
@@ -146,27 +146,6 @@ def scan_kind(data: bytes) -> str | None:
 
 
 # -- intensity ------------------------------------------------------------------------------
-def intensity_to_unit(values: np.ndarray) -> np.ndarray:
-    """Intensity values of a point cloud as float32 in [0, 1] (module docstring).
-
-    Args:
-        values: (...) any numeric dtype: uint8 (/ 255), uint16 (/ 65535), else floats
-            (non-finite and negative -> 0; divided by the largest when it exceeds 1).
-
-    Returns:
-        float32, same shape.
-    """
-    v = np.asarray(values)
-    if v.dtype == np.uint8:
-        return v.astype(np.float32) / np.float32(255.0)
-    if v.dtype == np.uint16:
-        return v.astype(np.float32) / np.float32(65535.0)
-    f = v.astype(np.float32)
-    f = np.where(np.isfinite(f) & (f > 0), f, np.float32(0.0))
-    top = float(f.max(initial=0.0))
-    return f / np.float32(top) if top > 1.0 else f
-
-
 def _rgb_to_unit_gray(rgb: np.ndarray) -> np.ndarray:
     """(H, W, 3) R, G, B -> (H, W) float32 gray in [0, 1] (OpenCV's weights for 8/16 bit)."""
     if rgb.dtype in (np.uint8, np.uint16):

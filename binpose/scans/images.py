@@ -15,6 +15,7 @@ from binpose.scans.exr import decode_image_bytes, quiet_opencv
 __all__ = [
     "decode_intensity_png",
     "intensity_to_uint8",
+    "intensity_to_unit",
     "read_intensity_png",
     "write_colors_png",
     "write_intensity_png",
@@ -35,11 +36,30 @@ def _image_to_gray(img: np.ndarray | None, name: str | Path) -> np.ndarray:
             img = img[..., 0]
         else:
             raise ScanFormatError(name, f"intensity image has {img.shape[2]} channels")
-    if img.dtype == np.uint8:
-        return img.astype(np.float32) / np.float32(255.0)
-    if img.dtype == np.uint16:
-        return img.astype(np.float32) / np.float32(65535.0)
+    if img.dtype in (np.uint8, np.uint16):
+        return intensity_to_unit(img)
     raise ScanFormatError(name, f"intensity image must be 8- or 16-bit, found {img.dtype}")
+
+
+def intensity_to_unit(values: np.ndarray) -> np.ndarray:
+    """Intensity values as float32 in [0, 1] (images, point-cloud fields).
+
+    Args:
+        values: (...) any numeric dtype: uint8 (/ 255), uint16 (/ 65535), else floats
+            (non-finite and negative -> 0; divided by the largest when it exceeds 1).
+
+    Returns:
+        float32, same shape.
+    """
+    v = np.asarray(values)
+    if v.dtype == np.uint8:
+        return v.astype(np.float32) / np.float32(255.0)
+    if v.dtype == np.uint16:
+        return v.astype(np.float32) / np.float32(65535.0)
+    f = v.astype(np.float32)
+    f = np.where(np.isfinite(f) & (f > 0), f, np.float32(0.0))
+    top = float(f.max(initial=0.0))
+    return f / np.float32(top) if top > 1.0 else f
 
 
 def read_intensity_png(path: str | Path) -> np.ndarray:
