@@ -91,8 +91,8 @@ def subset_root(train: Path, scans: int, out: Path) -> tuple[Path, int]:
     return root, total
 
 
-def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[str, Any]:
-    """Train one row and score its best.pt on the held-out root (network alone)."""
+def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace, seed: int) -> dict[str, Any]:
+    """Train one row with ``seed`` and score its best.pt on the held-out root (network alone)."""
     from binpose.evaluation import evaluate_checkpoints, select_entries
     from binpose.scans.splits import make_splits
     from binpose.training.runs import TrainOptions, resolve_heads, train_runs
@@ -120,11 +120,14 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
         schedule=cfg["schedule"],
         warmup_epochs=0.05 * epochs,
         symmetry_loss=cfg["symmetry_loss"],
-        seed=args.seed,
+        seed=seed,
         resume=True,
         progress=sys.stderr.isatty(),
     )
-    print(f"== {name}: {n_scans} scans ({n_train} training), {epochs} epochs", flush=True)
+    print(
+        f"== {name}: {n_scans} scans ({n_train} training), {epochs} epochs, seed {seed}",
+        flush=True,
+    )
     rows = train_runs(opts, log=lambda m: print(f"   {m}", flush=True))
     best = Path(rows[0]["best_path"])
     entries = select_entries(args.test, "test")
@@ -134,6 +137,7 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace) -> dict[st
     result = {
         "row": name,
         **cfg,
+        "seed": seed,
         "head_name": cfg_obj.name,
         "n_scans": n_scans,
         "n_train": n_train,
@@ -244,6 +248,44 @@ def seam_split(test: Path, results: list[dict[str, Any]], band: float = 0.2) -> 
     return "\n".join(lines)
 
 
+def row_name(name: str, seed: int) -> str:
+    """A row's folder: ``name`` for seed 0 (the single-seed runs' folders), else
+    ``name-seedN``."""
+    return name if seed == 0 else f"{name}-seed{seed}"
+
+
+def seeds_table(results: list[dict[str, Any]]) -> str:
+    """Per configuration, the held-out figures over its seeds: mean ± sample std (n - 1)."""
+    import numpy as np
+
+    from binpose.rotations import get_config
+
+    groups: dict[str, list[dict[str, Any]]] = {}
+    for r in results:
+        groups.setdefault(r["row"].split("-seed")[0], []).append(r)
+    lines = [
+        "| row | Id | Representation | Loss | seeds | test mean ° | test median ° "
+        "| mAA(5°) | mAA(10°) | mAA(20°) | t mean mm | per seed: mean ° |",
+        "|" + "---|" * 12,
+    ]
+    for name, rows in groups.items():
+        cfg = get_config(rows[0]["head"])
+
+        def ms(key: str, rows: list[dict[str, Any]] = rows, digits: int = 2) -> str:
+            v = np.array([float(r["test"][key]) for r in rows])
+            sd = float(np.std(v, ddof=1)) if len(v) > 1 else float("nan")
+            return f"{v.mean():.{digits}f} ± {sd:.{digits}f}"
+
+        per = ", ".join(f"{r['test']['mean']:.2f}" for r in sorted(rows, key=lambda r: r["seed"]))
+        seeds = ",".join(str(r["seed"]) for r in sorted(rows, key=lambda r: r["seed"]))
+        lines.append(
+            f"| {name} | {cfg.id} | {cfg.representation.label} | {cfg.loss_label} | {seeds} "
+            f"| {ms('mean')} | {ms('median')} | {ms('maa5')} | {ms('maa10')} | {ms('maa20')} "
+            f"| {ms('t_mean_mm', digits=1)} | {per} |"
+        )
+    return "\n".join(lines)
+
+
 def _parse_set(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
@@ -265,7 +307,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--samples", type=int, default=32000, help="training samples per row (x its budget)"
     )
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="the seed of every row")
+    ap.add_argument(
+        "--seeds",
+        nargs="+",
+        type=int,
+        default=None,
+        help="train every row once per seed (folders NAME, NAME-seed1, ...) and write "
+        "OUT/seeds.md: mean ± std over the seeds",
+    )
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="base overrides")
     ap.add_argument("--heads", nargs="+", default=None, help="train these heads instead of ROWS")
@@ -287,14 +337,20 @@ def main(argv: list[str] | None = None) -> int:
         if args.heads
         else [(name, {**base, **ROWS[name]}) for name in args.rows]
     )
+    seeds = args.seeds or [args.seed]
     results = []
-    for name, cfg in plan:
-        results.append(run_row(name, cfg, args))
-        atomic_write_text(args.out / "recipe.md", table(results) + "\n")
-        atomic_write_text(args.out / "recipe.json", json.dumps(results, indent=2) + "\n")
-        if args.heads:
-            atomic_write_text(args.out / "heads.md", heads_table(results) + "\n")
+    for seed in seeds:  # seed-major: every row has seed 0 before any has seed 1
+        for name, cfg in plan:
+            results.append(run_row(row_name(name, seed), cfg, args, seed))
+            atomic_write_text(args.out / "recipe.md", table(results) + "\n")
+            atomic_write_text(args.out / "recipe.json", json.dumps(results, indent=2) + "\n")
+            if args.heads:
+                atomic_write_text(args.out / "heads.md", heads_table(results) + "\n")
+            if len(seeds) > 1:
+                atomic_write_text(args.out / "seeds.md", seeds_table(results) + "\n")
     print(table(results))
+    if len(seeds) > 1:
+        print(seeds_table(results))
     if args.heads:
         print(heads_table(results))
     if args.seam:
