@@ -12,7 +12,8 @@ Fair comparison: for one seed every configuration starts from the same trunk wei
 the same order (one ``torch.Generator`` seeded with ``seed`` shuffles each epoch).
 
 Resumable: after every epoch the model, optimiser, generator state and history are saved
-to ``last.pt`` (atomically); a re-run continues from there, and a configuration whose
+to ``last.pt`` (atomically, :func:`binpose.training.core.save_train_state`: the resume
+layout of the bin trainer's checkpoints); a re-run continues from there, and a configuration whose
 ``result.json`` exists is skipped.
 """
 
@@ -22,16 +23,22 @@ import csv
 import json
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from binpose.errors import BinposeError
-from binpose.io_utils import atomic_path, atomic_write, atomic_write_text
+from binpose.io_utils import atomic_write, atomic_write_text
 from synthetic.sampling import nearest_rotation_deg
 from synthetic.storage import image_path, read_labels, read_manifest
+
+if TYPE_CHECKING:
+    import torch
+
+    from binpose.training.core import ResumeState, StepSettings
 
 __all__ = [
     "PROFILES",
@@ -227,7 +234,7 @@ def load_bench_data(root: str | Path, protocol: Protocol, progress: bool = True)
     return BenchData(root, str(manifest["settings"]["dataset"]), images, rotations, ids, dist)
 
 
-def _to_input(batch_uint8, device):
+def _to_input(batch_uint8: torch.Tensor, device: torch.device) -> torch.Tensor:
     """(N, 3, S, S) uint8 -> float32 network input pixel / 256 on ``device``.
 
     Channels-last layout: oneDNN's (CPU) and cuDNN's fastest convolutions use it; on the
@@ -239,23 +246,67 @@ def _to_input(batch_uint8, device):
     return x.contiguous(memory_format=torch.channels_last)
 
 
+def _step_settings(device: torch.device, bf16: bool) -> StepSettings:
+    """The cube benchmark's steps: a non-finite loss skips the step (see training.core)."""
+    from binpose.training.core import StepSettings
+
+    return StepSettings(device=str(device), precision="bf16" if bf16 else "fp32", nan_policy="skip")
+
+
+def _image_batches(
+    images: torch.Tensor,
+    device: torch.device,
+    batch_size: int,
+    order: torch.Tensor | None = None,
+    rotations: torch.Tensor | None = None,
+) -> Iterator[dict[str, torch.Tensor]]:
+    """Batches ``{"input" (B, 3, S, S) float32 on device[, "R" (B, 3, 3)]}`` of uint8 images,
+    in ``order`` (a permutation of the indices) or in index order."""
+    n = len(images)
+    for start in range(0, n, batch_size):
+        idx = (
+            order[start : start + batch_size]
+            if order is not None
+            else slice(start, start + batch_size)
+        )
+        batch = {"input": _to_input(images[idx], device)}
+        if rotations is not None:
+            batch["R"] = rotations[idx].to(device)
+        yield batch
+
+
 def _predict(model, images, cfg, batch_size: int, device, bf16: bool) -> np.ndarray:
     """Decoded rotations (N, 3, 3) float64 for uint8 images (N, 3, S, S), eval mode."""
-    import torch
+    from binpose.training.core import eval_batches
 
-    model.eval()
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(images), batch_size):
-            x = _to_input(images[i : i + batch_size], device)
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                raw = model(x)["rotation"]
-            out.append(cfg.representation.decode(raw.float()).double().cpu().numpy())
+    batches = _image_batches(images, device, batch_size)
+    out = [
+        cfg.representation.decode(o["rotation"].float()).double().cpu().numpy()
+        for _, o in eval_batches(model, batches, _step_settings(device, bf16))
+    ]
     return np.concatenate(out) if out else np.zeros((0, 3, 3))
 
 
 def _result_path(run_dir: Path) -> Path:
     return run_dir / "result.json"
+
+
+def _resume(
+    path: Path, device: torch.device, protocol: Protocol, seed: int
+) -> tuple[dict[str, Any], ResumeState] | None:
+    """The weights and state of an interrupted run of this protocol and seed, or None
+    (no ``last.pt``, an unreadable one, or one of another protocol or seed: start over)."""
+    from binpose.errors import CheckpointError
+    from binpose.training.core import load_train_state
+
+    if not path.is_file():
+        return None
+    try:
+        weights, state, meta = load_train_state(path, map_location=device)
+    except CheckpointError:
+        return None
+    same = protocol_dict(meta.get("protocol", {})) == protocol_dict(protocol)
+    return (weights, state) if same and meta.get("seed") == seed else None
 
 
 def train_config(
@@ -295,10 +346,11 @@ def train_config(
         The contents of ``result.json``, or None when ``epoch_budget`` stopped it early.
     """
     import torch
-    from tqdm import tqdm
 
     from binpose.metrics import rotation_error_deg, summarize_rotation_errors
     from binpose.model import build_model
+    from binpose.symmetry import NO_SYMMETRY
+    from binpose.training.core import ResumeState, save_train_state, train_epoch_core
 
     run_dir = Path(run_dir)
     done = _result_path(run_dir)
@@ -319,18 +371,18 @@ def train_config(
     ).to(dev, memory_format=torch.channels_last)
     opt = torch.optim.Adam(model.parameters(), lr=protocol.lr)
     gen = torch.Generator().manual_seed(seed)
+    identity = {"protocol": asdict(protocol), "seed": seed}
     history: list[dict[str, float]] = []
     start_epoch, train_seconds = 0, 0.0
     ckpt = run_dir / "last.pt"
-    if ckpt.is_file():  # resume an interrupted configuration
-        state = torch.load(ckpt, map_location=dev, weights_only=True)
-        same = protocol_dict(state.get("protocol", {})) == protocol_dict(protocol)
-        if same and state.get("seed") == seed:
-            model.load_state_dict(state["model"])
-            opt.load_state_dict(state["optimizer"])
-            gen.set_state(state["generator"])
-            history, start_epoch = state["history"], state["epoch"]
-            train_seconds = state["train_seconds"]
+    resumed = _resume(ckpt, dev, protocol, seed)
+    if resumed is not None:  # continue an interrupted configuration
+        weights, state = resumed
+        model.load_state_dict(weights)
+        opt.load_state_dict(state.optimizer_state)
+        gen.set_state(state.rng_state["generator"])
+        history, start_epoch = state.history, state.epoch
+        train_seconds = float(state.extra.get("train_seconds", 0.0))
 
     images, R_train = data.images["train"], torch.as_tensor(data.rotations["train"]).float()
     n = len(images)
@@ -340,67 +392,52 @@ def train_config(
         if epoch_budget is None
         else min(protocol.epochs, start_epoch + epoch_budget)
     )
+
+    def loss_fn(out: dict[str, Any], b: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+        return cfg.loss(out["rotation"].float(), b["R"]), {}
+
     for epoch in range(start_epoch, stop):
         t0 = time.perf_counter()
-        model.train()
         perm = torch.randperm(n, generator=gen)
-        loss_sum, used, skipped, train_err = 0.0, 0, 0, []
-        bar = tqdm(
-            range(steps),
+        sums = train_epoch_core(
+            model,
+            _image_batches(images, dev, protocol.batch_size, perm, R_train),
+            opt,
+            loss_fn,
+            _step_settings(dev, protocol.bf16),
+            config=cfg,
+            symmetry=NO_SYMMETRY,
+            total=steps,
             desc=f"{cfg.id:>2} {cfg.name} epoch {epoch + 1}/{protocol.epochs}",
-            leave=False,
-            disable=not progress,
+            progress=progress,
         )
-        for b in bar:
-            idx = perm[b * protocol.batch_size : (b + 1) * protocol.batch_size]
-            x, R = _to_input(images[idx], dev), R_train[idx].to(dev)
-            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=protocol.bf16):
-                raw = model(x)["rotation"]
-            loss = cfg.loss(raw.float(), R)
-            opt.zero_grad(set_to_none=True)
-            if not torch.isfinite(loss):
-                skipped += 1  # never step on a NaN/inf loss
-                continue
-            loss.backward()
-            opt.step()
-            loss_sum += float(loss.detach()) * len(idx)
-            used += len(idx)
-            with torch.no_grad():
-                decoded = cfg.representation.decode(raw.detach().float())
-            train_err.append(rotation_error_deg(decoded, R))
         train_seconds += time.perf_counter() - t0
         if protocol.precise_bn > 0:
             bn_images = images[: protocol.precise_bn]
             recompute_batchnorm_stats(model, bn_images, protocol.batch_size, dev, protocol.bf16)
         val_pred = _predict(model, data.images["val"], cfg, 256, dev, protocol.bf16)
         val_err = rotation_error_deg(val_pred, data.rotations["val"])
-        tr = np.concatenate(train_err) if train_err else np.array([np.nan])
+        tr = sums.rot_errors_deg if sums.n else np.array([np.nan])
         history.append(
             {
                 "epoch": epoch + 1,
-                "train_loss": loss_sum / used if used else float("nan"),
+                "train_loss": sums.loss / sums.n if sums.n else float("nan"),
                 "train_mean_deg": float(np.mean(tr)),
                 "train_median_deg": float(np.median(tr)),
                 "val_mean_deg": float(np.mean(val_err)),
                 "val_median_deg": float(np.median(val_err)),
-                "skipped_steps": skipped,
+                "skipped_steps": sums.skipped,
                 "seconds": time.perf_counter() - t0,
             }
         )
-        with atomic_path(ckpt) as tmp:
-            torch.save(
-                {
-                    "model": model.state_dict(),
-                    "optimizer": opt.state_dict(),
-                    "generator": gen.get_state(),
-                    "history": history,
-                    "epoch": epoch + 1,
-                    "train_seconds": train_seconds,
-                    "protocol": asdict(protocol),
-                    "seed": seed,
-                },
-                tmp,
-            )
+        state = ResumeState(
+            epoch=epoch + 1,
+            history=history,
+            optimizer_state=opt.state_dict(),
+            rng_state={"generator": gen.get_state()},
+            extra={"train_seconds": train_seconds},
+        )
+        save_train_state(ckpt, model, state, identity)
 
     if stop < protocol.epochs:
         return None

@@ -16,25 +16,46 @@ same thread count).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, DistributedSampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.errors import BinposeError, CheckpointError
+from binpose.training.core import (
+    ResumeState,
+    StepSettings,
+    autocast_context,
+    eval_batches,
+    rotation_errors_deg,
+    train_epoch_core,
+)
 from binpose.training.distributed import DistInfo, all_gather_objects, barrier
 from binpose.training.metrics_log import plot_curves, write_metrics_csv
 from binpose.training.rng import capture_rng_state, restore_rng_state
 
-__all__ = ["FitResult", "FitSettings", "autocast_context", "fit", "validate"]
+if TYPE_CHECKING:
+    from binpose.checkpoint import Checkpoint
+    from binpose.data.spec import InputSpec
+    from binpose.rotations.configs import RotationConfig
+    from binpose.symmetry import SymmetryGroup
+
+__all__ = [
+    "FitResult",
+    "FitSettings",
+    "autocast_context",
+    "fit",
+    "step_settings",
+    "train_epoch",
+    "validate",
+]
 
 SCHEDULES = ("constant", "cosine")
 """Learning-rate schedules of :class:`FitSettings`."""
@@ -156,13 +177,6 @@ class FitResult:
         return self.out_dir / LAST_NAME
 
 
-def autocast_context(device: str, precision: str) -> contextlib.AbstractContextManager:
-    """``torch.autocast`` for bf16 on ``device``'s type, or a no-op for fp32."""
-    if precision == "bf16":
-        return torch.autocast(device_type=torch.device(device).type, dtype=torch.bfloat16)
-    return contextlib.nullcontext()
-
-
 def _set_epoch(ds: Any, epoch: int) -> None:
     """Tell a dataset (or the dataset inside a Subset) which epoch it is (augmentation)."""
     target = ds
@@ -204,26 +218,6 @@ def _loader(
     return loader, sampler
 
 
-def _to_device(batch: dict[str, Any], device: str, channels_last: bool) -> dict[str, Any]:
-    out = {}
-    for k, v in batch.items():
-        if isinstance(v, torch.Tensor):
-            v = v.to(device, non_blocking=True)
-            if k == "input" and channels_last:
-                v = v.contiguous(memory_format=torch.channels_last)
-        out[k] = v
-    return out
-
-
-def _rotation_errors(config: Any, raw: torch.Tensor, R_gt: torch.Tensor, symmetry: Any):
-    """Symmetry-aware geodesic errors (N,) float64 degrees of raw head outputs."""
-    from binpose.metrics import rotation_error_deg
-
-    R_pred = config.representation.decode(raw.detach().float())
-    err = rotation_error_deg(R_pred.double().cpu(), R_gt.double().cpu(), symmetry)
-    return np.asarray(err.numpy() if isinstance(err, torch.Tensor) else err, dtype=np.float64)
-
-
 def validate(
     model: Any,
     loader: DataLoader,
@@ -243,22 +237,19 @@ def validate(
 
     dist = dist or DistInfo()
     net = unwrap_model(model)
-    was_training = net.training
-    net.eval()
     idx_l, rot_l, t_l = [], [], []
-    with torch.no_grad(), autocast_context(settings.device, settings.precision):
-        for batch in loader:
-            b = _to_device(batch, settings.device, settings.channels_last)
-            out = net(b["input"])
-            rot_l.append(_rotation_errors(config, out["rotation"], b["R"], symmetry))
-            if "translation" in out and "t" in b:
-                te = translation_error_mm(out["translation"].double().cpu(), b["t"].double().cpu())
-                t_l.append(np.asarray(te, dtype=np.float64))
-            if "index" in b:
-                idx_l.append(np.asarray(torch.as_tensor(b["index"]).cpu(), dtype=np.int64))
-            else:
-                idx_l.append(np.full(len(rot_l[-1]), -1, dtype=np.int64))
-    net.train(was_training)
+    for b, out in eval_batches(net, loader, step_settings(settings)):
+        # decoded under the forward pass's autocast, as the bin trainer always validated
+        # (the shipped model's best epoch was chosen so); the cube benchmark decodes in fp32
+        with autocast_context(settings.device, settings.precision):
+            rot_l.append(rotation_errors_deg(config, out["rotation"], b["R"], symmetry))
+        if "translation" in out and "t" in b:
+            te = translation_error_mm(out["translation"].double().cpu(), b["t"].double().cpu())
+            t_l.append(np.asarray(te, dtype=np.float64))
+        if "index" in b:
+            idx_l.append(np.asarray(torch.as_tensor(b["index"]).cpu(), dtype=np.int64))
+        else:
+            idx_l.append(np.full(len(rot_l[-1]), -1, dtype=np.int64))
     local = (
         np.concatenate(idx_l) if idx_l else np.zeros(0, np.int64),
         np.concatenate(rot_l) if rot_l else np.zeros(0),
@@ -287,15 +278,17 @@ def _public(val: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in val.items() if k not in ("rot_errors", "t_errors")}
 
 
-def _check_resumable(ckpt: Any, config: Any, net: Any, input_spec: Any, meta: dict) -> None:
+def _check_resumable(
+    ckpt: Checkpoint, config: RotationConfig, net: Any, input_spec: InputSpec, meta: dict
+) -> None:
+    """Refuse to resume a run whose model, data or optimisation settings changed."""
     stored = ckpt.data
     problems = []
     if stored["config"]["name"] != config.name:
         problems.append(f"rotation config {stored['config']['name']!r} != {config.name!r}")
     if stored["model_kwargs"] != net.model_kwargs:
         problems.append(f"model {stored['model_kwargs']} != {net.model_kwargs}")
-    spec_d = input_spec.to_dict() if hasattr(input_spec, "to_dict") else dict(input_spec)
-    if stored["input_spec"] != spec_d:
+    if stored["input_spec"] != input_spec.to_dict():
         problems.append("input spec (size, channels or normalisation) differs")
     fp_old = stored["meta"].get("data_fingerprint")
     fp_new = meta.get("data_fingerprint")
@@ -341,12 +334,22 @@ def rotation_loss(
     return per.min(dim=0).values.mean()
 
 
+def step_settings(settings: FitSettings) -> StepSettings:
+    """The step settings of a bin run (its NaN policy: stop with a hint)."""
+    return StepSettings(
+        device=settings.device,
+        precision=settings.precision,
+        channels_last=settings.channels_last,
+        nan_policy="raise",
+    )
+
+
 def train_epoch(
-    model: Any,
-    loader: Any,
-    optimizer: Any,
-    config: Any,
-    symmetry: Any,
+    model: torch.nn.Module,
+    loader: DataLoader,
+    optimizer: torch.optim.Optimizer,
+    config: RotationConfig,
+    symmetry: SymmetryGroup,
     settings: FitSettings,
     *,
     desc: str = "",
@@ -354,12 +357,12 @@ def train_epoch(
     max_steps: int | None = None,
     first_step: int = 0,
 ) -> dict[str, float]:
-    """One pass of Adam steps over ``loader`` (the training pipeline's inner loop).
+    """One pass of Adam steps over ``loader`` (:func:`binpose.training.core.train_epoch_core`).
 
-    The rotation loss is ``config.loss`` on the float32 head output; with a translation
-    head, plus ``translation_weight`` times the L1 loss on the normalised translation
-    (the bin paper's). Losses and raw outputs are kept on the device and read once at the
-    end (no per-step synchronisation on a GPU).
+    The rotation loss is :func:`rotation_loss` on the float32 head output; with a
+    translation head, plus ``translation_weight`` times the L1 loss on the normalised
+    translation (the bin paper's). Losses and raw outputs are kept on the device and read
+    once at the end (no per-step synchronisation on a GPU).
 
     Args:
         model: the PoseNet, or its DistributedDataParallel wrapper.
@@ -381,74 +384,188 @@ def train_epoch(
     Raises:
         BinposeError: when the loss is not finite.
     """
-    from tqdm import tqdm
-
     net = unwrap_model(model)
     has_t = net.has_translation
-    model.train()
-    loss_sum = torch.zeros((), device=settings.device)
-    rot_sum = torch.zeros((), device=settings.device)
-    t_sum = torch.zeros((), device=settings.device)
-    raws, Rs = [], []
-    n = 0
     steps_per_epoch = max(1, len(loader) if max_steps is None else min(len(loader), max_steps))
-    bar = tqdm(
-        loader, desc=desc, leave=False, disable=not progress, dynamic_ncols=True, mininterval=0.5
-    )
-    for step, batch in enumerate(bar):
-        if max_steps is not None and step >= max_steps:
-            break
-        b = _to_device(batch, settings.device, settings.channels_last)
-        with autocast_context(settings.device, settings.precision):
-            out = model(b["input"])
+
+    def loss_fn(
+        out: dict[str, torch.Tensor], b: dict[str, Any]
+    ) -> tuple[torch.Tensor, dict[str, Any]]:
         loss_rot = rotation_loss(
             config, out["rotation"].float(), b["R"].float(), symmetry, settings
         )
-        loss = loss_rot
-        if has_t:
-            loss_t = torch.nn.functional.l1_loss(
-                net.translation_mm_to_normalized(out["translation"]),
-                net.translation_mm_to_normalized(b["t"].float()),
-            )
-            loss = loss + settings.translation_weight * loss_t
-            t_sum += loss_t.detach() * b["input"].shape[0]
-        lr = settings.lr_at(first_step + step, steps_per_epoch)
-        for group in optimizer.param_groups:
-            group["lr"] = lr
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        bs = int(b["input"].shape[0])
-        loss_sum += loss.detach() * bs
-        rot_sum += loss_rot.detach() * bs
-        raws.append(out["rotation"].detach())
-        Rs.append(b["R"])
-        n += bs
-        if progress and (not str(settings.device).startswith("cuda") or step % 20 == 0):
-            bar.set_postfix(loss=f"{float(loss_sum) / n:.4f}")  # a sync on a GPU: throttled
-    bar.close()
-    total = float(loss_sum)
-    if not math.isfinite(total):
-        raise BinposeError(
-            f"{desc}: the training loss became {total} (try --precision fp32 or a smaller "
-            "learning rate)"
+        if not has_t:
+            return loss_rot, {"rot": loss_rot}
+        loss_t = torch.nn.functional.l1_loss(
+            net.translation_mm_to_normalized(out["translation"]),
+            net.translation_mm_to_normalized(b["t"].float()),
         )
-    err = 0.0
-    if raws:
-        err = float(_rotation_errors(config, torch.cat(raws), torch.cat(Rs), symmetry).sum())
-    return {"loss": total, "rot": float(rot_sum), "t": float(t_sum), "err": err, "n": n}
+        return loss_rot + settings.translation_weight * loss_t, {"rot": loss_rot, "t": loss_t}
+
+    sums = train_epoch_core(
+        model,
+        loader,
+        optimizer,
+        loss_fn,
+        step_settings(settings),
+        config=config,
+        symmetry=symmetry,
+        lr_at=lambda k: settings.lr_at(first_step + k, steps_per_epoch),
+        max_steps=max_steps,
+        desc=desc,
+        progress=progress,
+    )
+    return {
+        "loss": sums.loss,
+        "rot": sums.parts.get("rot", 0.0),
+        "t": sums.parts.get("t", 0.0),
+        "err": float(sums.rot_errors_deg.sum()),
+        "n": sums.n,
+    }
+
+
+@dataclass
+class _RunState:
+    """Where a run stands: the epoch reached, its history and the best epoch so far."""
+
+    start_epoch: int = 0
+    resumed_from: int | None = None
+    history: list[dict[str, Any]] = field(default_factory=list)
+    best_epoch: int = 0
+    best_val: dict[str, Any] | None = None
+    optimizer_state: dict[str, Any] | None = None
+    rng_state: dict[str, Any] | None = None
+
+
+def _resume(
+    last_path: Path,
+    net: Any,
+    config: RotationConfig,
+    input_spec: InputSpec,
+    meta: dict[str, Any],
+    settings: FitSettings,
+    say: Callable[[str], None],
+    name: str,
+) -> _RunState:
+    """Load ``last.pt`` into ``net`` and return the run's state, or a fresh one without it."""
+    if not last_path.exists():
+        say(f"{name}: no {last_path} to resume from; starting at epoch 1")
+        return _RunState()
+    try:
+        ckpt = load_checkpoint(last_path)
+    except CheckpointError as exc:
+        raise BinposeError(f"cannot resume: {exc}") from exc
+    _check_resumable(ckpt, config, net, input_spec, meta)
+    old_epochs = (ckpt.meta.get("args") or {}).get("epochs")
+    if settings.schedule == "cosine" and old_epochs not in (None, settings.epochs):
+        say(
+            f"{name}: note: the run was planned for {old_epochs} epochs, now "
+            f"{settings.epochs}: the cosine schedule is recomputed for the new length "
+            "(the learning rate jumps to where the longer schedule is)"
+        )
+    net.load_state_dict(ckpt.state_dict)
+    resume = ResumeState.from_payload(ckpt.data)
+    say(f"{name}: resuming from {last_path} after epoch {resume.epoch}")
+    return _RunState(
+        start_epoch=resume.epoch,
+        resumed_from=resume.epoch,
+        history=resume.history,
+        best_epoch=resume.best_epoch,
+        best_val=resume.best_val,
+        optimizer_state=resume.optimizer_state,
+        rng_state=resume.rng_state,
+    )
+
+
+def _epoch_row(
+    epoch: int,
+    tot: dict[str, float],
+    val: dict[str, Any],
+    *,
+    has_t: bool,
+    lr: float,
+    seconds: float,
+    train_seconds: float,
+    is_best: bool,
+) -> dict[str, Any]:
+    """One row of ``metrics.csv`` (means over the samples; degrees, mm, seconds)."""
+    nn_ = max(tot["n"], 1)
+    return {
+        "epoch": epoch,
+        "train_loss": tot["loss"] / nn_,
+        "train_rot_loss": tot["rot"] / nn_,
+        "train_t_loss": tot["t"] / nn_ if has_t else None,
+        "train_rot_mean_deg": tot["err"] / nn_,
+        "val_rot_mean_deg": val["mean"],
+        "val_rot_median_deg": val["median"],
+        "val_maa5": val["maa5"],
+        "val_maa10": val["maa10"],
+        "val_maa20": val["maa20"],
+        "val_t_mean_mm": val["t_mean_mm"],
+        "val_t_median_mm": val["t_median_mm"],
+        "lr": lr,
+        "seconds": seconds,
+        "train_images_per_s": tot["n"] / train_seconds if train_seconds > 0 else None,
+        "train_samples": int(tot["n"]),
+        "best": bool(is_best),
+    }
+
+
+def _epoch_log(name: str, epochs: int, row: dict[str, Any], val: dict[str, Any]) -> str:
+    """The log line of one epoch."""
+    t_txt = "" if val["t_mean_mm"] is None else f"  t {val['t_mean_mm']:.1f} mm"
+    return (
+        f"{name} epoch {row['epoch']}/{epochs}  loss {row['train_loss']:.4f}  "
+        f"train {row['train_rot_mean_deg']:.2f}°  val mean {val['mean']:.2f}° "
+        f"median {val['median']:.2f}°  mAA@5/10/20 {val['maa5']:.2f}/"
+        f"{val['maa10']:.2f}/{val['maa20']:.2f}{t_txt}  {row['seconds']:.1f} s"
+        + ("  *best" if row["best"] else "")
+    )
+
+
+def _save_epoch(
+    out_dir: Path,
+    net: Any,
+    optimizer: torch.optim.Optimizer,
+    state: _RunState,
+    epoch: int,
+    val: dict[str, Any],
+    common: dict[str, Any],
+) -> None:
+    """``best.pt`` (when this epoch is the best), the resumable ``last.pt``, metrics.csv."""
+    resume = ResumeState(
+        epoch=epoch,
+        history=state.history,
+        optimizer_state=optimizer.state_dict(),
+        rng_state=capture_rng_state(),
+        best_epoch=state.best_epoch,
+        best_val=state.best_val,
+    )
+    metrics = {**resume.metrics(), "val": _public(val)}
+    if state.best_epoch == epoch:
+        save_checkpoint(out_dir / BEST_NAME, net, metrics=metrics, epoch=epoch, **common)
+    save_checkpoint(
+        out_dir / LAST_NAME,
+        net,
+        metrics=metrics,
+        optimizer=optimizer,
+        epoch=epoch,
+        rng_state=resume.rng_state,
+        **common,
+    )
+    write_metrics_csv(out_dir / "metrics.csv", state.history)
 
 
 def fit(
-    model: Any,
-    config: Any,
-    train_ds: Any,
-    val_ds: Any,
+    model: torch.nn.Module,
+    config: RotationConfig,
+    train_ds: Dataset,
+    val_ds: Dataset,
     out_dir: str | Path,
     settings: FitSettings,
     *,
-    input_spec: Any,
-    symmetry: Any,
+    input_spec: InputSpec,
+    symmetry: SymmetryGroup,
     meta: dict[str, Any],
     dist: DistInfo | None = None,
     resume: bool = False,
@@ -483,70 +600,42 @@ def fit(
     dist = dist or DistInfo()
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
-    if len(train_ds) == 0:
+    if len(train_ds) == 0:  # type: ignore[arg-type]
         raise BinposeError("the training set is empty")
     net = unwrap_model(model).to(settings.device)
     if settings.channels_last:
         net = net.to(memory_format=torch.channels_last)
-    history: list[dict[str, Any]] = []
-    start_epoch = 0
-    resumed_from = None
-    best_epoch, best_val = 0, None
-    opt_state = None
-    rng_state = None
+    say = log if dist.is_main else (lambda _msg: None)
     last_path = out_dir / LAST_NAME
-    if resume and last_path.exists():
-        try:
-            ckpt = load_checkpoint(last_path)
-        except CheckpointError as exc:
-            raise BinposeError(f"cannot resume: {exc}") from exc
-        _check_resumable(ckpt, config, net, input_spec, meta)
-        old_epochs = (ckpt.meta.get("args") or {}).get("epochs")
-        if settings.schedule == "cosine" and old_epochs not in (None, settings.epochs):
-            if dist.is_main:
-                log(
-                    f"{name}: note: the run was planned for {old_epochs} epochs, now "
-                    f"{settings.epochs}: the cosine schedule is recomputed for the new length "
-                    "(the learning rate jumps to where the longer schedule is)"
-                )
-        net.load_state_dict(ckpt.state_dict)
-        opt_state = ckpt.optimizer_state
-        start_epoch = int(ckpt.epoch or 0)
-        resumed_from = start_epoch
-        rng_state = ckpt.rng_state
-        history = list(ckpt.metrics.get("history", []))
-        best_epoch = int(ckpt.metrics.get("best_epoch", 0))
-        best_val = ckpt.metrics.get("best_val")
-        if dist.is_main:
-            log(f"{name}: resuming from {last_path} after epoch {start_epoch}")
-    elif resume and dist.is_main:
-        log(f"{name}: no {last_path} to resume from; starting at epoch 1")
+    state = (
+        _resume(last_path, net, config, input_spec, meta, settings, say, name)
+        if resume
+        else _RunState()
+    )
+    train_model: torch.nn.Module = net
     if dist.enabled:
         dev = torch.device(settings.device)
         ids = [dev.index or 0] if dev.type == "cuda" else None
-        train_model: Any = DistributedDataParallel(net, device_ids=ids)
-    else:
-        train_model = net
+        train_model = DistributedDataParallel(net, device_ids=ids)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
-    if opt_state is not None:
-        optimizer.load_state_dict(opt_state)
-    if rng_state is not None:
-        restore_rng_state(rng_state)
+    if state.optimizer_state is not None:
+        optimizer.load_state_dict(state.optimizer_state)
+    if state.rng_state is not None:
+        restore_rng_state(state.rng_state)
 
     train_loader, train_sampler = _loader(
         train_ds, settings, dist, shuffle=True, drop_last_one=True
     )
     val_loader, _ = _loader(val_ds, settings, dist, shuffle=False, drop_last_one=False)
-    if len(val_ds) == 0:
+    if len(val_ds) == 0:  # type: ignore[arg-type]
         raise BinposeError("the validation set is empty: nothing to select the best epoch by")
-    has_t = net.has_translation
-    spec_d = input_spec.to_dict() if hasattr(input_spec, "to_dict") else dict(input_spec)
-    show = settings.progress and dist.is_main
+    common = {"config": config, "input_spec": input_spec, "symmetry": symmetry, "meta": meta}
     last_plot = time.perf_counter()
 
-    for epoch in range(start_epoch + 1, settings.epochs + 1):
+    for epoch in range(state.start_epoch + 1, settings.epochs + 1):
         t0 = time.perf_counter()
         train_sampler.set_epoch(epoch)
+        assert train_loader.generator is not None
         train_loader.generator.manual_seed(settings.seed * 1_000_003 + epoch)
         _set_epoch(train_ds, epoch)
         sums = train_epoch(
@@ -557,89 +646,44 @@ def fit(
             symmetry,
             settings,
             desc=f"{name} epoch {epoch}/{settings.epochs}".strip(),
-            progress=show,
+            progress=settings.progress and dist.is_main,
             first_step=(epoch - 1) * len(train_loader),
         )
-        all_sums = all_gather_objects(dist, sums)
-        tot = {k: sum(s[k] for s in all_sums) for k in sums}
+        tot = {k: sum(s[k] for s in all_gather_objects(dist, sums)) for k in sums}
         train_seconds = time.perf_counter() - t0
         val = validate(net, val_loader, config, symmetry, settings, dist)
-        seconds = time.perf_counter() - t0
-        nn_ = max(tot["n"], 1)
-        is_best = best_val is None or val["mean"] < best_val["mean"]
-        row = {
-            "epoch": epoch,
-            "train_loss": tot["loss"] / nn_,
-            "train_rot_loss": tot["rot"] / nn_,
-            "train_t_loss": tot["t"] / nn_ if has_t else None,
-            "train_rot_mean_deg": tot["err"] / nn_,
-            "val_rot_mean_deg": val["mean"],
-            "val_rot_median_deg": val["median"],
-            "val_maa5": val["maa5"],
-            "val_maa10": val["maa10"],
-            "val_maa20": val["maa20"],
-            "val_t_mean_mm": val["t_mean_mm"],
-            "val_t_median_mm": val["t_median_mm"],
-            "lr": optimizer.param_groups[0]["lr"],
-            "seconds": seconds,
-            "train_images_per_s": tot["n"] / train_seconds if train_seconds > 0 else None,
-            "train_samples": int(tot["n"]),
-            "best": bool(is_best),
-        }
-        history.append(row)
+        is_best = state.best_val is None or val["mean"] < state.best_val["mean"]
+        row = _epoch_row(
+            epoch,
+            tot,
+            val,
+            has_t=net.has_translation,
+            lr=optimizer.param_groups[0]["lr"],
+            seconds=time.perf_counter() - t0,
+            train_seconds=train_seconds,
+            is_best=is_best,
+        )
+        state.history.append(row)
         if is_best:
-            best_epoch, best_val = epoch, _public(val)
-        metrics = {
-            "epoch": epoch,
-            "best_epoch": best_epoch,
-            "best_val": best_val,
-            "val": _public(val),
-            "history": history,
-        }
-        rng_now = capture_rng_state()
+            state.best_epoch, state.best_val = epoch, _public(val)
         if dist.is_main:
-            common = {
-                "config": config,
-                "input_spec": spec_d,
-                "symmetry": symmetry,
-                "meta": meta,
-            }
-            if is_best:
-                save_checkpoint(out_dir / BEST_NAME, net, metrics=metrics, epoch=epoch, **common)
-            save_checkpoint(
-                last_path,
-                net,
-                metrics=metrics,
-                optimizer=optimizer,
-                epoch=epoch,
-                rng_state=rng_now,
-                **common,
-            )
-            write_metrics_csv(out_dir / "metrics.csv", history)
+            _save_epoch(out_dir, net, optimizer, state, epoch, val, common)
             # the plot costs ~0.2 s: redraw at most every PLOT_EVERY_S, and at the end
             if epoch == settings.epochs or time.perf_counter() - last_plot > PLOT_EVERY_S:
-                plot_curves(out_dir / "curves.png", history, title=name)
+                plot_curves(out_dir / "curves.png", state.history, title=name)
                 last_plot = time.perf_counter()
-            t_txt = "" if val["t_mean_mm"] is None else f"  t {val['t_mean_mm']:.1f} mm"
-            log(
-                f"{name} epoch {epoch}/{settings.epochs}  loss {row['train_loss']:.4f}  "
-                f"train {row['train_rot_mean_deg']:.2f}°  val mean {val['mean']:.2f}° "
-                f"median {val['median']:.2f}°  mAA@5/10/20 {val['maa5']:.2f}/"
-                f"{val['maa10']:.2f}/{val['maa20']:.2f}{t_txt}  {seconds:.1f} s"
-                + ("  *best" if is_best else "")
-            )
+            log(_epoch_log(name, settings.epochs, row, val))
         barrier(dist)
 
-    if not history:
+    if not state.history:
         raise BinposeError(f"{out_dir}: no epochs recorded (epochs={settings.epochs})")
-    last_row = history[-1]
     return FitResult(
         out_dir=out_dir,
-        best_epoch=best_epoch,
-        best=best_val or {},
-        last=last_row,
-        history=history,
-        epochs_run=max(0, settings.epochs - start_epoch),
-        resumed_from=resumed_from,
+        best_epoch=state.best_epoch,
+        best=state.best_val or {},
+        last=state.history[-1],
+        history=state.history,
+        epochs_run=max(0, settings.epochs - state.start_epoch),
+        resumed_from=state.resumed_from,
         seconds=time.perf_counter() - t_start,
     )
