@@ -16,9 +16,17 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from binpose.errors import BinposeError
+
+if TYPE_CHECKING:
+    from binpose.checkpoint import Checkpoint
+    from binpose.data.augment import AugmentConfig
+    from binpose.rotations.configs import RotationConfig
+    from binpose.training.data_setup import TrainingData
+    from binpose.training.distributed import DistInfo
+    from binpose.training.loop import FitSettings
 
 __all__ = [
     "DEFAULT_HEADS",
@@ -250,6 +258,196 @@ def _prepare_run_dir(run_dir: Path, opts: TrainOptions) -> None:
         (run_dir / f).unlink()
 
 
+def _check_options(opts: TrainOptions) -> None:
+    """Refuse resolved options no run can use (one message naming the flag)."""
+    from binpose.data.spec import CHANNEL_SETS
+
+    assert opts.width is not None and opts.height is not None and opts.channels is not None
+    if opts.seeds < 1:
+        raise BinposeError(f"--seeds must be >= 1, got {opts.seeds}")
+    if not (opts.warmup_epochs >= 0 and math.isfinite(opts.warmup_epochs)):
+        raise BinposeError(f"--warmup-epochs must be a number >= 0, got {opts.warmup_epochs}")
+    if opts.epochs < 1 or opts.batch_size < 1 or opts.width < 8 or opts.height < 8:
+        raise BinposeError(
+            "--epochs and --batch-size must be >= 1, --width/--height >= 8 px "
+            f"(got {opts.epochs}, {opts.batch_size}, {opts.width}x{opts.height})"
+        )
+    if opts.channels != "auto" and opts.channels not in CHANNEL_SETS:
+        raise BinposeError(
+            f"--channels must be auto or one of {', '.join(CHANNEL_SETS)}, got {opts.channels!r}"
+        )
+    if opts.weights is not None and not Path(opts.weights).is_file():
+        raise BinposeError(f"{opts.weights}: no such weights file (--weights)")
+
+
+def _describe(
+    say: Callable[[str], None],
+    opts: TrainOptions,
+    data: TrainingData,
+    configs: list[RotationConfig],
+    init_ckpt: Checkpoint | None,
+    device: str,
+    precision: str,
+    dist: DistInfo,
+    read_s: float,
+) -> None:
+    """The start-up lines: the data, the model and its initialisation, device and optimiser."""
+    s = data.summary
+    say(
+        f"data: {s['n_train']} training + {s['n_val']} validation scans "
+        f"({'real only' if opts.real_only else 'real + synthetic'}, "
+        f"{s['n_synthetic_train']} synthetic in training) from {', '.join(s['train_roots'])}; "
+        f"input {opts.width}x{opts.height} {data.spec.channels}; read in {read_s:.1f} s"
+    )
+    init = f"ImageNet weights from {opts.weights}" if opts.weights else "random initialisation"
+    if init_ckpt is not None:
+        init = f"the weights of {init_ckpt.path} (--init {opts.init})"
+    say(
+        f"model: ResNet18 {opts.trunk} trunk, {opts.head_type} heads, "
+        f"{data.spec.num_channels} input channels, {init}; "
+        f"translation head {'on' if opts.translation else 'off'}"
+    )
+    world = f", {dist.world_size} processes ({dist.backend})" if dist.enabled else ""
+    sched = (
+        f"warm-up {opts.warmup_epochs:g} epoch(s) + cosine decay"
+        if opts.schedule == "cosine"
+        else "constant"
+    )
+    say(
+        f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g} ({sched}); "
+        f"symmetry: {opts.symmetry_loss} loss"
+        + (
+            " (pose-class heads are symmetric by construction)"
+            if any(c.representation.symmetric for c in configs)
+            else ""
+        )
+    )
+
+
+def _run_meta(
+    opts: TrainOptions,
+    data: TrainingData,
+    init_ckpt: Checkpoint | None,
+    augment: AugmentConfig | None,
+    seed: int,
+    device: str,
+    precision: str,
+    dist: DistInfo,
+) -> dict[str, Any]:
+    """The JSON-able run description stored in every checkpoint of one run."""
+    import torch
+
+    init = "imagenet" if opts.weights else "random"
+    if init_ckpt is not None:
+        init = f"checkpoint:{init_ckpt.fingerprint}"
+    return {
+        "args": opts.to_dict(),
+        "seed": seed,
+        "device": device,
+        "precision": precision,
+        "world_size": dist.world_size,
+        "init": init,
+        "augment": None if augment is None else augment.to_dict(),
+        "data": data.summary,
+        "data_fingerprint": data.fingerprint,
+        "torch": torch.__version__,
+    }
+
+
+def _fit_settings(opts: TrainOptions, seed: int, device: str, precision: str) -> FitSettings:
+    from binpose.training.loop import FitSettings
+
+    return FitSettings(
+        epochs=opts.epochs,
+        batch_size=opts.batch_size,
+        lr=opts.lr,
+        workers=opts.workers,
+        device=device,
+        precision=precision,
+        # channels-last pays off with bf16 (oneDNN/AMX, tensor cores), not fp32
+        channels_last=precision == "bf16",
+        seed=seed,
+        translation_weight=opts.translation_weight,
+        progress=opts.progress,
+        schedule=opts.schedule,
+        warmup_epochs=opts.warmup_epochs,
+        symmetry_loss=opts.symmetry_loss,
+    )
+
+
+def _train_one(
+    cfg: RotationConfig,
+    seed: int,
+    opts: TrainOptions,
+    data: TrainingData,
+    init_ckpt: Checkpoint | None,
+    augment: AugmentConfig | None,
+    device: str,
+    precision: str,
+    dist: DistInfo,
+    say: Callable[[str], None],
+) -> dict[str, Any]:
+    """Train one (head, seed) run into its folder; its summary row."""
+    from binpose.model import build_model
+    from binpose.symmetry import BIN_SYMMETRY
+    from binpose.training.distributed import barrier
+    from binpose.training.loop import fit
+    from binpose.training.rng import seed_everything
+
+    out = Path(opts.out)
+    run_dir = out / cfg.name if opts.seeds == 1 else out / cfg.name / f"seed{seed}"
+    label = cfg.name if opts.seeds == 1 else f"{cfg.name}/seed{seed}"
+    if dist.is_main:
+        _prepare_run_dir(run_dir, opts)
+    barrier(dist)
+    seed_everything(seed)
+    model = build_model(
+        cfg,
+        data.spec.num_channels,
+        trunk=opts.trunk,
+        head=opts.head_type,
+        translation=opts.translation,
+        weights_path=opts.weights,
+        t_mean=data.t_mean,
+        t_std=data.t_std,
+    )
+    if init_ckpt is not None:
+        model.load_state_dict(init_ckpt.state_dict)
+    train_ds, val_ds = data.datasets(augment, seed)
+    result = fit(
+        model,
+        cfg,
+        train_ds,
+        val_ds,
+        run_dir,
+        _fit_settings(opts, seed, device, precision),
+        input_spec=data.spec,
+        symmetry=BIN_SYMMETRY,
+        meta=_run_meta(opts, data, init_ckpt, augment, seed, device, precision, dist),
+        dist=dist,
+        resume=opts.resume,
+        log=say,
+        name=label,
+    )
+    say(
+        f"{label}: best epoch {result.best_epoch} (val mean "
+        f"{result.best.get('mean', float('nan')):.2f}°) -> {result.best_path}"
+    )
+    return {
+        "config_id": cfg.id,
+        "config": cfg.name,
+        "representation": cfg.representation.label,
+        "loss_label": cfg.loss_label,
+        "seed": seed,
+        "best_epoch": result.best_epoch,
+        "best_val": result.best,
+        "epochs": len(result.history),
+        "seconds": round(result.seconds, 2),
+        "run_dir": str(run_dir),
+        "best_path": str(result.best_path),
+    }
+
+
 def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Train every (head, seed) of ``opts``; returns one summary row per run.
 
@@ -262,10 +460,8 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     import torch
 
     from binpose.data import AugmentConfig
-    from binpose.model import build_model
-    from binpose.symmetry import BIN_SYMMETRY
+    from binpose.training.data_setup import prepare_training_data
     from binpose.training.distributed import init_distributed, shutdown, torchrun_env
-    from binpose.training.loop import FitSettings, fit
 
     init_ckpt = None
     if opts.init is not None:
@@ -275,39 +471,20 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     opts = opts.resolved(init_ckpt)
     assert opts.width is not None and opts.height is not None and opts.channels is not None
     assert opts.heads is not None
-    if opts.seeds < 1:
-        raise BinposeError(f"--seeds must be >= 1, got {opts.seeds}")
-    if not (opts.warmup_epochs >= 0 and math.isfinite(opts.warmup_epochs)):
-        raise BinposeError(f"--warmup-epochs must be a number >= 0, got {opts.warmup_epochs}")
-    if opts.epochs < 1 or opts.batch_size < 1 or opts.width < 8 or opts.height < 8:
-        raise BinposeError(
-            "--epochs and --batch-size must be >= 1, --width/--height >= 8 px "
-            f"(got {opts.epochs}, {opts.batch_size}, {opts.width}x{opts.height})"
-        )
-    from binpose.data.spec import CHANNEL_SETS
-
-    if opts.channels != "auto" and opts.channels not in CHANNEL_SETS:
-        raise BinposeError(
-            f"--channels must be auto or one of {', '.join(CHANNEL_SETS)}, got {opts.channels!r}"
-        )
+    _check_options(opts)
     configs = resolve_heads(opts.heads)
     if init_ckpt is not None:
         from binpose.training.init import check_init_compatible
 
         check_init_compatible(init_ckpt, opts, configs)
-    if opts.weights is not None and not Path(opts.weights).is_file():
-        raise BinposeError(f"{opts.weights}: no such weights file (--weights)")
     local_rank = int(os.environ.get("LOCAL_RANK", "0")) if torchrun_env() else 0
     device = resolve_device(opts.device, local_rank)
     precision = resolve_precision(opts.precision, device)
     dist = init_distributed(device)
-    main = dist.is_main
-    say = log if main else (lambda _msg: None)
+    say = log if dist.is_main else (lambda _msg: None)
     if device.startswith("cuda"):
         torch.backends.cudnn.benchmark = True
     try:
-        from binpose.training.data_setup import prepare_training_data
-
         t0 = time.perf_counter()
         init_spec = None if init_ckpt is None else init_ckpt.input_spec
         data = prepare_training_data(
@@ -318,137 +495,20 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
             # initial weights were trained with
             channels=opts.channels if init_spec is None else init_spec.channels,
             real_only=opts.real_only,
-            progress=opts.progress and main,
+            progress=opts.progress and dist.is_main,
             spec=init_spec,
         )
-        s = data.summary
-        say(
-            f"data: {s['n_train']} training + {s['n_val']} validation scans "
-            f"({'real only' if opts.real_only else 'real + synthetic'}, "
-            f"{s['n_synthetic_train']} synthetic in training) from {', '.join(s['train_roots'])}; "
-            f"input {opts.width}x{opts.height} {data.spec.channels}; "
-            f"read in {time.perf_counter() - t0:.1f} s"
-        )
-        init = f"ImageNet weights from {opts.weights}" if opts.weights else "random initialisation"
-        if init_ckpt is not None:
-            init = f"the weights of {init_ckpt.path} (--init {opts.init})"
-        say(
-            f"model: ResNet18 {opts.trunk} trunk, {opts.head_type} heads, "
-            f"{data.spec.num_channels} input channels, {init}; "
-            f"translation head {'on' if opts.translation else 'off'}"
-        )
-        world = f", {dist.world_size} processes ({dist.backend})" if dist.enabled else ""
-        sched = (
-            f"warm-up {opts.warmup_epochs:g} epoch(s) + cosine decay"
-            if opts.schedule == "cosine"
-            else "constant"
-        )
-        say(
-            f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g} ({sched}); "
-            f"symmetry: {opts.symmetry_loss} loss"
-            + (
-                " (pose-class heads are symmetric by construction)"
-                if any(c.representation.symmetric for c in configs)
-                else ""
-            )
-        )
+        read_s = time.perf_counter() - t0
+        _describe(say, opts, data, configs, init_ckpt, device, precision, dist, read_s)
         augment = AugmentConfig() if opts.augment else None
-        out = Path(opts.out)
         seeds = [opts.seed + k for k in range(opts.seeds)]
-        rows: list[dict[str, Any]] = []
-        for cfg in configs:
-            for seed in seeds:
-                run_dir = out / cfg.name if opts.seeds == 1 else out / cfg.name / f"seed{seed}"
-                label = cfg.name if opts.seeds == 1 else f"{cfg.name}/seed{seed}"
-                if main:
-                    _prepare_run_dir(run_dir, opts)
-                from binpose.training.distributed import barrier
-
-                barrier(dist)
-                from binpose.training.rng import seed_everything
-
-                seed_everything(seed)
-                model = build_model(
-                    cfg,
-                    data.spec.num_channels,
-                    trunk=opts.trunk,
-                    head=opts.head_type,
-                    translation=opts.translation,
-                    weights_path=opts.weights,
-                    t_mean=data.t_mean,
-                    t_std=data.t_std,
-                )
-                if init_ckpt is not None:
-                    model.load_state_dict(init_ckpt.state_dict)
-                train_ds, val_ds = data.datasets(augment, seed)
-                settings = FitSettings(
-                    epochs=opts.epochs,
-                    batch_size=opts.batch_size,
-                    lr=opts.lr,
-                    workers=opts.workers,
-                    device=device,
-                    precision=precision,
-                    # channels-last pays off with bf16 (oneDNN/AMX, tensor cores), not fp32
-                    channels_last=precision == "bf16",
-                    seed=seed,
-                    translation_weight=opts.translation_weight,
-                    progress=opts.progress,
-                    schedule=opts.schedule,
-                    warmup_epochs=opts.warmup_epochs,
-                    symmetry_loss=opts.symmetry_loss,
-                )
-                meta = {
-                    "args": opts.to_dict(),
-                    "seed": seed,
-                    "device": device,
-                    "precision": precision,
-                    "world_size": dist.world_size,
-                    "init": (
-                        f"checkpoint:{init_ckpt.fingerprint}"
-                        if init_ckpt is not None
-                        else "imagenet"
-                        if opts.weights
-                        else "random"
-                    ),
-                    "augment": None if augment is None else augment.to_dict(),
-                    "data": data.summary,
-                    "data_fingerprint": data.fingerprint,
-                    "torch": torch.__version__,
-                }
-                result = fit(
-                    model,
-                    cfg,
-                    train_ds,
-                    val_ds,
-                    run_dir,
-                    settings,
-                    input_spec=data.spec,
-                    symmetry=BIN_SYMMETRY,
-                    meta=meta,
-                    dist=dist,
-                    resume=opts.resume,
-                    log=say,
-                    name=label,
-                )
-                row = {
-                    "config_id": cfg.id,
-                    "config": cfg.name,
-                    "representation": cfg.representation.label,
-                    "loss_label": cfg.loss_label,
-                    "seed": seed,
-                    "best_epoch": result.best_epoch,
-                    "best_val": result.best,
-                    "epochs": len(result.history),
-                    "seconds": round(result.seconds, 2),
-                    "run_dir": str(run_dir),
-                    "best_path": str(result.best_path),
-                }
-                rows.append(row)
-                say(
-                    f"{label}: best epoch {result.best_epoch} (val mean "
-                    f"{result.best.get('mean', float('nan')):.2f}°) -> {result.best_path}"
-                )
-        if main:
+        rows = [
+            _train_one(cfg, seed, opts, data, init_ckpt, augment, device, precision, dist, say)
+            for cfg in configs
+            for seed in seeds
+        ]
+        if dist.is_main:
+            out = Path(opts.out)
             _write_summary(out, rows)
             say("\nbest validation epoch per run (symmetry-aware rotation error, degrees):")
             say(summary_table(rows))
