@@ -152,10 +152,8 @@ def icp_sweep(entries, n_scans: int, seed: int = 0) -> dict[str, object]:
     """ICP from the ground truth rotated by each angle about a random axis, + 30 mm."""
     from scipy.spatial.transform import Rotation
 
-    from binpose.metrics import rotation_error_deg
     from binpose.refine import load_bin_model_cached, refine_pose_icp
     from binpose.scans import read_scan
-    from binpose.symmetry import BIN_SYMMETRY
 
     rng = np.random.default_rng(seed)
     rows = []
@@ -176,9 +174,8 @@ def icp_sweep(entries, n_scans: int, seed: int = 0) -> dict[str, object]:
             t0 = time.perf_counter()
             res = refine_pose_icp(scan.xyz[scan.valid], T0, model)
             t_icp.append(time.perf_counter() - t0)
-            err = float(rotation_error_deg(res.T_cam_bin[:3, :3], T[:3, :3], BIN_SYMMETRY))
-            t_err = float(np.linalg.norm(res.T_cam_bin[:3, 3] - T[:3, 3]))
-            rows.append((deg, err, t_err, bool(res.accepted)))
+            err = res.pose.errors_to(T)  # under the bin's symmetry, as the ICP's starts
+            rows.append((deg, err.rotation_deg, err.translation_mm, bool(res.accepted)))
     table = {}
     for deg in SWEEP_DEG:
         r = [x for x in rows if x[0] == deg]

@@ -21,7 +21,11 @@ preprocessing or decoding:
 - every final pose, refined or not, is verified against its scan
   (:mod:`binpose.refine.verify`) and gets a calibrated ``confidence`` in [0, 1] and a
   ``verified`` flag (:mod:`binpose.refine.confidence`; the checkpoint's own
-  ``<stem>.calibration.json`` when there is one, else binpose's shipped calibration).
+  ``<stem>.calibration.json`` when there is one, else binpose's shipped calibration);
+- the answer is binpose's one pose type, :class:`binpose.pose.Pose` (re-exported here):
+  the final pose (``source`` ``"network"``, or the refinement's choice such as
+  ``"network+icp"`` / ``"yaw90+icp/twin1"``) with its scores and diagnostics, holding the
+  network's own pose before refinement in ``pose.network`` (``source="network"``).
 
 Thread safety: a Predictor holds only read-only state after construction (the eval-mode
 network, the checkpoint's descriptions, immutable bin models in a locked cache); every
@@ -37,16 +41,27 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 
 from binpose.errors import ScanFormatError
+from binpose.pose import REFINE_MODES, Pose, RefineMode
 from binpose.scans.types import Scan
-from binpose.transforms import orthonormalize, rotmat_to_quat_xyzw, rt_to_transform
+from binpose.symmetry import SymmetryGroup
+from binpose.transforms import orthonormalize
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from binpose.checkpoint import Checkpoint
+    from binpose.refine.bin_model import BinModel
+    from binpose.refine.confidence import Calibration
+    from binpose.refine.icp import IcpConfig
+    from binpose.refine.select import RefineConfig, Selection
+    from binpose.refine.verify import Verification
 
 __all__ = [
     "MIN_VALID_FRACTION",
@@ -54,6 +69,7 @@ __all__ = [
     "REFINE_MODES",
     "Pose",
     "Predictor",
+    "RefineMode",
     "check_enough_points",
 ]
 
@@ -62,10 +78,6 @@ MIN_VALID_POINTS = 100
 
 MIN_VALID_FRACTION = 0.01
 """A scan with a smaller share of measured pixels than this (1 %): ScanFormatError."""
-
-REFINE_MODES = ("none", "icp")
-
-RefineMode = Literal["none", "icp"]
 
 
 def check_enough_points(scan: Scan) -> None:
@@ -78,115 +90,25 @@ def check_enough_points(scan: Scan) -> None:
     n = int(np.count_nonzero(scan.valid))
     frac = n / scan.valid.size if scan.valid.size else 0.0
     if n < MIN_VALID_POINTS or frac < MIN_VALID_FRACTION:
-        dropped = getattr(scan, "dropped", None)
+        dropped = scan.dropped
         why = f"; {dropped.describe()}" if dropped is not None and dropped.total else ""
         raise ScanFormatError(
-            getattr(scan, "path", None),
+            scan.path,
             f"only {n} valid points ({frac:.2%} of {scan.valid.size} pixels{why}); at least "
             f"{MIN_VALID_POINTS} points and {MIN_VALID_FRACTION:.0%} of the pixels are "
             "needed to estimate a pose",
         )
 
 
-@dataclass(frozen=True)
-class Pose:
-    """A bin pose estimated from one scan.
-
-    Attributes:
-        R_cam_bin: (3, 3) float64 proper rotation, bin -> camera (the final pose: after ICP
-            when ``refined``).
-        t_cam_bin_mm: (3,) float64 translation, camera frame, mm.
-        quaternion_xyzw: (4,) unit quaternion of ``R_cam_bin``, (x, y, z, w), w >= 0.
-        symmetric_equivalent: (3, 3) the same physical pose for a symmetric bin,
-            ``R_cam_bin @ S`` with S the symmetry group's second element (for a rectangular
-            bin ``diag(-1, -1, 1)``); equal to ``R_cam_bin`` for an asymmetric object.
-        confidence: calibrated probability in [0, 1] that the final pose is correct
-            (rotation < 5 degrees, translation < 10 mm), from its verification.
-        verified: whether ``confidence`` reaches the calibration's threshold (chosen for
-            99.5 % precision): a pose a robot may act on without a human look.
-        valid_pixel_fraction: share of the scan's pixels with a measurement.
-        refined: whether an ICP result replaced the network's pose.
-        timing_ms: ``{"preprocess", "inference", "refine", "total"}`` in ms ("refine" is
-            refinement and verification; in a batch,
-            inference is the batch's forward time divided by the batch size).
-        R_network: (3, 3) the network's rotation before refinement.
-        t_network_mm: (3,) the network's translation before refinement, mm.
-        refinement: refinement diagnostics (:meth:`binpose.refine.Selection.to_dict`: the
-            candidates and the choice) or None when refinement was not asked for.
-        verification: the final pose's verification
-            (:meth:`binpose.refine.Verification.to_dict`).
-        head_confidence: the rotation head's own score (Sym 10D's eigenvalue gap), or None.
-        dropped_pixels: pixels dropped as physically impossible, by reason
-            (:meth:`binpose.scans.DroppedPixels.to_dict`), or None when not known.
-        calibration: ``{"source", "fitted_for_this_model"}``: the calibration file the
-            confidence came from, and whether it was fitted for this checkpoint (else it is
-            binpose's default: fit one with ``binpose calibrate``).
-        path: the scan's file, when known.
-        config: the checkpoint's rotation config name (e.g. ``"gs6d-ere"``).
-        translation_source: ``"network"`` or ``"scan_median"`` (a model without a
-            translation head: the median of the valid points, a rough placement).
-    """
-
-    R_cam_bin: np.ndarray
-    t_cam_bin_mm: np.ndarray
-    quaternion_xyzw: np.ndarray
-    symmetric_equivalent: np.ndarray
-    confidence: float
-    verified: bool
-    valid_pixel_fraction: float
-    refined: bool
-    timing_ms: dict[str, float]
-    R_network: np.ndarray
-    t_network_mm: np.ndarray
-    refinement: dict[str, Any] | None = None
-    path: str | None = None
-    config: str = ""
-    translation_source: str = "network"
-    verification: dict[str, Any] | None = None
-    head_confidence: float | None = None
-    dropped_pixels: dict[str, Any] | None = None
-    calibration: dict[str, Any] | None = None
-
-    @property
-    def T_cam_bin(self) -> np.ndarray:
-        """(4, 4) float64 homogeneous transform, bin -> camera, mm."""
-        return rt_to_transform(self.R_cam_bin, self.t_cam_bin_mm)
-
-    @property
-    def T_network(self) -> np.ndarray:
-        """(4, 4) the network's pose before refinement."""
-        return rt_to_transform(self.R_network, self.t_network_mm)
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dict (lists of floats; keys as in the CLI's ``--json``)."""
-        return {
-            "path": self.path,
-            "config": self.config,
-            "rotation_matrix": self.R_cam_bin.tolist(),
-            "quaternion_xyzw": self.quaternion_xyzw.tolist(),
-            "translation_mm": self.t_cam_bin_mm.tolist(),
-            "T_cam_bin": self.T_cam_bin.tolist(),
-            "symmetric_equivalent": self.symmetric_equivalent.tolist(),
-            "confidence": self.confidence,
-            "verified": self.verified,
-            "verification": self.verification,
-            "head_confidence": self.head_confidence,
-            "valid_pixel_fraction": self.valid_pixel_fraction,
-            "dropped_pixels": self.dropped_pixels,
-            "calibration": self.calibration,
-            "refined": self.refined,
-            "network": {
-                "rotation_matrix": self.R_network.tolist(),
-                "translation_mm": self.t_network_mm.tolist(),
-            },
-            "refinement": self.refinement,
-            "translation_source": self.translation_source,
-            "timing_ms": dict(self.timing_ms),
-        }
+def _check_mode(mode: str) -> RefineMode:
+    """``mode`` when it is one of :data:`REFINE_MODES`, else ValueError."""
+    if mode not in REFINE_MODES:
+        raise ValueError(f"refine must be one of {REFINE_MODES}, got {mode!r}")
+    return cast(RefineMode, mode)
 
 
 @functools.lru_cache(maxsize=16)
-def _box_model(bounds: tuple[tuple[float, ...], ...]) -> Any:
+def _box_model(bounds: tuple[tuple[float, ...], ...]) -> BinModel:
     """The (immutable, shared) box bin model of these outer bounds (mm, bin frame)."""
     from binpose.refine.bin_model import box_bin_model
 
@@ -203,43 +125,39 @@ class Predictor:
 
     def __init__(
         self,
-        checkpoint: Any,
-        model: Any,
+        checkpoint: Checkpoint,
+        model: Callable[..., Any],
         device: str = "cpu",
         refine: RefineMode = "none",
-        icp_config: Any = None,
-        bin_box_mm: Any = None,
-        calibration: Any = None,
+        icp_config: RefineConfig | IcpConfig | None = None,
+        bin_box_mm: ArrayLike | None = None,
+        calibration: Calibration | Literal[False] | None = None,
     ) -> None:
         from binpose.refine.confidence import calibration_for
         from binpose.refine.icp import IcpConfig
         from binpose.refine.select import RefineConfig
 
-        if refine not in REFINE_MODES:
-            raise ValueError(f"refine must be one of {REFINE_MODES}, got {refine!r}")
         self.checkpoint = checkpoint
         self.model = model
         self.device = device
-        self.refine = refine
+        self.refine: RefineMode = _check_mode(refine)
         self.config = checkpoint.config
         self.representation = self.config.representation
         self.input_spec = checkpoint.input_spec
-        self.symmetry = checkpoint.symmetry
+        self.symmetry: SymmetryGroup = checkpoint.symmetry
         if isinstance(icp_config, IcpConfig):
             icp_config = RefineConfig(icp=icp_config)
         self.refine_config: RefineConfig = icp_config or RefineConfig()
         # False: no calibration (binpose calibrate, which makes one): confidence NaN
-        if calibration is False:
-            self.calibration = None
-        else:
-            self.calibration = calibration or calibration_for(getattr(checkpoint, "path", None))
+        self.calibration: Calibration | None = (
+            None if calibration is False else calibration or calibration_for(checkpoint.path)
+        )
         fitted_on = None if self.calibration is None else self.calibration.info
         self.calibration_info = {
             "source": None if self.calibration is None else self.calibration.source,
             # a calibration is fitted for one model's poses; another model's is only a default
             "fitted_for_this_model": bool(
-                fitted_on
-                and fitted_on.get("checkpoint_fingerprint") == getattr(checkpoint, "fingerprint", 0)
+                fitted_on and fitted_on.get("checkpoint_fingerprint") == checkpoint.fingerprint
             ),
         }
         if bin_box_mm is None:
@@ -257,10 +175,10 @@ class Predictor:
         device: str = "cpu",
         refine: RefineMode = "none",
         *,
-        icp_config: Any = None,
-        bin_box_mm: Any = None,
+        icp_config: RefineConfig | IcpConfig | None = None,
+        bin_box_mm: ArrayLike | None = None,
         warmup: bool = True,
-        calibration: Any = None,
+        calibration: Calibration | str | Path | Literal[False] | None = None,
     ) -> Predictor:
         """Load a checkpoint once and build its network in eval mode.
 
@@ -279,7 +197,8 @@ class Predictor:
             warmup: run one forward pass on zeros now, so that the first real call's
                 ``timing_ms`` does not include torch's one-time start-up.
             calibration: the confidence :class:`binpose.refine.Calibration`, or a path to
-                a calibration JSON; None looks beside the checkpoint, then takes binpose's.
+                a calibration JSON; None looks beside the checkpoint, then takes binpose's;
+                False: none (every confidence NaN, nothing verified; ``binpose calibrate``).
 
         Raises:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
@@ -340,9 +259,7 @@ class Predictor:
 
         from binpose.data import prepare_input
 
-        mode = self.refine if refine is None else refine
-        if mode not in REFINE_MODES:
-            raise ValueError(f"refine must be one of {REFINE_MODES}, got {mode!r}")
+        mode = self.refine if refine is None else _check_mode(refine)
         if len(scans) == 0:
             return []
         prep_ms: list[float] = []
@@ -383,15 +300,13 @@ class Predictor:
         return poses
 
     # -- internals -------------------------------------------------------------------------
-    def bin_model_for(self, scan: Scan) -> Any:
+    def bin_model_for(self, scan: Scan) -> BinModel:
         """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""
         from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, load_bin_model_cached
 
-        path = getattr(scan, "path", None)
-        if path is not None:
-            stl = Path(path).parent / "bin.stl"
-            if stl.is_file():
-                return load_bin_model_cached(stl)
+        stl = Path(scan.path).parent / "bin.stl"
+        if stl.is_file():
+            return load_bin_model_cached(stl)
         bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
         return _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
 
@@ -401,68 +316,84 @@ class Predictor:
         R_net: np.ndarray,
         t_net: np.ndarray | None,
         head_confidence: float | None,
-        mode: str,
+        mode: RefineMode,
         prep_ms: float,
         infer_ms: float,
     ) -> Pose:
+        """The final :class:`Pose` of one scan from the network's rotation and translation:
+        refined (``mode == "icp"``) or not, verified, with its confidence."""
         translation_source = "network"
         if t_net is None:  # no translation head: a rough placement from the points
             t_net = np.median(scan.xyz[scan.valid].astype(np.float64), axis=0)
             translation_source = "scan_median"
-        R, t = R_net, np.asarray(t_net, dtype=np.float64)
-        T_net = rt_to_transform(R, t)
-        refinement = None
+        path, config = str(scan.path), str(self.config.name)
+        network = Pose(
+            "network",
+            R_net,
+            t_net,
+            symmetry=self.symmetry,
+            path=path,
+            config=config,
+            translation_source=translation_source,
+        )
         t0 = time.perf_counter()
-        model = self.bin_model_for(scan)
         if mode == "icp":
-            from binpose.refine.select import refine_and_select
-
-            sel = refine_and_select(
-                scan.xyz, scan.valid, T_net, model, self.refine_config, self.symmetry
-            )
-            refinement = sel.to_dict()
-            refined = sel.refined
-            R, t = sel.T_cam_bin[:3, :3].copy(), sel.T_cam_bin[:3, 3].copy()
-            verification = sel.verification
+            sel = self._refine(scan, network.T_cam_bin)
+            source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
+            verification, refinement = sel.verification, sel.to_dict()
         else:
-            from binpose.refine.select import verify_pose
-
-            refined = False
-            verification = verify_pose(
-                scan.xyz, scan.valid, T_net, model, self.refine_config.verify, self.symmetry
-            )
+            source, T, refined = network.source, network.T_cam_bin, False
+            verification, refinement = self._verify(scan, T), None
         refine_ms = (time.perf_counter() - t0) * 1e3
-        if self.calibration is None:
-            confidence, verified = math.nan, False
-        else:
-            confidence = self.calibration.confidence(verification)
-            # rays from the origin that no pinhole explains: the verification is unreliable
-            verified = self.calibration.verified(confidence) and verification.pinhole
-        S = self.symmetry.elements[1] if len(self.symmetry) > 1 else np.eye(3)
-        path = getattr(scan, "path", None)
+        confidence, verified = self._judge(verification)
         return Pose(
-            R_cam_bin=R,
-            t_cam_bin_mm=t,
-            quaternion_xyzw=rotmat_to_quat_xyzw(R),
-            symmetric_equivalent=R @ S,
+            source,
+            T[:3, :3],
+            T[:3, 3],
+            refined=refined,
             confidence=confidence,
             verified=verified,
+            symmetry=self.symmetry,
+            network=network,
             valid_pixel_fraction=float(scan.valid_fraction),
-            refined=refined,
             timing_ms={
                 "preprocess": prep_ms,
                 "inference": infer_ms,
                 "refine": refine_ms,
                 "total": prep_ms + infer_ms + refine_ms,
             },
-            R_network=R_net,
-            t_network_mm=np.asarray(t_net, dtype=np.float64),
             refinement=refinement,
-            path=None if path is None else str(path),
-            config=str(self.config.name),
-            translation_source=translation_source,
             verification=verification.to_dict(),
             head_confidence=head_confidence,
             dropped_pixels=None if scan.dropped is None else scan.dropped.to_dict(),
             calibration=dict(self.calibration_info),
+            path=path,
+            config=config,
+            translation_source=translation_source,
         )
+
+    def _refine(self, scan: Scan, T_net: np.ndarray) -> Selection:
+        """The network's pose and its hypotheses refined by ICP; the best-verified kept."""
+        from binpose.refine.select import refine_and_select
+
+        model = self.bin_model_for(scan)
+        return refine_and_select(
+            scan.xyz, scan.valid, T_net, model, self.refine_config, self.symmetry
+        )
+
+    def _verify(self, scan: Scan, T_cam_bin: np.ndarray) -> Verification:
+        """The verification of one pose against its scan (no refinement)."""
+        from binpose.refine.select import verify_pose
+
+        model = self.bin_model_for(scan)
+        return verify_pose(
+            scan.xyz, scan.valid, T_cam_bin, model, self.refine_config.verify, self.symmetry
+        )
+
+    def _judge(self, verification: Verification) -> tuple[float, bool]:
+        """``(confidence, verified)`` of a verification (NaN, False without calibration)."""
+        if self.calibration is None:
+            return math.nan, False
+        confidence = self.calibration.confidence(verification)
+        # rays from the origin that no pinhole explains: the verification is unreliable
+        return confidence, self.calibration.verified(confidence) and verification.pinhole

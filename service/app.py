@@ -21,7 +21,7 @@ import logging
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
+from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
 
@@ -33,6 +33,9 @@ from service.model_state import ModelSlot, PredictorFactory, default_torch_threa
 from service.routes import health, model, predict
 from service.settings import Settings
 from service.state import ServiceState
+
+if TYPE_CHECKING:
+    from binpose.predictor import Predictor
 
 __all__ = ["create_app", "create_app_from_env"]
 
@@ -49,7 +52,7 @@ and the problem; an unready or overloaded server answers 503 with Retry-After.
 
 
 def _default_factory(settings: Settings) -> PredictorFactory:
-    def load() -> Any:
+    def load() -> Predictor:
         from binpose.predictor import Predictor
         from binpose.pretrained import PRETRAINED
 

@@ -16,19 +16,26 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+
+from binpose.pose import RefineMode
+
+if TYPE_CHECKING:
+    from binpose.data import InputSpec
+    from binpose.predictor import Predictor
+    from binpose.scans.types import Scan
 
 __all__ = ["ModelSlot", "PredictorFactory", "warmup_scan"]
 
 log = logging.getLogger("service")
 
-PredictorFactory = Callable[[], Any]
+PredictorFactory = Callable[[], "Predictor"]
 """Builds the Predictor (runs in the loading thread); the default loads the checkpoint."""
 
 
-def warmup_scan(input_spec: Any) -> Any:
+def warmup_scan(input_spec: InputSpec) -> Scan:
     """A synthetic scan for the warm-up inference: a tilted plane facing the camera.
 
     Args:
@@ -59,14 +66,17 @@ class ModelSlot:
     """
 
     def __init__(
-        self, factory: PredictorFactory, refine: str = "none", torch_threads: int | None = None
+        self,
+        factory: PredictorFactory,
+        refine: RefineMode = "none",
+        torch_threads: int | None = None,
     ) -> None:
         self._factory = factory
         self._refine = refine
         self._torch_threads = torch_threads
         self.status: Literal["loading", "ready", "failed"] = "loading"
         self.error: str | None = None
-        self.predictor: Any = None
+        self.predictor: Predictor | None = None
         self.load_ms = 0.0
         self.warmup_ms = 0.0
         self._thread: threading.Thread | None = None
@@ -97,7 +107,7 @@ class ModelSlot:
             self.status = "ready"
             log.info(
                 "model ready: %s (%s), loaded in %.0f ms, warm-up %.0f ms",
-                getattr(predictor.checkpoint, "path", "?"),
+                predictor.checkpoint.path,
                 predictor.checkpoint.fingerprint,
                 self.load_ms,
                 self.warmup_ms,

@@ -11,6 +11,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from binpose.pose import RefineMode
+
 __all__ = [
     "DroppedPixels",
     "ErrorResponse",
@@ -184,7 +186,7 @@ class PredictResponse(_Model):
         description="pixels dropped as physically impossible before estimation, by reason"
     )
     refined: bool = Field(description="whether an ICP result replaced the network's pose")
-    refine: Literal["none", "icp"] = Field(description="the refinement that was asked for")
+    refine: RefineMode = Field(description="the refinement that was asked for")
     refinement: dict[str, Any] | None = Field(
         default=None, description="ICP diagnostics when refinement was asked for"
     )
@@ -214,7 +216,7 @@ class ModelInfo(_Model):
     metrics: dict[str, Any]
     meta: dict[str, Any] = Field(description="training arguments, data fingerprint, versions")
     device: str
-    refine_default: Literal["none", "icp"]
+    refine_default: RefineMode
     load_ms: float = Field(description="time to load the checkpoint and build the network")
     warmup_ms: float = Field(description="time of the warm-up inference")
     limits: dict[str, Any] = Field(description="upload limit, concurrency, queue")

@@ -14,6 +14,7 @@ from typing import Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from binpose.pose import RefineMode
 from binpose.scans.validity import WORKING_RANGE_MM
 
 __all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "ENV_PREFIX", "Settings"]
@@ -34,7 +35,7 @@ class Settings(BaseSettings):
         "model shipped with binpose",
     )
     device: str = Field(default="cpu", description="torch device for inference (cpu, cuda, cuda:1)")
-    refine: Literal["none", "icp"] = Field(
+    refine: RefineMode = Field(
         default="icp",
         description="default refinement of POST /predict (its ?refine= overrides): icp refines "
         "the network's pose and its hypotheses and keeps the best-verified one",

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from fastapi import Request
 
@@ -11,6 +11,11 @@ from service.errors import ServiceError
 from service.inference import InferenceRunner
 from service.model_state import ModelSlot
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from binpose.frames import OutputFrame
+    from binpose.predictor import Predictor
+    from binpose.viz.logger import PredictionLogger
 
 __all__ = ["LOADING_RETRY_AFTER_S", "ServiceState", "get_state", "ready_predictor"]
 
@@ -27,14 +32,15 @@ class ServiceState:
         slot: the model (loading / ready / failed).
         runner: the bounded inference pool (None outside the lifespan).
         logger: the rerun :class:`binpose.viz.logger.PredictionLogger`, or None.
-        output_frame: the :class:`binpose.frames.OutputFrame` of the answers' ``output``.
+        output_frame: the :class:`binpose.frames.OutputFrame` of the answers' ``output``
+            (None outside the lifespan).
     """
 
     settings: Settings
     slot: ModelSlot
     runner: InferenceRunner | None = None
-    logger: Any = None
-    output_frame: Any = None
+    logger: PredictionLogger | None = None
+    output_frame: OutputFrame | None = None
 
 
 def get_state(request: Request) -> ServiceState:
@@ -45,10 +51,10 @@ def get_state(request: Request) -> ServiceState:
     return state
 
 
-def ready_predictor(state: ServiceState) -> Any:
+def ready_predictor(state: ServiceState) -> Predictor:
     """The Predictor, or a 503 (with Retry-After while loading) when it is not ready."""
     slot = state.slot
-    if slot.status == "ready" and state.runner is not None:
+    if slot.status == "ready" and slot.predictor is not None and state.runner is not None:
         return slot.predictor
     if slot.status == "failed":
         raise ServiceError(503, f"the model could not be loaded: {slot.error}")

@@ -5,7 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from binpose.pose import Pose
+    from binpose.predictor import Predictor
+    from binpose.scans.types import Scan
 
 DESCRIPTION = """\
 Evaluate checkpoints on a dataset root and print the paper's table: Id, Representation,
@@ -46,6 +51,7 @@ examples:
 def register(sub: argparse._SubParsersAction) -> None:
     from binpose.cli._outputs import add_bop_arg, add_frame_args, add_z_range_arg
     from binpose.evaluation.evaluate import SPLIT_CHOICES
+    from binpose.pose import REFINE_MODES
 
     p = sub.add_parser(
         "evaluate",
@@ -68,7 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--real-only", action="store_true", help="only real (non-synthetic) scenes")
     p.add_argument(
         "--refine",
-        choices=("none", "icp"),
+        choices=REFINE_MODES,
         default="none",
         help="also refine with ICP and report before/after (default: none)",
     )
@@ -111,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     entries = select_entries(args.data, args.split, args.real_only)
     writers: dict[int, BinBopWriter] = {}
 
-    def collect(predictor: Any, scan: Any, pose: Any) -> None:
+    def collect(predictor: Predictor, scan: Scan, pose: Pose) -> None:
         if args.bop_csv is None:
             return
         if id(predictor) not in writers:

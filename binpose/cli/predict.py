@@ -6,7 +6,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
+
+    from binpose.frames import OutputFrame
+    from binpose.pose import Pose
 
 DESCRIPTION = """\
 Estimate the bin's 6D pose in each scan with a checkpoint. SCAN is a scan's annotation
@@ -57,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         add_frame_args,
         add_z_range_arg,
     )
+    from binpose.pose import REFINE_MODES
 
     p = sub.add_parser(
         "predict",
@@ -84,7 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--refine",
-        choices=("none", "icp"),
+        choices=REFINE_MODES,
         default="icp",
         help="icp: refine the hypotheses and keep the best-verified pose; none: the network's "
         "pose as it is (still verified) (default: icp)",
@@ -117,11 +124,12 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
-def _fmt_matrix(M: Any, indent: str = "    ") -> str:
+def _fmt_matrix(M: Iterable[Iterable[float]], indent: str = "    ") -> str:
+    """A matrix's rows, one per line, signed with 6 decimals."""
     return "\n".join(indent + " ".join(f"{v:+.6f}" for v in row) for row in M)
 
 
-def _human(pose: Any, written: Path | None, frame: Any) -> str:
+def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
     q = pose.quaternion_xyzw
     t = pose.t_cam_bin_mm
     lines = [

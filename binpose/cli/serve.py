@@ -7,9 +7,12 @@ import copy
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from binpose.errors import BinposeError, CheckpointError
+
+if TYPE_CHECKING:
+    from service.settings import Settings
 
 DESCRIPTION = """\
 Serve a checkpoint (without --checkpoint: the pretrained bin model shipped with binpose)
@@ -56,12 +59,14 @@ _FIELDS = {
 }
 
 
-def _default(field: str, shown: Any) -> str:
+def _default(field: str, shown: object) -> str:
     env = f"BINPOSE_{field.upper()}"
     return f"(default: ${env} or {shown})"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from binpose.pose import REFINE_MODES
+
     p = sub.add_parser(
         "serve",
         help="serve a checkpoint over HTTP (POST /predict) with uvicorn",
@@ -87,7 +92,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--refine",
-        choices=("icp", "none"),
+        choices=REFINE_MODES,
         help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
         f"none: the network's pose); ?refine= overrides per request {_default('refine', 'icp')}",
     )
@@ -151,7 +156,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def resolve_settings(args: argparse.Namespace) -> Any:
+def resolve_settings(args: argparse.Namespace) -> Settings:
     """The :class:`service.settings.Settings` from the options over the environment.
 
     Raises:
@@ -191,7 +196,7 @@ def resolve_settings(args: argparse.Namespace) -> Any:
     return settings
 
 
-def _export(settings: Any) -> None:
+def _export(settings: Settings) -> None:
     """Put the resolved settings into the environment: uvicorn's factory (and each worker
     process) rebuilds them from there."""
     for name, value in settings.model_dump().items():

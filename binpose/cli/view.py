@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from binpose.viz.sources import PoseSource
 
 DESCRIPTION = """\
 Write (or stream) a rerun recording to scrub through a dataset: one step per scan on the
@@ -45,6 +49,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("roots", nargs="+", type=Path, metavar="ROOT", help="dataset root(s)")
+    _add_prediction_args(p)
+    _add_sink_args(p)
+    _add_selection_args(p)
+    _add_threshold_args(p)
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(func=run)
+
+
+def _add_prediction_args(p: argparse.ArgumentParser) -> None:
+    """Where the predicted poses come from: ``--checkpoint`` | ``--predictions``,
+    ``--refine``, ``--device``."""
+    from binpose.pose import REFINE_MODES
+
     src = p.add_mutually_exclusive_group()
     src.add_argument(
         "--checkpoint",
@@ -62,11 +79,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--refine",
-        choices=("none", "icp"),
+        choices=REFINE_MODES,
         default="none",
         help="with --checkpoint: also show the ICP-refined pose (default: none)",
     )
     p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default: cpu)")
+
+
+def _add_sink_args(p: argparse.ArgumentParser) -> None:
+    """Where the recording and the report go: ``--out``, ``--spawn``, ``--connect``,
+    ``--report``."""
     sink = p.add_argument_group("where the recording goes (default: --out review.rrd)")
     sink.add_argument(
         "--out", type=Path, default=None, metavar="FILE.rrd", help="write this .rrd file"
@@ -85,6 +107,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="BASE",
         help="report path without extension (default: beside --out, else ./review)",
     )
+
+
+def _add_selection_args(p: argparse.ArgumentParser) -> None:
+    """Which scans, in which order, how much of each: ``--worst``, ``--every``,
+    ``--max-points``, ``--split``, ``--real-only``, ``--show-symmetric``."""
     p.add_argument(
         "--worst",
         type=int,
@@ -117,6 +144,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also draw the annotation's symmetric equivalent (180 deg about the bin's z)",
     )
+
+
+def _add_threshold_args(p: argparse.ArgumentParser) -> None:
+    """The review report's thresholds: ``--corner-tolerance``, ``--max-rotation-error``,
+    ``--max-translation-error``."""
     p.add_argument(
         "--corner-tolerance",
         type=float,
@@ -138,8 +170,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="MM",
         help="report predictions with a larger translation error (default: 100 mm)",
     )
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.set_defaults(func=run)
 
 
 def select_scans(roots: list[Path], split: str, real_only: bool) -> list[Path]:
@@ -163,7 +193,7 @@ def select_scans(roots: list[Path], split: str, real_only: bool) -> list[Path]:
     return [e.txt_path for e in entries]
 
 
-def build_sources(args: argparse.Namespace) -> list:
+def build_sources(args: argparse.Namespace) -> list[PoseSource]:
     """The prediction sources the arguments ask for (checkpoints are loaded here)."""
     from binpose.errors import BinposeError
     from binpose.viz.sources import CheckpointSource, PredictionFileSource, source_labels

@@ -17,11 +17,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from binpose.refine.confidence import CORRECT_ROT_DEG, CORRECT_T_MM
+
+if TYPE_CHECKING:
+    from binpose.evaluation.evaluate import Entry
+    from binpose.predictor import Predictor
 
 __all__ = ["CalibrationSamples", "collect_calibration_samples"]
 
@@ -50,8 +54,8 @@ class CalibrationSamples:
 
 
 def collect_calibration_samples(
-    predictor: Any,
-    entries: Sequence[Any],
+    predictor: Predictor,
+    entries: Sequence[Entry],
     progress: bool = True,
     z_range_mm: tuple[float, float] | None = None,
 ) -> CalibrationSamples:
@@ -70,7 +74,8 @@ def collect_calibration_samples(
     from tqdm import tqdm
 
     from binpose.errors import ScanFormatError
-    from binpose.metrics import rotation_error_deg
+    from binpose.evaluation.evaluate import entry_path
+    from binpose.pose import Pose
     from binpose.refine.select import refine_and_select
     from binpose.scans import read_scan
 
@@ -78,7 +83,7 @@ def collect_calibration_samples(
     skipped: list[tuple[str, str]] = []
     n_scans = 0
     for entry in tqdm(entries, desc="calibrate", unit="scan", disable=not progress):
-        path = getattr(entry, "txt_path", entry)
+        path = entry_path(entry)
         try:
             scan = read_scan(path, z_range_mm=z_range_mm)
             if scan.T_cam_bin is None:
@@ -87,7 +92,7 @@ def collect_calibration_samples(
         except ScanFormatError as exc:
             skipped.append((str(path), exc.message))
             continue
-        G = np.asarray(scan.T_cam_bin)
+        truth = Pose.from_transform(scan.T_cam_bin, "annotation", symmetry=predictor.symmetry)
         sel = refine_and_select(
             scan.xyz,
             scan.valid,
@@ -99,18 +104,13 @@ def collect_calibration_samples(
         )
         n_scans += 1
         for c in sel.candidates:
-            T = c.T_cam_bin
-            r = float(
-                rotation_error_deg(T[None, :3, :3], G[None, :3, :3], symmetries=predictor.symmetry)[
-                    0
-                ]
-            )
-            t = float(np.linalg.norm(T[:3, 3] - G[:3, 3]))
+            candidate = Pose.from_transform(c.T_cam_bin, c.source, symmetry=predictor.symmetry)
+            e = candidate.errors_to(truth)
             feats.append(c.verification.features())
-            correct.append(r < CORRECT_ROT_DEG and t < CORRECT_T_MM)
+            correct.append(e.rotation_deg < CORRECT_ROT_DEG and e.translation_mm < CORRECT_T_MM)
             final.append(c.source == sel.chosen.source)
-            rot.append(r)
-            trans.append(t)
+            rot.append(e.rotation_deg)
+            trans.append(e.translation_mm)
     from binpose.refine.verify import FEATURE_NAMES
 
     width = len(FEATURE_NAMES)

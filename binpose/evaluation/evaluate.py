@@ -22,7 +22,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,12 +34,24 @@ from binpose.evaluation.tables import (
     summarize_errors,
 )
 from binpose.io_utils import atomic_write_text
+from binpose.pose import Pose, RefineMode
+
+if TYPE_CHECKING:
+    from binpose.frames import OutputFrame
+    from binpose.predictor import Predictor
+    from binpose.refine.bin_model import BinModel
+    from binpose.scans.discovery import ScanEntry
+    from binpose.scans.types import Scan
+
+    Entry = ScanEntry | str | Path
+    """A scan to evaluate: a discovered entry or an annotation path."""
 
 __all__ = [
     "SPLIT_CHOICES",
     "CheckpointEvaluation",
     "ScanResult",
     "SkippedScan",
+    "entry_path",
     "evaluate_checkpoints",
     "evaluate_predictors",
     "markdown_report",
@@ -52,7 +64,9 @@ __all__ = [
 SPLIT_CHOICES = ("test", "val", "all")
 
 
-def select_entries(root: str | Path, split: str = "test", real_only: bool = False) -> list[Any]:
+def select_entries(
+    root: str | Path, split: str = "test", real_only: bool = False
+) -> list[ScanEntry]:
     """The annotated scans of ``root`` that a split holds (see the module docstring).
 
     Returns:
@@ -76,6 +90,12 @@ def select_entries(root: str | Path, split: str = "test", real_only: bool = Fals
             "(expected <root>/<scene>/scan_NNN.txt with scan_NNN_positions.exr)"
         )
     return entries
+
+
+def entry_path(entry: Entry) -> Path:
+    """The annotation file of an entry: a :class:`~binpose.scans.discovery.ScanEntry`'s
+    ``txt_path``, or the path itself."""
+    return Path(entry) if isinstance(entry, str | Path) else entry.txt_path
 
 
 @dataclass
@@ -146,7 +166,7 @@ class CheckpointEvaluation:
     representation: str
     loss: str
     fingerprint: str
-    refine: str
+    refine: RefineMode
     threshold: float | None = None
     results: list[ScanResult] = field(default_factory=list)
     skipped: list[SkippedScan] = field(default_factory=list)
@@ -261,21 +281,13 @@ class CheckpointEvaluation:
         return d
 
 
-def _errors(pose_R: np.ndarray, pose_t: np.ndarray, T_gt: np.ndarray, symmetry: Any):
-    from binpose.metrics import rotation_error_deg, translation_error_mm
-
-    rot = float(rotation_error_deg(pose_R[None], T_gt[None, :3, :3], symmetries=symmetry)[0])
-    t = float(translation_error_mm(pose_t[None], T_gt[None, :3, 3])[0])
-    return rot, t
-
-
 class _ModelPoints:
     """Per bin model (cached): ADD-S sample points, MSSD vertices, diameter (mm)."""
 
     def __init__(self) -> None:
-        self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, Any]] = {}
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, BinModel]] = {}
 
-    def __call__(self, model: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    def __call__(self, model: BinModel) -> tuple[np.ndarray, np.ndarray, float]:
         from binpose.metrics import model_diameter_mm
         from binpose.refine.bin_model import sample_bin_model
 
@@ -291,32 +303,34 @@ class _ModelPoints:
 
 
 def _bop_errors(
-    R: np.ndarray,
-    t: np.ndarray,
-    T_gt: np.ndarray,
+    estimate: Pose,
+    truth: Pose,
     points: np.ndarray,
     vertices: np.ndarray,
-    symmetry: Any,
     surface: tuple[np.ndarray, np.ndarray],
 ) -> tuple[float, float]:
+    """BOP's ``(ADD-S, MSSD)`` of ``estimate`` against ``truth`` (mm), under the
+    estimate's symmetry group."""
     from binpose.metrics import add_s_mm, mssd_mm
 
+    R, t = estimate.R_cam_bin, estimate.t_cam_bin_mm
+    R_gt, t_gt = truth.R_cam_bin, truth.t_cam_bin_mm
     return (
-        add_s_mm(R, t, T_gt[:3, :3], T_gt[:3, 3], points, surface=surface),
-        mssd_mm(R, t, T_gt[:3, :3], T_gt[:3, 3], vertices, symmetry),
+        add_s_mm(R, t, R_gt, t_gt, points, surface=surface),
+        mssd_mm(R, t, R_gt, t_gt, vertices, estimate.symmetry),
     )
 
 
 def evaluate_predictors(
-    predictors: Sequence[Any],
-    entries: Sequence[Any],
-    refine: str = "none",
+    predictors: Sequence[Predictor],
+    entries: Sequence[Entry],
+    refine: RefineMode = "none",
     batch_size: int = 8,
     progress: bool = True,
-    read: Callable[[Any], Any] | None = None,
+    read: Callable[[Entry], Scan] | None = None,
     skip_bad: bool = False,
-    output_frame: Any = None,
-    on_pose: Callable[[Any, Any, Any], None] | None = None,
+    output_frame: OutputFrame | None = None,
+    on_pose: Callable[[Predictor, Scan, Pose], None] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Predict every entry with every predictor and score it against its annotation.
 
@@ -351,7 +365,7 @@ def evaluate_predictors(
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-    read = read or (lambda e: read_scan(getattr(e, "txt_path", e)))
+    read = read or (lambda e: read_scan(entry_path(e)))
     model_points = _ModelPoints()
     evals = [_new_evaluation(p, refine) for p in predictors]
     bar = tqdm(
@@ -382,7 +396,7 @@ def evaluate_predictors(
     return evals
 
 
-def _new_evaluation(p: Any, refine: str) -> CheckpointEvaluation:
+def _new_evaluation(p: Predictor, refine: RefineMode) -> CheckpointEvaluation:
     """The empty :class:`CheckpointEvaluation` of one predictor."""
     return CheckpointEvaluation(
         checkpoint=str(p.checkpoint.path),
@@ -397,11 +411,11 @@ def _new_evaluation(p: Any, refine: str) -> CheckpointEvaluation:
 
 
 def _read_batch(
-    batch: Sequence[Any],
-    read: Callable[[Any], Any],
+    batch: Sequence[Entry],
+    read: Callable[[Entry], Scan],
     evals: Sequence[CheckpointEvaluation],
     skip_bad: bool,
-) -> list[Any]:
+) -> list[Scan]:
     """Read a batch of entries; a bad one raises, or (``skip_bad``) is listed and left out."""
     from binpose.errors import ScanFormatError
     from binpose.predictor import check_enough_points
@@ -416,7 +430,7 @@ def _read_batch(
         except ScanFormatError as exc:
             if not skip_bad:
                 raise
-            where = Path(getattr(entry, "txt_path", entry))
+            where = entry_path(entry)
             # name the file at fault where it is not the annotation (an EXR, a PNG)
             at = exc.path
             reason = exc.message if at in (None, where) else f"{at.name}: {exc.message}"
@@ -428,36 +442,39 @@ def _read_batch(
 
 
 def _score_pose(
-    p: Any, scan: Any, pose: Any, refine: str, model_points: _ModelPoints, output_frame: Any
+    p: Predictor,
+    scan: Scan,
+    pose: Pose,
+    refine: RefineMode,
+    model_points: _ModelPoints,
+    output_frame: OutputFrame | None,
 ) -> ScanResult:
     """One scan's :class:`ScanResult`: the network's and (with ICP) the final pose's errors
-    against the annotation, BOP's errors, the confidence, the output-frame pose."""
-    T_gt = np.asarray(scan.T_cam_bin)  # checked when read: never None here
-    rot, t = _errors(pose.R_network, pose.t_network_mm, T_gt, p.symmetry)
+    against the annotated pose, BOP's errors, the confidence, the output-frame pose."""
+    assert scan.T_cam_bin is not None  # checked when read
+    truth = Pose.from_transform(scan.T_cam_bin, "annotation", symmetry=p.symmetry)
+    network = pose.network_pose
+    err = network.errors_to(truth)
     res = ScanResult(
         path=str(scan.path),
         scene=Path(scan.path).parent.name,
         synthetic=bool(scan.synthetic),
-        rot_err_deg=rot,
-        t_err_mm=t,
-        confidence=float(pose.confidence),
+        rot_err_deg=err.rotation_deg,
+        t_err_mm=err.translation_mm,
+        confidence=float(pose.confidence if pose.confidence is not None else math.nan),
         verified=bool(pose.verified),
         timing_ms=dict(pose.timing_ms),
     )
     bin_model = p.bin_model_for(scan)
     pts, verts, res.diameter_mm = model_points(bin_model)
     surface = (bin_model.vertices, bin_model.triangles)
-    res.add_s_mm, res.mssd_mm = _bop_errors(
-        pose.R_network, pose.t_network_mm, T_gt, pts, verts, p.symmetry, surface
-    )
+    res.add_s_mm, res.mssd_mm = _bop_errors(network, truth, pts, verts, surface)
     if output_frame is not None:
         res.pose_out = output_frame.csv_cell(pose.T_cam_bin)
     if refine == "icp":
-        R, t_mm = pose.R_cam_bin, pose.t_cam_bin_mm
-        res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(
-            R, t_mm, T_gt, pts, verts, p.symmetry, surface
-        )
-        res.icp_rot_err_deg, res.icp_t_err_mm = _errors(R, t_mm, T_gt, p.symmetry)
+        res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(pose, truth, pts, verts, surface)
+        icp = pose.errors_to(truth)
+        res.icp_rot_err_deg, res.icp_t_err_mm = icp.rotation_deg, icp.translation_mm
         info = pose.refinement or {}
         res.icp_accepted = bool(pose.refined)
         res.icp_fitness = info.get("fitness")
@@ -467,14 +484,14 @@ def _score_pose(
 
 def evaluate_checkpoints(
     checkpoints: Sequence[str | Path],
-    entries: Sequence[Any],
-    refine: str = "none",
+    entries: Sequence[Entry],
+    refine: RefineMode = "none",
     device: str = "cpu",
     batch_size: int = 8,
     progress: bool = True,
     skip_bad: bool = False,
-    output_frame: Any = None,
-    on_pose: Callable[[Any, Any, Any], None] | None = None,
+    output_frame: OutputFrame | None = None,
+    on_pose: Callable[[Predictor, Scan, Pose], None] | None = None,
     z_range_mm: tuple[float, float] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`, reading
@@ -494,7 +511,7 @@ def evaluate_checkpoints(
         refine,
         batch_size,
         progress,
-        read=lambda e: read_scan(getattr(e, "txt_path", e), z_range_mm=z_range_mm),
+        read=lambda e: read_scan(entry_path(e), z_range_mm=z_range_mm),
         skip_bad=skip_bad,
         output_frame=output_frame,
         on_pose=on_pose,

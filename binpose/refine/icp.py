@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from binpose.pose import Pose
 from binpose.refine.bin_model import BinModel, sample_bin_model
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import apply, invert, orthonormalize, with_rotation
@@ -143,6 +144,9 @@ class RefineResult:
         n_points: cropped (and down-sampled) scan points ICP used.
         reason: a short human-readable account of the decision.
         time_ms: wall time of the whole refinement, ms.
+        candidates: every symmetric start's ICP result, in start order.
+        symmetry: the symmetry group the starts came from (and :attr:`pose` is measured
+            under).
     """
 
     T_cam_bin: np.ndarray
@@ -154,6 +158,18 @@ class RefineResult:
     reason: str = ""
     time_ms: float = 0.0
     candidates: list[FitScore] = field(default_factory=list)
+    symmetry: SymmetryGroup = BIN_SYMMETRY
+
+    @property
+    def pose(self) -> Pose:
+        """The returned pose as a :class:`~binpose.pose.Pose`: source ``"icp"`` and
+        ``refined`` when ``accepted``, else ``"initial"`` (the pose given)."""
+        return Pose.from_transform(
+            self.T_cam_bin,
+            "icp" if self.accepted else "initial",
+            refined=self.accepted,
+            symmetry=self.symmetry,
+        )
 
     @property
     def fitness(self) -> float | None:
@@ -463,7 +479,7 @@ def refine_pose_icp(
     T_init = _check_T(T_init, "T_init")
 
     def done(**kw: Any) -> RefineResult:
-        return RefineResult(time_ms=(time.perf_counter() - t0) * 1e3, **kw)
+        return RefineResult(time_ms=(time.perf_counter() - t0) * 1e3, symmetry=symmetry, **kw)
 
     starts = symmetric_starts(T_init, symmetry)
     problem = IcpProblem(points_cam, starts, model, cfg)

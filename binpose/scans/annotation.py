@@ -19,12 +19,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from binpose.errors import ScanFormatError
 from binpose.io_utils import atomic_write_text
-from binpose.symmetry import det_fix
+from binpose.pose import Pose
+from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup, det_fix
 
 __all__ = [
     "Annotation",
@@ -58,6 +60,23 @@ class Annotation:
     T_cam_bin_original: np.ndarray
     det_fixed: bool
     corners: np.ndarray | None
+
+    def pose(
+        self, source: str = "annotation", symmetry: SymmetryGroup = BIN_SYMMETRY, **kwargs: Any
+    ) -> Pose:
+        """The annotated (det-fixed) pose as a :class:`~binpose.pose.Pose`.
+
+        Args:
+            source: its label (``"annotation"``; e.g. ``"file"`` for a prediction file).
+            symmetry: the bin's symmetry group (errors against it are the minimum over it).
+            **kwargs: further :class:`~binpose.pose.Pose` fields.
+
+        Returns:
+            ``Pose(source, R_cam_bin, t_cam_bin_mm)`` of :attr:`T_cam_bin` (bin -> camera,
+            mm), with ``path`` the file it came from.
+        """
+        kwargs.setdefault("path", str(self.path))
+        return Pose.from_transform(self.T_cam_bin, source, symmetry=symmetry, **kwargs)
 
 
 def format_number(x: float) -> str:

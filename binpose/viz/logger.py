@@ -28,14 +28,14 @@ import re
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 if TYPE_CHECKING:
     from binpose.scans.types import Scan
 
-__all__ = ["PREDICTION", "REQUEST_TIMELINE", "PredictionLogger"]
+__all__ = ["PREDICTION", "REQUEST_TIMELINE", "LoggedPose", "PredictionLogger"]
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,22 @@ _STOP = object()
 
 def _is_grpc_target(target: str) -> bool:
     return "://" in target or re.fullmatch(r"[A-Za-z0-9_.\-\[\]:]+:\d+", target) is not None
+
+
+class LoggedPose(Protocol):
+    """What :class:`PredictionLogger` logs: a :class:`binpose.pose.Pose`, or any object with
+    ``R_cam_bin`` (3, 3) (bin -> camera) and ``t_cam_bin_mm`` (3,) mm.
+
+    Of a :class:`~binpose.pose.Pose` the logger also logs ``refined`` (the label),
+    ``to_dict()`` (the text), ``confidence``, ``valid_pixel_fraction`` (else the scan's)
+    and ``timing_ms``; an object without them is logged without them.
+    """
+
+    @property
+    def R_cam_bin(self) -> np.ndarray: ...
+
+    @property
+    def t_cam_bin_mm(self) -> np.ndarray: ...
 
 
 class PredictionLogger:
@@ -128,14 +144,13 @@ class PredictionLogger:
 
     # -- request side -------------------------------------------------------------------
 
-    def log(self, scan: Scan, pose: Any, *, name: str | None = None) -> bool:
+    def log(self, scan: Scan, pose: LoggedPose, *, name: str | None = None) -> bool:
         """Queue one prediction for logging; returns at once.
 
         Args:
             scan: the scan predicted on (``xyz`` (H, W, 3) camera frame mm, ``valid``,
                 ``intensity``); it must not be modified afterwards.
-            pose: a :class:`binpose.predictor.Pose` (``R_cam_bin`` (3, 3), ``t_cam_bin_mm``
-                (3,) mm, ``confidence``, ``valid_pixel_fraction``, ``timing_ms``, ``to_dict()``).
+            pose: the :class:`binpose.pose.Pose` predicted (see :class:`LoggedPose`).
             name: a label for the request (e.g. the uploaded file name).
 
         Returns:
@@ -199,7 +214,9 @@ class PredictionLogger:
                     self._done += 1
                     self._drained.notify_all()
 
-    def _log_item(self, index: int, wall: float, scan: Scan, pose: Any, name: str | None) -> None:
+    def _log_item(
+        self, index: int, wall: float, scan: Scan, pose: LoggedPose, name: str | None
+    ) -> None:
         import rerun as rr
 
         from binpose.viz.recording import log_bin, log_scan_data
@@ -216,6 +233,7 @@ class PredictionLogger:
         rec.set_time(REQUEST_TIMELINE, sequence=index)
         rec.set_time(TIME_TIMELINE, timestamp=wall)
         log_scan_data(rec, scan, self.max_points)
+        # a Pose has every field; a bare LoggedPose logs what it has
         label = "prediction" + (" (refined)" if getattr(pose, "refined", False) else "")
         log_bin(rec, PREDICTION, R, t, self.bounds, (255, 133, 27), label, self.axis_length_mm)
         as_dict = (

@@ -14,7 +14,7 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,6 +25,7 @@ from binpose.viz.sources import PoseSource
 
 if TYPE_CHECKING:
     from binpose.scans.types import Scan
+    from binpose.viz.recording import ReviewRecording
 
 __all__ = ["SceneBins", "ViewOptions", "ViewResult", "review_scan", "run_view"]
 
@@ -234,6 +235,13 @@ def _unreadable(item: object, exc: BinposeError) -> ScanReview:
     return review
 
 
+ReviewItem = Callable[[int, "Scan | BinposeError"], tuple["Scan | None", ScanReview]]
+"""Reviews item ``i`` once loaded: ``(the scan, or None when unreadable; its review)``."""
+
+LogStep = Callable[["Scan", ScanReview], None]
+"""Logs one reviewed scan as the recording's next step."""
+
+
 def run_view(
     scans: Sequence[object],
     sources: Sequence[PoseSource] = (),
@@ -256,11 +264,7 @@ def run_view(
     Raises:
         DataRootError: no scans given.
     """
-    from tqdm import tqdm
-
     from binpose.errors import DataRootError
-    from binpose.viz.blueprint import review_blueprint
-    from binpose.viz.recording import ReviewRecording, open_stream
 
     opts = options or ViewOptions()
     items = list(scans)[:: opts.every]
@@ -270,64 +274,107 @@ def run_view(
     if len(set(labels)) != len(labels):
         raise ValueError(f"prediction source labels must be unique, got {labels}")
     bins = SceneBins()
-    reviews: list[ScanReview | None] = [None] * len(items)
 
     def review_item(i: int, scan: Scan | BinposeError) -> tuple[Scan | None, ScanReview]:
         if isinstance(scan, BinposeError):
             return None, _unreadable(items[i], scan)
-        box = bins.box_for(scan)
-        return scan, review_scan(scan, sources, opts.thresholds, box)
+        return scan, review_scan(scan, sources, opts.thresholds, bins.box_for(scan))
 
     logged: list[ScanReview] = []
     with contextlib.ExitStack() as stack:
-        rec = open_stream(
-            opts.application_id,
-            path=opts.out,
-            spawn=opts.spawn,
-            connect=opts.connect,
-            blueprint=review_blueprint(has_predictions=bool(labels)),
-            stack=stack,
-        )
-        recording = ReviewRecording(
-            rec,
-            labels,
-            thresholds=opts.thresholds,
-            max_points=opts.max_points,
-            show_symmetric=opts.show_symmetric,
-        )
+        recording = _open_recording(opts, labels, stack)
 
-        def log(step: int, scan: Scan, review: ScanReview) -> None:
+        def log(scan: Scan, review: ScanReview) -> None:
+            step = len(logged)
             recording.log_scan(step, scan, review, bins.box_for(scan))
             logged.append(review)
             if on_step is not None:
                 on_step(step, review)
 
-        bar = dict(unit="scan", disable=not opts.progress, dynamic_ncols=True)
-        every = range(len(items))
         if opts.worst is None:
-            for i, loaded in tqdm(_prefetch(items, every), total=len(items), desc="view", **bar):
-                scan, review = review_item(i, loaded)
-                reviews[i] = review
-                if scan is not None:
-                    log(len(logged), scan, review)
+            reviews = _review_in_order(items, review_item, log, opts.progress)
         else:
-            for i, loaded in tqdm(_prefetch(items, every), total=len(items), desc="review", **bar):
-                reviews[i] = review_item(i, loaded)[1]
-            done = [r for r in reviews if r is not None]
-            order = sorted(
-                (i for i, r in enumerate(done) if r.readable),
-                key=lambda i: done[i].badness(),
-                reverse=True,
-            )[: opts.worst]
-            for i, loaded in tqdm(_prefetch(items, order), total=len(order), desc="record", **bar):
-                if isinstance(loaded, BinposeError):  # changed on disk since the first pass
-                    raise loaded
-                log(len(logged), loaded, done[i])
+            reviews = _review_worst_first(items, review_item, log, opts.worst, opts.progress)
+    return _write_report(opts, reviews, logged)
 
-    all_reviews = [r for r in reviews if r is not None]
+
+def _open_recording(
+    opts: ViewOptions, labels: list[str], stack: contextlib.ExitStack
+) -> ReviewRecording:
+    """The recording's sinks (file, viewer) opened on ``stack``, and its layout."""
+    from binpose.viz.blueprint import review_blueprint
+    from binpose.viz.recording import ReviewRecording, open_stream
+
+    rec = open_stream(
+        opts.application_id,
+        path=opts.out,
+        spawn=opts.spawn,
+        connect=opts.connect,
+        blueprint=review_blueprint(has_predictions=bool(labels)),
+        stack=stack,
+    )
+    return ReviewRecording(
+        rec,
+        labels,
+        thresholds=opts.thresholds,
+        max_points=opts.max_points,
+        show_symmetric=opts.show_symmetric,
+    )
+
+
+def _bar(progress: bool) -> dict[str, Any]:
+    """tqdm's arguments of the view's progress bars."""
+    return {"unit": "scan", "disable": not progress, "dynamic_ncols": True}
+
+
+def _review_in_order(
+    items: Sequence[object], review_item: ReviewItem, log: LogStep, progress: bool
+) -> list[ScanReview]:
+    """One pass: review every scan and log each readable one, in input order."""
+    from tqdm import tqdm
+
+    reviews = []
+    loads = _prefetch(items, range(len(items)))
+    for i, loaded in tqdm(loads, total=len(items), desc="view", **_bar(progress)):
+        scan, review = review_item(i, loaded)
+        reviews.append(review)
+        if scan is not None:
+            log(scan, review)
+    return reviews
+
+
+def _review_worst_first(
+    items: Sequence[object], review_item: ReviewItem, log: LogStep, worst: int, progress: bool
+) -> list[ScanReview]:
+    """Review every scan, then read the ``worst`` worst again and log them, worst first."""
+    from tqdm import tqdm
+
+    loads = _prefetch(items, range(len(items)))
+    reviews = [
+        review_item(i, loaded)[1]
+        for i, loaded in tqdm(loads, total=len(items), desc="review", **_bar(progress))
+    ]
+    order = sorted(
+        (i for i, r in enumerate(reviews) if r.readable),
+        key=lambda i: reviews[i].badness(),
+        reverse=True,
+    )[:worst]
+    for i, loaded in tqdm(
+        _prefetch(items, order), total=len(order), desc="record", **_bar(progress)
+    ):
+        if isinstance(loaded, BinposeError):  # changed on disk since the first pass
+            raise loaded
+        log(loaded, reviews[i])
+    return reviews
+
+
+def _write_report(
+    opts: ViewOptions, reviews: list[ScanReview], logged: list[ScanReview]
+) -> ViewResult:
+    """Write the report of the flagged scans beside the recording; the run's result."""
     md, csv_path = report_paths(opts.report_base())
     flagged = write_report(
-        all_reviews,
+        reviews,
         md,
         csv_path,
         opts.thresholds,
@@ -337,7 +384,7 @@ def run_view(
         recording=None if opts.out is None else Path(opts.out),
         report_markdown=md,
         report_csv=csv_path,
-        reviews=all_reviews,
+        reviews=reviews,
         logged=logged,
         flagged=flagged,
     )

@@ -17,8 +17,10 @@ and the flags that put a scan into the report. The checks and their thresholds
   scan is hard or the annotation is wrong: worth a look either way.
 - ``prediction-failed``: a source could not predict (e.g. too few valid points).
 
-Errors are computed by :mod:`binpose.metrics`, the same functions ``binpose evaluate``
-uses, so the recording, the report and the evaluation agree.
+Every estimate is a :class:`binpose.pose.Pose` (``PoseEstimate`` is that class under its
+old name) whose ``source`` is the series label. Errors are :meth:`Pose.errors_to
+<binpose.pose.Pose.errors_to>` (through :mod:`binpose.metrics`, the same functions
+``binpose evaluate`` uses), so the recording, the report and the evaluation agree.
 """
 
 from __future__ import annotations
@@ -33,15 +35,13 @@ from pathlib import Path
 import numpy as np
 
 from binpose.io_utils import atomic_write_text
-from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
-from binpose.transforms import rt_to_transform
+from binpose.pose import Pose, PoseErrors
 
 __all__ = [
     "PoseErrors",
     "PoseEstimate",
     "ReviewThresholds",
     "ScanReview",
-    "pose_errors",
     "report_paths",
     "scan_markdown",
     "write_report",
@@ -69,69 +69,9 @@ class ReviewThresholds:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
-@dataclass(frozen=True)
-class PoseEstimate:
-    """One source's estimate of the bin pose in one scan.
-
-    Attributes:
-        source: the series label (e.g. ``"gs6d-ere"``, ``"gs6d-ere+icp"``, ``"file"``).
-        R_cam_bin: (3, 3) float64 rotation, bin -> camera.
-        t_cam_bin_mm: (3,) float64 translation, camera frame, mm.
-        refined: True when ICP refined it.
-        confidence: the final pose's calibrated confidence in [0, 1], or None (a network
-            pose before refinement, a pose from a file).
-        verified: whether the final pose is verified; None where not judged.
-        symmetry: the symmetry group its errors are measured under.
-    """
-
-    source: str
-    R_cam_bin: np.ndarray
-    t_cam_bin_mm: np.ndarray
-    refined: bool = False
-    confidence: float | None = None
-    verified: bool | None = None
-    symmetry: SymmetryGroup = BIN_SYMMETRY
-
-    def __post_init__(self) -> None:
-        R = np.asarray(self.R_cam_bin, dtype=np.float64)
-        t = np.asarray(self.t_cam_bin_mm, dtype=np.float64).reshape(-1)
-        if R.shape != (3, 3) or t.shape != (3,):
-            raise ValueError(f"expected R (3, 3) and t (3,), got {R.shape} and {t.shape}")
-        object.__setattr__(self, "R_cam_bin", R)
-        object.__setattr__(self, "t_cam_bin_mm", t)
-
-    @property
-    def T_cam_bin(self) -> np.ndarray:
-        """(4, 4) float64 bin -> camera transform (mm)."""
-        return rt_to_transform(self.R_cam_bin, self.t_cam_bin_mm)
-
-
-@dataclass(frozen=True)
-class PoseErrors:
-    """Errors of one estimate against the annotation.
-
-    Attributes:
-        rotation_deg: symmetry-aware geodesic rotation error, degrees.
-        translation_mm: Euclidean translation error, mm.
-    """
-
-    rotation_deg: float
-    translation_mm: float
-
-
-def pose_errors(estimate: PoseEstimate, T_cam_bin: np.ndarray) -> PoseErrors:
-    """The errors of ``estimate`` against an annotation, via :mod:`binpose.metrics`.
-
-    Args:
-        estimate: the predicted pose.
-        T_cam_bin: (4, 4) the det-fixed annotation (bin -> camera, mm).
-    """
-    from binpose.metrics import rotation_error_deg, translation_error_mm
-
-    T = np.asarray(T_cam_bin, dtype=np.float64)
-    rot = rotation_error_deg(estimate.R_cam_bin, T[:3, :3], symmetries=estimate.symmetry)
-    trans = translation_error_mm(estimate.t_cam_bin_mm, T[:3, 3])
-    return PoseErrors(rotation_deg=float(rot), translation_mm=float(trans))
+PoseEstimate = Pose
+"""One source's estimate of the bin pose in one scan: binpose's one
+:class:`~binpose.pose.Pose` (the old name, kept for callers)."""
 
 
 @dataclass
@@ -146,7 +86,7 @@ class ScanReview:
         valid_fraction: share of pixels with a measurement, [0, 1].
         corner_disagreement_mm: see the module docstring; None without corners.
         box_source: where the drawn box came from (``"bin.stl"``, ``"corners"``, ``"default"``).
-        estimates: the pose of each source that succeeded.
+        estimates: the pose of each source that succeeded (``source`` = its series label).
         errors: per source label, the errors against the annotation (when annotated).
         failures: per source label, why it produced no pose.
         flags: the checks that failed (filled by :meth:`apply_thresholds`).
@@ -159,7 +99,7 @@ class ScanReview:
     valid_fraction: float = 0.0
     corner_disagreement_mm: float | None = None
     box_source: str = "default"
-    estimates: list[PoseEstimate] = field(default_factory=list)
+    estimates: list[Pose] = field(default_factory=list)
     errors: dict[str, PoseErrors] = field(default_factory=dict)
     failures: dict[str, str] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
@@ -176,11 +116,12 @@ class ScanReview:
         stem = p.name.split(".")[0].removesuffix("_positions")
         return f"{p.parent.name}/{stem}"
 
-    def add_estimate(self, estimate: PoseEstimate, T_cam_bin: np.ndarray | None) -> None:
-        """Record an estimate and, with an annotation, its errors."""
+    def add_estimate(self, estimate: Pose, truth: Pose | np.ndarray | None) -> None:
+        """Record an estimate and, with an annotation (a :class:`Pose` or its (4, 4)
+        transform, bin -> camera, mm), its errors."""
         self.estimates.append(estimate)
-        if T_cam_bin is not None:
-            self.errors[estimate.source] = pose_errors(estimate, T_cam_bin)
+        if truth is not None:
+            self.errors[estimate.source] = estimate.errors_to(truth)
 
     def apply_thresholds(self, thresholds: ReviewThresholds) -> list[str]:
         """Recompute :attr:`flags` from the checks; returns them."""

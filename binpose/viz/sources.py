@@ -9,23 +9,23 @@
   another method.
 
 Each source turns a :class:`~binpose.scans.types.Scan` into a list of
-:class:`~binpose.viz.review.PoseEstimate`; a scan it cannot handle raises
-:class:`~binpose.errors.BinposeError`, which the review records as a failed prediction.
+:class:`~binpose.pose.Pose` whose ``source`` is the series label; a scan it cannot handle
+raises :class:`~binpose.errors.BinposeError`, which the review records as a failed
+prediction.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
-
-import numpy as np
+from typing import TYPE_CHECKING, Protocol
 
 from binpose.errors import ScanFormatError
+from binpose.pose import REFINE_MODES, Pose, RefineMode
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
-from binpose.viz.review import PoseEstimate
 
 if TYPE_CHECKING:
+    from binpose.predictor import Predictor
     from binpose.scans.types import Scan
 
 __all__ = [
@@ -33,7 +33,6 @@ __all__ = [
     "PoseSource",
     "PredictionFileSource",
     "checkpoint_labels",
-    "estimate_from_pose",
     "source_labels",
 ]
 
@@ -48,8 +47,9 @@ class PoseSource(Protocol):
         """The series it produces, in order."""
         ...
 
-    def estimate(self, scan: Scan) -> list[PoseEstimate]:
-        """The poses for one scan (one per label); raises BinposeError when it cannot."""
+    def estimate(self, scan: Scan) -> list[Pose]:
+        """The poses for one scan (one per label, as ``source``); raises BinposeError when
+        it cannot."""
         ...
 
 
@@ -79,37 +79,14 @@ def checkpoint_labels(paths: Sequence[str | Path]) -> list[str]:
     return out
 
 
-def estimate_from_pose(
-    pose: Any, source: str, symmetry: SymmetryGroup = BIN_SYMMETRY
-) -> PoseEstimate:
-    """A :class:`PoseEstimate` from a :class:`binpose.predictor.Pose` (duck-typed).
-
-    Args:
-        pose: has ``R_cam_bin`` (3, 3), ``t_cam_bin_mm`` (3,) mm, ``refined``, ``confidence``
-            and ``verified`` (the final pose's).
-        source: the series label.
-        symmetry: the group its errors are measured under.
-    """
-    conf = getattr(pose, "confidence", None)
-    verified = getattr(pose, "verified", None)
-    return PoseEstimate(
-        source=source,
-        R_cam_bin=np.asarray(pose.R_cam_bin, dtype=np.float64),
-        t_cam_bin_mm=np.asarray(pose.t_cam_bin_mm, dtype=np.float64),
-        refined=bool(getattr(pose, "refined", False)),
-        confidence=None if conf is None else float(conf),
-        verified=None if verified is None else bool(verified),
-        symmetry=symmetry,
-    )
-
-
 class CheckpointSource:
     """Predictions of one checkpoint, through :class:`binpose.predictor.Predictor`.
 
     With ``refine="icp"`` one :meth:`~binpose.predictor.Predictor.predict` call gives both
-    series: the network's pose (``Pose.R_network``, ``Pose.t_network_mm``) as ``label``
-    and the final (refined, verified) pose as ``label + "+icp"``, which carries the
-    confidence and the verified flag.
+    series: the network's pose (:attr:`Pose.network <binpose.pose.Pose.network>`) as
+    ``label`` and the final (refined, verified) pose as ``label + "+icp"``, which carries
+    the confidence and the verified flag. Both are measured under the checkpoint's
+    symmetry group (what ``binpose evaluate`` measures under).
 
     Args:
         predictor: a loaded Predictor (see :meth:`from_checkpoint`).
@@ -117,17 +94,17 @@ class CheckpointSource:
         refine: ``"none"`` or ``"icp"``.
     """
 
-    def __init__(self, predictor: Any, label: str, *, refine: str = "none") -> None:
-        if refine not in ("none", "icp"):
+    def __init__(self, predictor: Predictor, label: str, *, refine: RefineMode = "none") -> None:
+        if refine not in REFINE_MODES:
             raise ValueError(f"refine must be 'none' or 'icp', got {refine!r}")
         self.predictor = predictor
         self.label = label
-        self.refine = refine
-        self.symmetry = _predictor_symmetry(predictor)
+        self.refine: RefineMode = refine
+        self.symmetry = predictor.symmetry
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, label: str, *, refine: str = "none", device: str = "cpu"
+        cls, path: str | Path, label: str, *, refine: RefineMode = "none", device: str = "cpu"
     ) -> CheckpointSource:
         """Load ``path`` with :meth:`binpose.predictor.Predictor.from_checkpoint`."""
         from binpose.predictor import Predictor
@@ -138,17 +115,11 @@ class CheckpointSource:
     def labels(self) -> tuple[str, ...]:
         return (self.label, f"{self.label}+icp") if self.refine == "icp" else (self.label,)
 
-    def estimate(self, scan: Scan) -> list[PoseEstimate]:
+    def estimate(self, scan: Scan) -> list[Pose]:
         pose = self.predictor.predict(scan, refine=self.refine)
         if self.refine == "none":
-            return [estimate_from_pose(pose, self.label, self.symmetry)]
-        network = PoseEstimate(
-            source=self.label,
-            R_cam_bin=np.asarray(pose.R_network, dtype=np.float64),
-            t_cam_bin_mm=np.asarray(pose.t_network_mm, dtype=np.float64),
-            symmetry=self.symmetry,
-        )
-        return [network, estimate_from_pose(pose, f"{self.label}+icp", self.symmetry)]
+            return [pose.relabel(self.label)]
+        return [pose.network_pose.relabel(self.label), pose.relabel(f"{self.label}+icp")]
 
 
 def source_labels(paths: Sequence[str | Path], config_names: Sequence[str]) -> list[str]:
@@ -157,15 +128,6 @@ def source_labels(paths: Sequence[str | Path], config_names: Sequence[str]) -> l
     if len(set(config_names)) == len(config_names) and all(config_names):
         return [str(n) for n in config_names]
     return checkpoint_labels(paths)
-
-
-def _predictor_symmetry(predictor: Any) -> SymmetryGroup:
-    """The checkpoint's symmetry group (what ``binpose evaluate`` measures under)."""
-    for holder in (predictor, getattr(predictor, "checkpoint", None)):
-        sym = getattr(holder, "symmetry", None)
-        if isinstance(sym, SymmetryGroup):
-            return sym
-    return BIN_SYMMETRY
 
 
 class PredictionFileSource:
@@ -191,18 +153,10 @@ class PredictionFileSource:
 
         return scan_files(scan.path).prediction
 
-    def estimate(self, scan: Scan) -> list[PoseEstimate]:
+    def estimate(self, scan: Scan) -> list[Pose]:
         from binpose.scans.annotation import read_annotation
 
         path = self.path_for(scan)
         if not path.is_file():
             raise ScanFormatError(path, "prediction file not found")
-        T = read_annotation(path).T_cam_bin
-        return [
-            PoseEstimate(
-                source=self.label,
-                R_cam_bin=T[:3, :3],
-                t_cam_bin_mm=T[:3, 3],
-                symmetry=self.symmetry,
-            )
-        ]
+        return [read_annotation(path).pose(self.label, self.symmetry)]

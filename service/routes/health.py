@@ -45,7 +45,7 @@ def healthz(state: State) -> JSONResponse:
 def readyz(state: State) -> JSONResponse:
     """200 once the model is loaded and warmed up with one inference; 503 before."""
     slot = state.slot
-    if slot.status == "ready":
+    if slot.status == "ready" and slot.predictor is not None:
         fingerprint = slot.predictor.checkpoint.fingerprint
         return JSONResponse(ReadyResponse(status="ready", fingerprint=fingerprint).model_dump())
     if slot.status == "failed":

@@ -15,18 +15,26 @@ The order of work, chosen so that an overloaded or unready server refuses cheapl
 
 from __future__ import annotations
 
+import math
 import time
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request
-from starlette.datastructures import UploadFile
+from starlette.datastructures import FormData, UploadFile
 
 from binpose.errors import BinposeError, ScanFormatError
+from binpose.pose import RefineMode
 from service.decode import SCAN_FIELDS, Upload, check_fields, uploads_to_scan
 from service.errors import ServiceError
 from service.inference import QueueFull
 from service.schemas import ErrorResponse, PredictResponse, finite_json
 from service.state import ServiceState, get_state, ready_predictor
+
+if TYPE_CHECKING:
+    from binpose.frames import OutputFrame
+    from binpose.pose import Pose
+    from binpose.predictor import Predictor
+    from binpose.scans.types import Scan
 
 router = APIRouter(tags=["predict"])
 
@@ -106,12 +114,12 @@ SizeQuery = Annotated[
 ]
 
 RefineQuery = Annotated[
-    Literal["icp", "none"] | None,
+    RefineMode | None,
     Query(description="refinement: icp (point-to-plane ICP) or none; default: the server's"),
 ]
 
 
-def _collect(form: Any) -> list[tuple[str, UploadFile]]:
+def _collect(form: FormData) -> list[tuple[str, UploadFile]]:
     """The uploaded files by field, checked: known fields, files only, one per field."""
     seen: dict[str, UploadFile] = {}
     for key, value in form.multi_items():
@@ -134,11 +142,11 @@ def _collect(form: Any) -> list[tuple[str, UploadFile]]:
 
 def _run_job(
     state: ServiceState,
-    predictor: Any,
+    predictor: Predictor,
     files: list[tuple[str, UploadFile]],
-    mode: str,
+    mode: RefineMode,
     size: tuple[int, int] | None = None,
-) -> tuple[Any, Any, float]:
+) -> tuple[Scan, Pose, float]:
     """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
     t0 = time.perf_counter()
     uploads = {}
@@ -164,15 +172,20 @@ def _run_job(
 
 
 def _response(
-    predictor: Any,
-    scan: Any,
-    pose: Any,
-    mode: str,
+    predictor: Predictor,
+    scan: Scan,
+    pose: Pose,
+    mode: RefineMode,
     times: dict[str, float],
-    frame: Any = None,
+    frame: OutputFrame | None = None,
 ) -> dict[str, Any]:
+    """The :class:`~service.schemas.PredictResponse` fields of one final pose."""
     ckpt = predictor.checkpoint
     tm = pose.timing_ms
+    dropped = pose.dropped_pixels
+    if dropped is None and scan.dropped is not None:
+        dropped = scan.dropped.to_dict()
+    frac = pose.valid_pixel_fraction
     return {
         "frame": "camera",
         "units": "mm",
@@ -183,12 +196,12 @@ def _response(
         "T_cam_bin": pose.T_cam_bin.tolist(),
         "symmetric_equivalent": pose.symmetric_equivalent.tolist(),
         "representation": predictor.representation.name,
-        "confidence": float(pose.confidence),
+        "confidence": math.nan if pose.confidence is None else float(pose.confidence),
         "verified": bool(pose.verified),
         "verification": finite_json(pose.verification),
         "head_confidence": pose.head_confidence,
         "calibration": pose.calibration or {},
-        "dropped_pixels": pose.dropped_pixels or scan.dropped.to_dict(),
+        "dropped_pixels": dropped,
         "refined": bool(pose.refined),
         "refine": mode,
         "refinement": finite_json(pose.refinement),
@@ -197,7 +210,7 @@ def _response(
             "translation_mm": pose.t_network_mm.tolist(),
         },
         "translation_source": pose.translation_source,
-        "valid_pixel_fraction": float(pose.valid_pixel_fraction),
+        "valid_pixel_fraction": float(scan.valid_fraction if frac is None else frac),
         "input_size": {"width": scan.width, "height": scan.height},
         "model": {
             "fingerprint": ckpt.fingerprint,
