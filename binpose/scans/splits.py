@@ -1,15 +1,14 @@
 """The papers' splits: every 5th entry of a training root is validation; test roots whole.
 
-Order of operations (matching the reference training code): the split index ``i`` is the
-entry's position in its root's sorted order over **all** scans of the root, real and
-synthetic; ``real_only`` then drops synthetic scenes. A real scan therefore lands in the
-same split whether or not ``real_only`` is set, so the real-only validation set is a
-subset of the all-data one and no scan validates one experiment while it trains the
-other. This is the reference training code's order of operations: it split
-the full index by ``i % 5`` and then picked real entries by the synthetic flag. (The
-paper's figures do not decide between the two orders: filtering first would give
-481 - ceil(481 / 5) = 384 real training scans too, and splitting first gives about 384
-with the exact count depending on where the real scans sit in the listing.)
+Order of operations (the reference's dataset code, 3Drot): ``real_only`` first drops the
+synthetic scenes, then the split index ``i`` is the entry's position among the entries
+that are left, in the root's sorted order. The reference's 481 real scans therefore give
+exactly 481 - ceil(481 / 5) = 384 training and 97 validation scans. Without
+``real_only`` the index runs over all scans of the root, real and synthetic.
+
+A consequence: a real scan can validate the real-only experiment and train the all-data
+one (and the other way round), since its index differs between the two. Compare the two
+experiments' figures as the paper does (each on its own test set), not scan by scan.
 """
 
 from __future__ import annotations
@@ -81,7 +80,8 @@ def make_splits(
     Args:
         train_roots: one or more dataset roots (each split on its own, index restarting).
         test_roots: roots used whole as the test split.
-        real_only: drop synthetic scenes after the split index is computed (see module doc).
+        real_only: drop synthetic scenes, then split the real scans by their position among
+            the real ones (the reference's order; see the module docstring).
         discoveries: already computed :func:`discover` results to reuse, by root.
 
     Raises:
@@ -99,9 +99,11 @@ def make_splits(
             d = cache.get(root) or discover(root)
             out.discoveries.append(d)
             out.skipped.extend(d.skipped)
-            for e in d.entries:
-                split = split_of(e.order) if role == "train" else "test"
-                if real_only and e.synthetic:
-                    continue
+            # real_only filters first, then the index counts the entries left (the
+            # reference's order); otherwise it is the entry's order over the whole root
+            kept = [e for e in d.entries if not (real_only and e.synthetic)]
+            for k, e in enumerate(kept):
+                i = k if real_only else e.order
+                split = split_of(i) if role == "train" else "test"
                 out.get(split).append(e.with_split(split))
     return out

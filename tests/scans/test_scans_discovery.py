@@ -89,7 +89,7 @@ def _mixed_root(tmp_path):
     return root, test
 
 
-def test_splits_index_before_real_only_filter(tmp_path):
+def test_splits_real_only_filters_then_splits(tmp_path):
     root, test = _mixed_root(tmp_path)
     s = make_splits(root, [test])
     assert s.sizes() == {"train": 8, "val": 2, "test": 3}
@@ -97,12 +97,24 @@ def test_splits_index_before_real_only_filter(tmp_path):
     assert all(e.split == "val" for e in s.val) and all(e.split == "test" for e in s.test)
 
     r = make_splits(root, [test], real_only=True)
-    # The split index is computed over the whole root first: order 5 was synthetic, so
-    # the real-only validation set is the all-data one minus its synthetic scans.
-    assert [(e.scene, e.order) for e in r.val] == [("A_real", 0)]
-    assert r.sizes() == {"train": 6, "val": 1, "test": 2}
-    assert {e.txt_path for e in r.val} <= {e.txt_path for e in s.val}
+    # The synthetic scenes are dropped first; the index then counts the 7 real scans
+    # (A_real 0..2 are positions 0..2, C_real 6..9 are 3..6): positions 0 and 5 validate.
+    assert [(e.scene, e.order) for e in r.val] == [("A_real", 0), ("C_real", 8)]
+    assert r.sizes() == {"train": 5, "val": 2, "test": 2}
     assert not any(e.synthetic for e in r.train + r.val + r.test)
+
+
+def test_splits_real_only_when_synthetic_scenes_sort_first(tmp_path):
+    root = tmp_path / "TRAIN"
+    write_scene(root / "A_synth", 3, seed=1, synthetic=True)  # orders 0, 1, 2
+    write_scene(root / "B_real", 6, seed=2)  # orders 3 .. 8
+    r = make_splits(root, real_only=True)
+    # filter, then split: B_real's scans are positions 0..5, so orders 3 and 8 validate
+    # (splitting first would validate only order 5, the one real multiple of 5)
+    assert [(e.scene, e.order) for e in r.val] == [("B_real", 3), ("B_real", 8)]
+    assert [e.order for e in r.train] == [4, 5, 6, 7]
+    s = make_splits(root)
+    assert [e.order for e in s.val] == [0, 5]
 
 
 def test_two_training_roots_restart_the_index(tmp_path):
@@ -177,7 +189,7 @@ def test_cli_index(tmp_path, capsys):
     out = tmp_path / "index.json"
     assert main(["data", "index", str(root), "--test-root", str(test), "--real-only",
                  "--out", str(out)]) == 0  # fmt: skip
-    assert "wrote 9 entries (train 6, val 1, test 2, real only)" in capsys.readouterr().out
+    assert "wrote 9 entries (train 5, val 2, test 2, real only)" in capsys.readouterr().out
     assert len(json.loads(out.read_text())) == 9
     assert main(["data", "index", str(tmp_path / "missing"), "--out", str(out)]) == 2
     assert "dataset root not found" in capsys.readouterr().err
