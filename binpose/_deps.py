@@ -8,16 +8,19 @@
   absent: :func:`require` imports one or raises a :class:`MissingExtraError` naming the extra
   to install (the CLI prints it as one line and exits 2); :func:`optional` imports one or
   notes once on stderr what is skipped without it.
+
+Deferring imports in general (lazy package names, lazy modules, registries of optional
+parts) is :mod:`binpose._lazy`.
 """
 
 from __future__ import annotations
 
 import ctypes
-import importlib
 import os
 import sys
 from types import ModuleType
 
+from binpose._lazy import load
 from binpose.errors import BinposeError
 
 _cv2: ModuleType | None = None
@@ -56,7 +59,7 @@ def require(module: str, what: str) -> ModuleType:
             message reads ``"binpose view needs rerun-sdk: pip install 'binpose[viz]'"``.
     """
     try:
-        return importlib.import_module(module)
+        return load(module)
     except ModuleNotFoundError as exc:
         dist, extra = OPTIONAL[module]
         # the package may be there with one of its own dependencies missing

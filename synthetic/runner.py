@@ -20,13 +20,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
+
+if TYPE_CHECKING:
+    from synthetic.training import BenchData, Protocol
 
 __all__ = ["parse_configs", "register", "run_benchmark", "write_report"]
 
@@ -112,7 +115,7 @@ def run_benchmark(
     data: str | Path,
     out: str | Path,
     config_ids: Sequence[int],
-    protocol: Any,
+    protocol: Protocol,
     seeds: int = 1,
     device: str = "auto",
     weights_path: str | Path | None = None,
@@ -142,15 +145,48 @@ def run_benchmark(
     """
     import torch
 
-    from binpose.rotations import get_config
-    from synthetic.training import load_bench_data, train_config
-
     if seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {seeds}")
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     out = Path(out)
-    plan = {
+    bench = _start_benchmark(data, out, config_ids, protocol, seeds, device, weights_path, progress)
+    tasks = _tasks(out, config_ids, seeds)
+    kwargs: dict[str, Any] = {"device": device, "weights_path": weights_path}
+
+    def report(k: int, seed: int, cid: int, result: dict[str, Any]) -> None:
+        _print_result(k, len(tasks), seed, cid, result)
+        write_report(out, bench.name, plots=False)
+
+    if jobs <= 1:
+        _train_in_process(tasks, bench, protocol, kwargs, progress, report)
+    else:
+        _train_in_pool(tasks, data, protocol, kwargs, jobs, threads, report)
+    return write_report(out, bench.name, plots=plots)
+
+
+_Task = tuple[int, int, Path]
+"""(seed, configuration id, run folder)."""
+
+
+def _start_benchmark(
+    data: str | Path,
+    out: Path,
+    config_ids: Sequence[int],
+    protocol: Protocol,
+    seeds: int,
+    device: str,
+    weights_path: str | Path | None,
+    progress: bool,
+) -> BenchData:
+    """Check the plan against ``out/benchmark.json``, load the data, write the plan.
+
+    Returns:
+        The loaded benchmark data (``synthetic.training.load_bench_data``).
+    """
+    from synthetic.training import load_bench_data
+
+    plan: dict[str, Any] = {
         "data": str(Path(data).resolve()),
         "protocol": asdict(protocol),
         "pretrained": weights_path is not None,
@@ -165,8 +201,14 @@ def run_benchmark(
     plan["sizes"] = {k: len(v) for k, v in bench.rotations.items()}
     plan["zeta_deg"] = bench.zeta_deg
     atomic_write_text(out / "benchmark.json", json.dumps(plan, indent=2) + "\n")
+    return bench
 
-    tasks = [
+
+def _tasks(out: Path, config_ids: Sequence[int], seeds: int) -> list[_Task]:
+    """Every (seed, configuration) run, seed by seed, with its folder."""
+    from binpose.rotations import get_config
+
+    return [
         (
             seed,
             cid,
@@ -175,45 +217,69 @@ def run_benchmark(
         for seed in range(seeds)
         for cid in config_ids
     ]
-    kwargs: dict[str, Any] = {"device": device, "weights_path": weights_path}
 
-    def report(k: int, seed: int, cid: int, run_dir: Path, result: dict[str, Any]) -> None:
-        m, cfg = result["metrics"], get_config(cid)
-        print(
-            f"[{k}/{len(tasks)}] {cfg.id:>2} {cfg.name:<16} seed {seed}: mean {m['mean']:6.2f}°  "
-            f"median {m['median']:6.2f}°  mAA(10°) {m['maa10']:.2f}  "
-            f"({result['train_seconds']:.0f} s training)",
-            flush=True,
+
+def _print_result(k: int, n: int, seed: int, cid: int, result: dict[str, Any]) -> None:
+    """One line per finished run: its errors and training time."""
+    from binpose.rotations import get_config
+
+    m, cfg = result["metrics"], get_config(cid)
+    print(
+        f"[{k}/{n}] {cfg.id:>2} {cfg.name:<16} seed {seed}: mean {m['mean']:6.2f}°  "
+        f"median {m['median']:6.2f}°  mAA(10°) {m['maa10']:.2f}  "
+        f"({result['train_seconds']:.0f} s training)",
+        flush=True,
+    )
+
+
+def _train_in_process(
+    tasks: list[_Task],
+    bench: BenchData,
+    protocol: Protocol,
+    kwargs: dict[str, Any],
+    progress: bool,
+    report: Callable[[int, int, int, dict[str, Any]], None],
+) -> None:
+    """The runs one after the other, in this process."""
+    from binpose.rotations import get_config
+    from synthetic.training import train_config
+
+    for k, (seed, cid, run_dir) in enumerate(tasks, start=1):
+        result = train_config(
+            get_config(cid), bench, protocol, run_dir, seed=seed, progress=progress, **kwargs
         )
-        write_report(out, bench.name, plots=False)
+        assert result is not None  # no epoch budget: always trained to the end
+        report(k, seed, cid, result)
 
-    if jobs <= 1:
-        for k, (seed, cid, run_dir) in enumerate(tasks, start=1):
-            result = train_config(
-                get_config(cid), bench, protocol, run_dir, seed=seed, progress=progress, **kwargs
-            )
-            assert result is not None  # no epoch budget: always trained to the end
-            report(k, seed, cid, run_dir, result)
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        # Separate processes, one torch thread each: on a small, shared CPU this beats one
-        # process with several threads (OpenMP threads spin when the cores are busy).
-        with ProcessPoolExecutor(
-            max_workers=jobs,
-            mp_context=mp.get_context("spawn"),
-            initializer=_job_init,
-            initargs=(str(data), protocol, threads or 1, os.getpid()),
-        ) as pool:
-            futures = {
-                pool.submit(_job_run, cid, seed, str(run_dir), kwargs): (seed, cid, run_dir)
-                for seed, cid, run_dir in tasks
-            }
-            for k, fut in enumerate(as_completed(futures), start=1):
-                seed, cid, run_dir = futures[fut]
-                report(k, seed, cid, run_dir, fut.result())
-    return write_report(out, bench.name, plots=plots)
+def _train_in_pool(
+    tasks: list[_Task],
+    data: str | Path,
+    protocol: Protocol,
+    kwargs: dict[str, Any],
+    jobs: int,
+    threads: int,
+    report: Callable[[int, int, int, dict[str, Any]], None],
+) -> None:
+    """The runs in ``jobs`` worker processes, reported as they finish."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # Separate processes, one torch thread each: on a small, shared CPU this beats one
+    # process with several threads (OpenMP threads spin when the cores are busy).
+    with ProcessPoolExecutor(
+        max_workers=jobs,
+        mp_context=mp.get_context("spawn"),
+        initializer=_job_init,
+        initargs=(str(data), protocol, threads or 1, os.getpid()),
+    ) as pool:
+        futures = {
+            pool.submit(_job_run, cid, seed, str(run_dir), kwargs): (seed, cid)
+            for seed, cid, run_dir in tasks
+        }
+        for k, fut in enumerate(as_completed(futures), start=1):
+            seed, cid = futures[fut]
+            report(k, seed, cid, fut.result())
 
 
 _JOB_DATA: Any = None
@@ -239,7 +305,7 @@ def _exit_with_parent(parent_pid: int, interval_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _job_init(data: str, protocol: Any, threads: int, parent_pid: int) -> None:
+def _job_init(data: str, protocol: Protocol, threads: int, parent_pid: int) -> None:
     global _JOB_DATA
     import torch
 

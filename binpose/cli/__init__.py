@@ -8,11 +8,11 @@ modules import heavy libraries inside ``func`` only, so ``--help`` stays fast.
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
 
 from binpose import __version__
+from binpose._lazy import import_present
 from binpose.errors import BinposeError
 
 COMMAND_MODULES = (
@@ -51,13 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"binpose {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # that subcommand is not built yet
-                continue
-            raise
+    for module in import_present(COMMAND_MODULES):  # a subcommand not built is skipped
         module.register(sub)
     return parser
 

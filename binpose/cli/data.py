@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import importlib
+
+from binpose._lazy import import_present
 
 DATA_MODULES = (
     "binpose.cli.data_check",  # check, index
@@ -18,12 +19,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Dataset tools for roots in the bin dataset's format.",
     )
     data_sub = parser.add_subparsers(dest="data_command", metavar="DATA_COMMAND")
-    for name in DATA_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
+    for module in import_present(DATA_MODULES):
         module.register(data_sub)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])

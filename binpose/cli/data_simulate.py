@@ -39,6 +39,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_layout_arguments(p)
+    _add_share_arguments(p)
+    _add_scene_arguments(p)
+    _add_noise_arguments(p)
+    _add_switches(p)
+    p.set_defaults(func=run)
+
+
+def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
+    """The root, its size (scenes x scans, pixels) and the seed."""
     p.add_argument("--out", type=Path, required=True, help="the dataset root to create")
     p.add_argument("--scenes", type=int, default=6, metavar="N", help="scene folders (default: 6)")
     p.add_argument(
@@ -63,6 +73,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="image height in pixels (default: 386, 1/4 of 1544)",
     )
     p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed (default: 0)")
+
+
+def _add_share_arguments(p: argparse.ArgumentParser) -> None:
+    """The preset, and the shares of synthetic scenes, left-handed and _bad annotations."""
     p.add_argument(
         "--preset",
         choices=("recipe-train", "held-out"),
@@ -94,6 +108,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="share of real-like scans written as failed scan_NNN_bad.txt (default: 0.05)",
     )
+
+
+def _add_scene_arguments(p: argparse.ArgumentParser) -> None:
+    """The bins and where they stand."""
     p.add_argument(
         "--bin-class",
         action="append",
@@ -125,6 +143,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="range of the bin's distance from the camera, mm; drawn around 1200 mm +-20 %% "
         "and kept inside it (default: 800 1800)",
     )
+
+
+def _add_noise_arguments(p: argparse.ArgumentParser) -> None:
+    """The scanner's random errors."""
     p.add_argument(
         "--noise-scale",
         type=float,
@@ -142,6 +164,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="domain randomisation: each scene scales the scanner's random errors by a "
         "factor drawn uniformly in [LO, HI] (on top of --noise-scale; default: off)",
     )
+
+
+def _add_switches(p: argparse.ArgumentParser) -> None:
+    """On/off switches: clutter, noise, overwriting, output."""
     p.add_argument(
         "--no-clutter",
         action="store_true",
@@ -160,7 +186,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from binpose.training.runs import TrainOptions
 
 EPILOG = """\
 Defaults follow the rotation paper's bin experiment: Adam, learning rate 1e-3, 200 epochs,
@@ -24,11 +28,9 @@ with --seeds > 1), and OUT/summary.csv / summary.json.
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.data.spec import CHANNEL_SETS
-    from binpose.training.loop import SCHEDULES, SYMMETRY_LOSSES
-    from binpose.training.runs import DEFAULT_HEADS, DEFAULT_SIZE, TrainOptions
+    from binpose.training.runs import TrainOptions
 
-    d = TrainOptions(train_roots=[]).resolved()
+    d = TrainOptions(train_roots=[]).resolved()  # the defaults, defined once there
     p = sub.add_parser(
         "train",
         help="train rotation (+ translation) heads on bin-dataset roots",
@@ -41,6 +43,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_data_arguments(p, d)
+    _add_input_arguments(p, d)
+    _add_optimiser_arguments(p, d)
+    _add_start_arguments(p, d)
+    _add_model_arguments(p, d)
+    _add_runtime_arguments(p, d)
+    p.set_defaults(func=run)
+
+
+def _add_data_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """The roots, the output folder, the heads to train, the data filter and the epochs."""
+    from binpose.training.runs import DEFAULT_HEADS
+
     p.add_argument("train_roots", nargs="+", metavar="TRAIN_ROOT", help="dataset root(s)")
     p.add_argument("--out", default=d.out, help=f"output folder (default {d.out})")
     p.add_argument(
@@ -63,6 +78,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--epochs", type=int, default=d.epochs, help=f"epochs (default {d.epochs}, the paper's)"
     )
+
+
+def _add_input_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """The network input: size and channels."""
+    from binpose.data.spec import CHANNEL_SETS
+    from binpose.training.runs import DEFAULT_SIZE
+
     p.add_argument(
         "--width",
         type=int,
@@ -83,6 +105,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "normals from the organised cloud (xyzn, xyzin); auto = xyzin when every scan has an "
         f"intensity image, else xyzn (default {d.channels}, or the --init checkpoint's)",
     )
+
+
+def _add_optimiser_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """Batch, learning rate and its schedule, the symmetry-aware loss."""
+    from binpose.training.loop import SCHEDULES, SYMMETRY_LOSSES
+
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"
     )
@@ -108,6 +136,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="canonical: the loss against the bin paper's canonical label; min: the loss "
         f"minimised over the bin's symmetry group (default {d.symmetry_loss})",
     )
+
+
+def _add_start_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """Where a run starts from: initial weights, seeds, resuming or overwriting."""
     p.add_argument(
         "--init",
         metavar="CHECKPOINT",
@@ -133,6 +165,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="torchvision resnet18 ImageNet state-dict file to start from "
         "(default: random initialisation)",
     )
+
+
+def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """The network: trunk, heads, translation."""
     p.add_argument(
         "--trunk",
         choices=("layer3", "full"),
@@ -157,6 +193,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=d.translation_weight,
         help="weight of the translation L1 loss on the normalised target (default 1)",
     )
+
+
+def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
+    """Augmentation, data loading, precision, device, progress bars."""
     p.add_argument(
         "--no-augment", dest="augment", action="store_false", help="switch augmentation off"
     )
@@ -182,7 +222,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="auto = cuda when a GPU is visible (default auto)",
     )
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
-    p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,6 +1,7 @@
 """From a Scan to the network's input and labels: THE one preprocessing path.
 
-- :class:`InputSpec`: size, channels, normalisation and resize rule (inside checkpoints).
+- :class:`InputSpec`: size, channels, normalisation and resize rule (inside checkpoints);
+  :class:`ResizeRule`: the resize settings, one object, held by the spec.
 - :func:`resize_points`: validity-aware resize (valid-only area mean, depth-spread guard).
 - :func:`prepare_input`: ``Scan -> (C, H, W) float32``, used by training, the Predictor,
   the service and the viewer alike; :func:`scan_to_points` + :func:`points_to_input` are
@@ -13,8 +14,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
+from binpose._lazy import lazy_exports
 from binpose.data.augment import (
     AugmentConfig,
     AugmentedSample,
@@ -25,16 +27,18 @@ from binpose.data.augment import (
 from binpose.data.labels import canonical_label, make_label
 from binpose.data.normalise import compute_normalisation, normalise_channels, points_to_channels
 from binpose.data.prepare import points_to_input, prepare_input, resize_scan, scan_to_points
-from binpose.data.resize import ResizedPoints, resize_points
+from binpose.data.resize import ResizedPoints, ResizeRule, resize_points
 from binpose.data.spec import InputSpec
 
-_LAZY = {"BinScanDataset", "ResizedScans", "compute_spec", "load_item"}
+if TYPE_CHECKING:  # pragma: no cover
+    from binpose.data.dataset import BinScanDataset, ResizedScans, compute_spec, load_item
 
 __all__ = [
     "AugmentConfig",
     "AugmentedSample",
     "BinScanDataset",
     "InputSpec",
+    "ResizeRule",
     "ResizedPoints",
     "ResizedScans",
     "apply_rigid_motion",
@@ -55,9 +59,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        from binpose.data import dataset
-
-        return getattr(dataset, name)
-    raise AttributeError(f"module 'binpose.data' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {name: ".dataset" for name in ("BinScanDataset", "ResizedScans", "compute_spec", "load_item")},
+)

@@ -17,6 +17,7 @@ writes the epoch into a shared-memory tensor, so it reaches running workers too
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -32,8 +33,8 @@ from binpose.data.augment import AugmentConfig, augment_sample
 from binpose.data.labels import make_label
 from binpose.data.normalise import ChannelStats
 from binpose.data.prepare import points_to_input, resize_scan
-from binpose.data.resize import ResizedPoints
-from binpose.data.spec import InputSpec
+from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
+from binpose.data.spec import CHANNEL_SETS, InputSpec
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
 
@@ -83,8 +84,7 @@ class ResizedScans:
         t: (N, 3) float64 ``t_cam_bin`` in mm.
         paths: the N scans' annotation paths.
         synthetic: (N,) bool.
-        resize: the resize parameters used (``method``, ``min_valid_fraction``,
-            ``max_depth_spread_mm``).
+        rule: the :class:`~binpose.data.ResizeRule` the scans were resized by.
     """
 
     xyz: np.ndarray
@@ -94,7 +94,7 @@ class ResizedScans:
     t: np.ndarray
     paths: list[Path]
     synthetic: np.ndarray
-    resize: dict[str, Any]
+    rule: ResizeRule
 
     def __len__(self) -> int:
         return int(self.xyz.shape[0])
@@ -121,9 +121,7 @@ class ResizedScans:
         height: int,
         *,
         with_intensity: bool = False,
-        method: str = "area",
-        min_valid_fraction: float = 0.5,
-        max_depth_spread_mm: float | None = 10.0,
+        rule: ResizeRule | None = None,
         progress: bool | None = None,
         workers: int | None = None,
     ) -> ResizedScans:
@@ -135,9 +133,7 @@ class ResizedScans:
             width: target width in pixels.
             height: target height in pixels.
             with_intensity: cache the intensity too (needed for ``"xyzi"`` inputs).
-            method: resize method, see :func:`binpose.data.resize_points`.
-            min_valid_fraction: resize parameter.
-            max_depth_spread_mm: resize parameter.
+            rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
             progress: tqdm bar; None shows it from AUTO_PROGRESS_MIN scans on.
             workers: reader threads (OpenCV decodes and resizes without the GIL);
                 None = min(4, CPU count), 0 or 1 = in this thread.
@@ -151,13 +147,7 @@ class ResizedScans:
         n = len(items)
         if n == 0:
             raise ValueError("ResizedScans.from_items needs at least one item, got none")
-        resize: dict[str, Any] = {
-            "method": method,
-            "min_valid_fraction": float(min_valid_fraction),
-            "max_depth_spread_mm": None
-            if max_depth_spread_mm is None
-            else float(max_depth_spread_mm),
-        }
+        rule = DEFAULT_RULE if rule is None else rule
         xyz = np.zeros((n, height, width, 3), np.float32)
         valid = np.zeros((n, height, width), bool)
         intensity = np.zeros((n, height, width), np.float32) if with_intensity else None
@@ -169,7 +159,7 @@ class ResizedScans:
         def work(i: int) -> int:
             scan = load_item(items[i])
             R[i], t[i] = make_label(scan)
-            pts = resize_scan(scan, width, height, with_intensity=with_intensity, **resize)
+            pts = resize_scan(scan, width, height, with_intensity=with_intensity, rule=rule)
             xyz[i], valid[i] = pts.xyz, pts.valid
             if intensity is not None:
                 intensity[i] = pts.intensity
@@ -191,7 +181,7 @@ class ResizedScans:
                 with ThreadPoolExecutor(max_workers=workers) as pool:
                     for _ in pool.map(work, range(n)):
                         bar.update()
-        return cls(xyz, valid, intensity, R, t, paths, synthetic, resize)
+        return cls(xyz, valid, intensity, R, t, paths, synthetic, rule)
 
     @classmethod
     def for_spec(cls, items: Sequence[Any], spec: InputSpec, **kwargs: Any) -> ResizedScans:
@@ -201,7 +191,7 @@ class ResizedScans:
             spec.width,
             spec.height,
             with_intensity=spec.uses_intensity,
-            **spec.resize_kwargs(),
+            rule=spec.resize_rule,
             **kwargs,
         )
 
@@ -212,10 +202,9 @@ class ResizedScans:
                 f"cached scans are {self.width}x{self.height} but the spec is "
                 f"{spec.width}x{spec.height}"
             )
-        if self.resize != spec.resize_kwargs():
+        if self.rule != spec.resize_rule:
             raise ValueError(
-                f"cached scans were resized with {self.resize}, the spec asks for "
-                f"{spec.resize_kwargs()}"
+                f"cached scans were resized with {self.rule}, the spec asks for {spec.resize_rule}"
             )
         if spec.uses_intensity and self.intensity is None:
             raise ValueError(
@@ -236,9 +225,7 @@ def compute_spec(
     height: int,
     channels: str = "xyz",
     *,
-    method: str = "area",
-    min_valid_fraction: float = 0.5,
-    max_depth_spread_mm: float | None = 10.0,
+    rule: ResizeRule | None = None,
     progress: bool | None = None,
     workers: int | None = None,
 ) -> InputSpec:
@@ -251,59 +238,27 @@ def compute_spec(
         width: network input width in pixels.
         height: network input height in pixels.
         channels: a key of ``CHANNEL_SETS`` (``"xyz"``, ``"xyzi"``, ``"xyzn"``, ``"xyzin"``).
-        method: resize method.
-        min_valid_fraction: resize parameter.
-        max_depth_spread_mm: resize parameter.
+        rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
         progress: tqdm bar while caching (None: automatic).
         workers: reader threads (see :meth:`ResizedScans.from_items`).
 
     Returns:
         The spec, mean/std over the valid pixels of the resized training scans.
     """
-    resize: dict[str, Any] = {
-        "method": method,
-        "min_valid_fraction": min_valid_fraction,
-        "max_depth_spread_mm": max_depth_spread_mm,
-    }
     # Validate the parameters first (cheap), with placeholder statistics.
-    from binpose.data.spec import CHANNEL_SETS
-
     if not isinstance(channels, str) or channels not in CHANNEL_SETS:
         raise ValueError(f"channels must be one of {sorted(CHANNEL_SETS)}, got {channels!r}")
     n = len(CHANNEL_SETS[channels])
-    probe = InputSpec(
-        width,
-        height,
-        channels,
-        (0.0,) * n,
-        (1.0,) * n,
-        resize=method,
-        min_valid_fraction=min_valid_fraction,
-        max_depth_spread_mm=max_depth_spread_mm,
-    )
+    probe = InputSpec(width, height, channels, (0.0,) * n, (1.0,) * n)
+    if rule is not None:
+        probe = probe.with_resize_rule(rule)
     if isinstance(train_items, ResizedScans):
         cache = train_items
         cache.check_matches(probe)
     else:
-        cache = ResizedScans.from_items(
-            train_items,
-            width,
-            height,
-            with_intensity=probe.uses_intensity,
-            progress=progress,
-            workers=workers,
-            **resize,
-        )
+        cache = ResizedScans.for_spec(train_items, probe, progress=progress, workers=workers)
     mean, std = cache.channel_stats(channels)
-    return InputSpec(width, height, channels, mean, std, **_spec_resize(probe))
-
-
-def _spec_resize(spec: InputSpec) -> dict[str, Any]:
-    return {
-        "resize": spec.resize,
-        "min_valid_fraction": spec.min_valid_fraction,
-        "max_depth_spread_mm": spec.max_depth_spread_mm,
-    }
+    return dataclasses.replace(probe, mean=mean, std=std)
 
 
 class BinScanDataset(Dataset):

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from binpose.data.resize import ResizedPoints, resize_points
+from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
 from binpose.data.spec import CHANNEL_SETS
 
 __all__ = [
@@ -146,13 +146,15 @@ class ChannelStats:
         return tuple(float(v) for v in self.mean), tuple(float(v) for v in std)
 
 
-def _as_points(item: Any, width: int, height: int, with_intensity: bool, **resize: Any):
+def _as_points(
+    item: Any, width: int, height: int, with_intensity: bool, rule: ResizeRule
+) -> ResizedPoints:
     from binpose.scans.types import Scan
 
     if isinstance(item, Scan):
         from binpose.data.prepare import resize_scan
 
-        return resize_scan(item, width, height, with_intensity=with_intensity, **resize)
+        return resize_scan(item, width, height, with_intensity=with_intensity, rule=rule)
     if isinstance(item, tuple) and len(item) in (2, 3):
         xyz, valid = item[0], item[1]
         intensity = item[2] if len(item) == 3 else None
@@ -160,9 +162,7 @@ def _as_points(item: Any, width: int, height: int, with_intensity: bool, **resiz
             raise ValueError(
                 "channels with intensity need (xyz, valid, intensity) items, got no intensity"
             )
-        return resize_points(
-            xyz, valid, width, height, intensity if with_intensity else None, **resize
-        )
+        return rule.apply(xyz, valid, width, height, intensity if with_intensity else None)
     raise ValueError(
         "compute_normalisation items must be Scans or (xyz, valid[, intensity]) tuples, "
         f"got {type(item).__name__}"
@@ -175,15 +175,13 @@ def compute_normalisation(
     width: int,
     height: int,
     *,
-    method: str = "area",
-    min_valid_fraction: float = 0.5,
-    max_depth_spread_mm: float | None = 10.0,
+    rule: ResizeRule | None = None,
     progress: bool = False,
 ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Per-channel mean and std over the valid pixels of the (training) scans.
 
     Every item is first resized exactly as the network input will be
-    (:func:`binpose.data.resize_points` with these parameters), so the statistics describe
+    (by ``rule``, as :func:`binpose.data.prepare_input` does), so the statistics describe
     what the network sees.
 
     Args:
@@ -192,9 +190,7 @@ def compute_normalisation(
         channels: a key of ``CHANNEL_SETS`` (``"xyz"``, ``"xyzi"``, ``"xyzn"``, ``"xyzin"``).
         width: network input width in pixels.
         height: network input height in pixels.
-        method: resize method (``"area"`` or ``"nearest"``).
-        min_valid_fraction: resize parameter, see :func:`resize_points`.
-        max_depth_spread_mm: resize parameter, see :func:`resize_points`.
+        rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
         progress: show a tqdm bar.
 
     Returns:
@@ -206,16 +202,12 @@ def compute_normalisation(
     """
     stats = ChannelStats(channels)
     with_intensity = "i" in channels
-    resize = {
-        "method": method,
-        "min_valid_fraction": min_valid_fraction,
-        "max_depth_spread_mm": max_depth_spread_mm,
-    }
+    rule = DEFAULT_RULE if rule is None else rule
     items: Iterable[Any] = scans_or_arrays
     if progress:
         from tqdm.auto import tqdm
 
         items = tqdm(items, desc="normalisation statistics", unit="scan")
     for item in items:
-        stats.update(_as_points(item, width, height, with_intensity, **resize))
+        stats.update(_as_points(item, width, height, with_intensity, rule))
     return stats.result()

@@ -9,8 +9,8 @@ differently from the one it was trained on.
 
 The steps:
 
-1. :func:`scan_to_points`: validity-aware resize to ``(spec.width, spec.height)``
-   (:func:`binpose.data.resize_points`), intensity included when the spec asks for it.
+1. :func:`scan_to_points`: validity-aware resize to ``(spec.width, spec.height)`` by the
+   spec's :class:`~binpose.data.ResizeRule`, intensity included when the spec asks for it.
 2. :func:`points_to_input`: stack the channels, ``(value - mean) / std`` per channel,
    and set every invalid pixel to 0 in every channel.
 
@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from binpose.data.normalise import normalise_channels, points_to_channels
-from binpose.data.resize import ResizedPoints, resize_points
+from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
 from binpose.data.spec import InputSpec
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
@@ -48,9 +48,7 @@ def resize_scan(
     height: int,
     *,
     with_intensity: bool = False,
-    method: str = "area",
-    min_valid_fraction: float = 0.5,
-    max_depth_spread_mm: float | None = 10.0,
+    rule: ResizeRule | None = None,
 ) -> ResizedPoints:
     """Resize a scan's points (and intensity, when asked) to ``width x height``.
 
@@ -59,9 +57,7 @@ def resize_scan(
         width: target width in pixels.
         height: target height in pixels.
         with_intensity: resize and return the intensity too; raises when the scan has none.
-        method: see :func:`binpose.data.resize_points`.
-        min_valid_fraction: see :func:`binpose.data.resize_points`.
-        max_depth_spread_mm: see :func:`binpose.data.resize_points`.
+        rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
 
     Returns:
         :class:`ResizedPoints` (xyz (height, width, 3) float32 mm, valid, intensity or None).
@@ -79,15 +75,8 @@ def resize_scan(
             "(scan_NNN_intensitymap.png or scan_NNN_colors.png beside the positions EXR)",
         )
     try:
-        return resize_points(
-            scan.xyz,
-            scan.valid,
-            width,
-            height,
-            scan.intensity if with_intensity else None,
-            method=method,
-            min_valid_fraction=min_valid_fraction,
-            max_depth_spread_mm=max_depth_spread_mm,
+        return (DEFAULT_RULE if rule is None else rule).apply(
+            scan.xyz, scan.valid, width, height, scan.intensity if with_intensity else None
         )
     except ValueError as exc:
         if isinstance(exc, ScanFormatError):
@@ -103,11 +92,7 @@ def scan_to_points(scan: Scan, spec: InputSpec) -> ResizedPoints:
         the spec's channels include it (``"xyzi"``, ``"xyzin"``).
     """
     return resize_scan(
-        scan,
-        spec.width,
-        spec.height,
-        with_intensity=spec.uses_intensity,
-        **spec.resize_kwargs(),
+        scan, spec.width, spec.height, with_intensity=spec.uses_intensity, rule=spec.resize_rule
     )
 
 

@@ -46,16 +46,110 @@ pixel's intensity where the guard fired, 0 where the cell is invalid.
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from binpose._deps import import_cv2
-from binpose.data.spec import RESIZE_METHODS
 
-__all__ = ["ResizedPoints", "nearest_indices", "resize_points"]
+__all__ = ["RESIZE_METHODS", "ResizeRule", "ResizedPoints", "nearest_indices", "resize_points"]
+
+RESIZE_METHODS = ("area", "nearest")
+"""``area``: mean of the valid pixels of each cell (with a depth-spread guard);
+``nearest``: one measured pixel per cell. See :class:`ResizeRule`."""
 
 _W_EPS = 1e-5  # float32 slack on the valid share (a half-valid cell can come out 0.4999999)
+
+
+@dataclass(frozen=True)
+class ResizeRule:
+    """How a structured point cloud is resized to the network's input: the one place the
+    resize settings are declared and checked.
+
+    An :class:`~binpose.data.InputSpec` holds one (:attr:`InputSpec.resize_rule
+    <binpose.data.InputSpec.resize_rule>`, stored in checkpoints as the spec's flat keys
+    ``resize``, ``min_valid_fraction`` and ``max_depth_spread_mm``); every function that
+    resizes takes it as one ``rule`` argument.
+
+    Attributes:
+        method: ``"area"`` (valid-only area mean with the depth-spread guard, the default)
+            or ``"nearest"`` (one measured pixel per cell); see the module docstring.
+        min_valid_fraction: ``area`` only: a target cell is valid when at least this share
+            of its (area-weighted) source pixels is valid; in (0, 1].
+        max_depth_spread_mm: ``area`` only: the largest RMS depth spread (mm) of a cell's
+            valid points for which their mean is used; a cell that spreads more straddles a
+            depth edge and takes its nearest measured pixel instead. ``None``: no guard.
+
+    Raises:
+        ValueError: an unknown method, or a parameter out of range (the message names it).
+
+    Example:
+        >>> import numpy as np
+        >>> xyz = np.zeros((4, 4, 3), np.float32); xyz[..., 2] = 1000.0
+        >>> ResizeRule(min_valid_fraction=0.75).apply(xyz, np.ones((4, 4), bool), 2, 2).valid.all()
+        np.True_
+    """
+
+    method: str = "area"
+    min_valid_fraction: float = 0.5
+    max_depth_spread_mm: float | None = 10.0
+
+    def __post_init__(self) -> None:
+        if self.method not in RESIZE_METHODS:
+            raise ValueError(f"resize method must be one of {RESIZE_METHODS}, got {self.method!r}")
+        fraction = float(self.min_valid_fraction)
+        if not (0.0 < fraction <= 1.0):
+            raise ValueError(
+                f"min_valid_fraction must be in (0, 1], got {self.min_valid_fraction!r}"
+            )
+        object.__setattr__(self, "min_valid_fraction", fraction)
+        if self.max_depth_spread_mm is not None:
+            spread = float(self.max_depth_spread_mm)
+            if not spread > 0:  # NaN fails too
+                raise ValueError(
+                    "max_depth_spread_mm must be a positive number of mm or None, "
+                    f"got {self.max_depth_spread_mm!r}"
+                )
+            object.__setattr__(self, "max_depth_spread_mm", spread)
+
+    @property
+    def is_finite(self) -> bool:
+        """Whether every number is finite (what a checkpoint's JSON can hold)."""
+        return self.max_depth_spread_mm is None or math.isfinite(self.max_depth_spread_mm)
+
+    def apply(
+        self,
+        xyz: np.ndarray,
+        valid: np.ndarray,
+        width: int,
+        height: int,
+        intensity: np.ndarray | None = None,
+    ) -> ResizedPoints:
+        """Resize a structured point cloud by this rule (:func:`resize_points`' work).
+
+        Args:
+            xyz: (H, W, 3) camera-frame points in mm (any float dtype); values at invalid
+                pixels are ignored.
+            valid: (H, W) bool validity mask (non-finite points count as invalid too).
+            width: target width W' in pixels (any positive int: down, up, non-integer).
+            height: target height H' in pixels.
+            intensity: optional (H, W) gray image in [0, 1], resized with the same mask.
+
+        Returns:
+            :class:`ResizedPoints` with (H', W', 3) float32 xyz in mm (exactly 0 where
+            invalid), (H', W') bool valid and (H', W') float32 intensity (or None).
+
+        Raises:
+            ValueError: bad shapes or sizes.
+        """
+        xyz, valid, intensity = _check_inputs(xyz, valid, intensity, width, height)
+        return _resize(xyz, valid, intensity, width, height, self)
+
+
+DEFAULT_RULE = ResizeRule()
+"""The default :class:`ResizeRule` (``area``, 0.5, 10 mm)."""
 
 
 class ResizedPoints(NamedTuple):
@@ -137,8 +231,7 @@ def _area(
     intensity: np.ndarray | None,
     width: int,
     height: int,
-    min_valid_fraction: float,
-    max_depth_spread_mm: float | None,
+    rule: ResizeRule,
     force_mask: bool = False,
 ) -> ResizedPoints | None:
     """The valid-only area mean with the depth-spread guard; None when a non-finite value
@@ -159,7 +252,7 @@ def _area(
     share = cv2.resize(v, size, interpolation=area)  # (h, w): valid share of each cell
     if not np.isfinite(sums).all():
         return None
-    out_valid = share >= np.float32(min_valid_fraction) - np.float32(_W_EPS)
+    out_valid = share >= np.float32(rule.min_valid_fraction) - np.float32(_W_EPS)
     safe = np.where(share > 0, share, np.float32(1))
     out_xyz = sums / safe[..., None]
     out_i = None
@@ -168,6 +261,7 @@ def _area(
         out_i = cv2.resize(masked_i, size, interpolation=area)
         out_i /= safe
 
+    max_depth_spread_mm = rule.max_depth_spread_mm
     if max_depth_spread_mm is not None:
         # Second moment about the global mean depth (taken from the small resized arrays),
         # so that float32 keeps the few mm^2 the guard compares (z^2 itself is ~1e6 mm^2).
@@ -201,13 +295,15 @@ def resize_points(
     height: int,
     intensity: np.ndarray | None = None,
     *,
-    method: str = "area",
-    min_valid_fraction: float = 0.5,
-    max_depth_spread_mm: float | None = 10.0,
+    method: str = DEFAULT_RULE.method,
+    min_valid_fraction: float = DEFAULT_RULE.min_valid_fraction,
+    max_depth_spread_mm: float | None = DEFAULT_RULE.max_depth_spread_mm,
 ) -> ResizedPoints:
     """Resize a structured point cloud without mixing invalid pixels or surfaces.
 
-    See the module docstring for the method and why it was chosen.
+    See the module docstring for the method and why it was chosen. The keyword arguments
+    are those of :class:`ResizeRule`; ``resize_points(..., **kw)`` is
+    ``ResizeRule(**kw).apply(...)``.
 
     Args:
         xyz: (H, W, 3) camera-frame points in mm (any float dtype); values at invalid pixels
@@ -231,25 +327,31 @@ def resize_points(
         ValueError: bad shapes, sizes, method or parameters.
     """
     xyz, valid, intensity = _check_inputs(xyz, valid, intensity, width, height)
-    if method not in RESIZE_METHODS:
-        raise ValueError(f"method must be one of {RESIZE_METHODS}, got {method!r}")
-    if not (0.0 < float(min_valid_fraction) <= 1.0):
-        raise ValueError(f"min_valid_fraction must be in (0, 1], got {min_valid_fraction!r}")
-    if max_depth_spread_mm is not None and not (float(max_depth_spread_mm) > 0):
-        raise ValueError(f"max_depth_spread_mm must be > 0 or None, got {max_depth_spread_mm!r}")
+    rule = ResizeRule(method, min_valid_fraction, max_depth_spread_mm)
+    return _resize(xyz, valid, intensity, width, height, rule)
+
+
+def _resize(
+    xyz: np.ndarray,
+    valid: np.ndarray,
+    intensity: np.ndarray | None,
+    width: int,
+    height: int,
+    rule: ResizeRule,
+) -> ResizedPoints:
+    """The resize of checked inputs (:func:`_check_inputs`) by ``rule``."""
     if xyz.shape[:2] == (height, width):
         return _masked(xyz, valid, intensity)
-    if method == "nearest":
+    if rule.method == "nearest":
         return _nearest(xyz, valid, intensity, width, height)
-    args = (width, height, min_valid_fraction, max_depth_spread_mm)
-    out = _area(xyz, valid, intensity, *args) if valid.any() else _empty(width, height, intensity)
+    if not valid.any():
+        return _empty(width, height, intensity)
+    out = _area(xyz, valid, intensity, width, height, rule)
     if out is None:  # a point marked valid is NaN or inf: drop those and start again
         valid = _finite_valid(xyz, valid)
-        out = (
-            _area(xyz, valid, intensity, *args, force_mask=True)
-            if valid.any()
-            else _empty(*args[:2], intensity)
-        )
+        if not valid.any():
+            return _empty(width, height, intensity)
+        out = _area(xyz, valid, intensity, width, height, rule, force_mask=True)
         if out is None:
             raise ValueError("xyz holds values too large to average in float32 (|x| > 1e30 mm?)")
     return out

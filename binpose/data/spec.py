@@ -9,11 +9,14 @@ consumer ever re-derives a preprocessing parameter from a command-line flag.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-__all__ = ["CHANNEL_SETS", "RESIZE_METHODS", "InputSpec"]
+from binpose.data.resize import DEFAULT_RULE, RESIZE_METHODS, ResizeRule
+
+__all__ = ["CHANNEL_SETS", "RESIZE_METHODS", "InputSpec", "ResizeRule"]
 
 CHANNEL_SETS: dict[str, tuple[str, ...]] = {
     "xyz": ("x_mm", "y_mm", "z_mm"),
@@ -24,10 +27,6 @@ CHANNEL_SETS: dict[str, tuple[str, ...]] = {
 """The channel sets a network can take: the paper's XYZ, XYZ + gray intensity, and either
 with the surface normal (camera frame, unit, facing the camera) computed from the organised
 cloud (:func:`binpose.data.normals.organised_normals`)."""
-
-RESIZE_METHODS = ("area", "nearest")
-"""``area``: mean of the valid pixels of each cell (with a depth-spread guard);
-``nearest``: one measured pixel per cell. See :func:`binpose.data.resize_points`."""
 
 SPEC_VERSION = 1
 
@@ -49,12 +48,13 @@ class InputSpec:
         mean: per-channel mean over the **valid** pixels of the resized training split
             (mm for x, y, z; intensity units for i), one value per channel.
         std: per-channel standard deviation over the same pixels; every value > 0.
-        resize: ``"area"`` (default) or ``"nearest"``; see :func:`binpose.data.resize_points`.
-        min_valid_fraction: ``area`` only: a target cell is valid when at least this share
-            of its (area-weighted) source pixels is valid; in (0, 1].
-        max_depth_spread_mm: ``area`` only: the largest RMS depth spread (mm) of a cell's
-            valid points for which their mean is used; a cell that spreads more straddles a
-            depth edge and takes its nearest measured pixel instead. ``None``: no guard.
+        resize: ``"area"`` (default) or ``"nearest"``: :attr:`ResizeRule.method`.
+        min_valid_fraction: :attr:`ResizeRule.min_valid_fraction`.
+        max_depth_spread_mm: :attr:`ResizeRule.max_depth_spread_mm` (finite, or None).
+
+    The last three are the :class:`~binpose.data.ResizeRule` that :attr:`resize_rule`
+    returns, kept as flat fields because checkpoints store them so (the keys of
+    :meth:`to_dict`), and validated by it.
 
     Example:
         >>> spec = InputSpec(64, 48, "xyz", mean=(0.0, 0.0, 1200.0), std=(200.0, 150.0, 300.0))
@@ -67,9 +67,9 @@ class InputSpec:
     channels: str
     mean: tuple[float, ...]
     std: tuple[float, ...]
-    resize: str = "area"
-    min_valid_fraction: float = 0.5
-    max_depth_spread_mm: float | None = 10.0
+    resize: str = DEFAULT_RULE.method
+    min_valid_fraction: float = DEFAULT_RULE.min_valid_fraction
+    max_depth_spread_mm: float | None = DEFAULT_RULE.max_depth_spread_mm
 
     def __post_init__(self) -> None:
         if not _is_int(self.width) or self.width < 1:
@@ -99,24 +99,17 @@ class InputSpec:
             object.__setattr__(self, name, values)
         if any(s <= 0 for s in self.std):
             raise ValueError(f"InputSpec.std must be > 0 in every channel, got {self.std}")
-        if self.resize not in RESIZE_METHODS:
+        try:
+            rule = ResizeRule(self.resize, self.min_valid_fraction, self.max_depth_spread_mm)
+        except ValueError as exc:
+            raise ValueError(f"InputSpec: {exc}") from None
+        if not rule.is_finite:
             raise ValueError(
-                f"InputSpec.resize must be one of {RESIZE_METHODS}, got {self.resize!r}"
+                "InputSpec.max_depth_spread_mm must be a finite number of mm or None (a "
+                f"checkpoint stores it), got {self.max_depth_spread_mm!r}"
             )
-        mvf = float(self.min_valid_fraction)
-        if not (0.0 < mvf <= 1.0):
-            raise ValueError(
-                f"InputSpec.min_valid_fraction must be in (0, 1], got {self.min_valid_fraction!r}"
-            )
-        object.__setattr__(self, "min_valid_fraction", mvf)
-        if self.max_depth_spread_mm is not None:
-            spread = float(self.max_depth_spread_mm)
-            if not (math.isfinite(spread) and spread > 0):
-                raise ValueError(
-                    "InputSpec.max_depth_spread_mm must be a positive number of mm or None, "
-                    f"got {self.max_depth_spread_mm!r}"
-                )
-            object.__setattr__(self, "max_depth_spread_mm", spread)
+        object.__setattr__(self, "min_valid_fraction", rule.min_valid_fraction)
+        object.__setattr__(self, "max_depth_spread_mm", rule.max_depth_spread_mm)
 
     @property
     def num_channels(self) -> int:
@@ -141,13 +134,19 @@ class InputSpec:
         """(C, H, W) of one input."""
         return (self.num_channels, self.height, self.width)
 
-    def resize_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of :func:`binpose.data.resize_points` this spec fixes."""
-        return {
-            "method": self.resize,
-            "min_valid_fraction": self.min_valid_fraction,
-            "max_depth_spread_mm": self.max_depth_spread_mm,
-        }
+    @property
+    def resize_rule(self) -> ResizeRule:
+        """The :class:`~binpose.data.ResizeRule` of this spec (from its flat fields)."""
+        return ResizeRule(self.resize, self.min_valid_fraction, self.max_depth_spread_mm)
+
+    def with_resize_rule(self, rule: ResizeRule) -> InputSpec:
+        """A copy of this spec that resizes by ``rule``."""
+        return dataclasses.replace(
+            self,
+            resize=rule.method,
+            min_valid_fraction=rule.min_valid_fraction,
+            max_depth_spread_mm=rule.max_depth_spread_mm,
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able dict (plain ints, floats, strings, lists); inverse of :meth:`from_dict`."""

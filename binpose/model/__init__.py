@@ -10,7 +10,9 @@ torch/torchvision are imported inside the submodules, which this package loads l
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from binpose._lazy import lazy_exports
 
 __all__ = ["HEAD_TYPES", "TRUNKS", "PoseNet", "build_model", "load_imagenet_state_dict"]
 
@@ -24,14 +26,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from binpose.model.build import build_model, load_imagenet_state_dict
     from binpose.model.network import PoseNet
 
-
-def __getattr__(name: str) -> Any:
-    if name in ("build_model", "load_imagenet_state_dict"):
-        from binpose.model import build
-
-        return getattr(build, name)
-    if name == "PoseNet":
-        from binpose.model.network import PoseNet
-
-        return PoseNet
-    raise AttributeError(f"module 'binpose.model' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {"build_model": ".build", "load_imagenet_state_dict": ".build", "PoseNet": ".network"},
+)

@@ -38,11 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from binpose.checkpoint import Checkpoint
+from binpose.checkpoint import Checkpoint, load_checkpoint, to_jsonable
 from binpose.errors import BinposeError, CheckpointError
 
 if TYPE_CHECKING:
     import torch
+    from onnx import ModelProto
 
 __all__ = [
     "DEFAULT_TOLERANCE",
@@ -466,16 +467,31 @@ def export_onnx(
         BinposeError: ``out`` is not ``.onnx``, the source is already ONNX, the exporter
             fails, or onnxruntime and torch differ beyond ``tolerance`` (nothing written).
     """
-    import datetime as dt
-
-    import torch
-
-    from binpose import __version__
-    from binpose.checkpoint import load_checkpoint, to_jsonable
     from binpose.io_utils import atomic_write
-    from binpose.pretrained import resolve_checkpoint
 
     out = Path(out)
+    src = _export_source(checkpoint, out, check_batch)
+    ckpt = load_checkpoint(src)
+    net = ckpt.build_model("cpu")
+    shape = ckpt.input_spec.shape
+    proto = _export_graph(net, shape, src, opset)
+    export_info = _export_info(src, proto)
+    values = _metadata_values(ckpt, proto, export_info)
+    _set_metadata(proto, values)
+    export_info["check"] = _check_export(net, proto, out, shape, check_batch, seed, tolerance)
+    values["export"] = _dumps(export_info)
+    _set_metadata(proto, values)
+    data = proto.SerializeToString()
+    final = parse_onnx_checkpoint(data, out)
+    with atomic_write(out, "wb") as fh:
+        fh.write(data)
+    return final
+
+
+def _export_source(checkpoint: str | Path, out: Path, check_batch: int) -> Path:
+    """The ``.pt`` file to export, after the arguments were checked."""
+    from binpose.pretrained import resolve_checkpoint
+
     if not is_onnx_path(out):
         raise BinposeError(f"{out}: the ONNX output must end in .onnx")
     src = resolve_checkpoint(checkpoint)
@@ -483,17 +499,31 @@ def export_onnx(
         raise BinposeError(f"{src}: already an ONNX model (export a .pt checkpoint)")
     if check_batch < 1:
         raise ValueError(f"check_batch must be >= 1, got {check_batch}")
-    ckpt = load_checkpoint(src)
-    net = ckpt.build_model("cpu")
-    spec = ckpt.input_spec
-    example = torch.zeros((2, *spec.shape), dtype=torch.float32)
+    return src
+
+
+def _export_graph(
+    net: torch.nn.Module, shape: tuple[int, int, int], src: Path, opset: int | None
+) -> ModelProto:
+    """The ONNX ModelProto of ``net`` for inputs (N, C, H, W) = (N, *shape)."""
+    import torch
+
+    example = torch.zeros((2, *shape), dtype=torch.float32)
     with torch.no_grad():
         names = tuple(net(example))
     try:
-        proto = _torch_to_onnx(net, names, example, opset)
+        return _torch_to_onnx(net, names, example, opset)
     except Exception as exc:  # the exporter's many failure types
         raise BinposeError(f"{src}: torch.onnx.export failed: {_first_line(exc)}") from exc
-    export_info: dict[str, Any] = {
+
+
+def _export_info(src: Path, proto: ModelProto) -> dict[str, object]:
+    """``binpose.export`` without the check: source, time, torch version, opset."""
+    import datetime as dt
+
+    import torch
+
+    return {
         "source": str(src),
         "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "torch": str(torch.__version__),
@@ -502,26 +532,51 @@ def export_onnx(
         ),
     }
 
-    def dumps(value: Any) -> str:
-        return json.dumps(to_jsonable(value), allow_nan=True)
 
-    values = {
+def _dumps(value: object) -> str:
+    return json.dumps(to_jsonable(value), allow_nan=True)
+
+
+def _metadata_values(
+    ckpt: Checkpoint, proto: ModelProto, export_info: dict[str, object]
+) -> dict[str, str]:
+    """The ``binpose.*`` metadata of the module docstring (without the prefix)."""
+    from binpose import __version__
+
+    return {
         "format": FORMAT,
         "version": str(__version__),
-        "config": dumps(ckpt.config_dict),
-        "input_spec": dumps(ckpt.data["input_spec"]),
-        "symmetry": dumps(ckpt.data["symmetry"]),
-        "model_kwargs": dumps(ckpt.model_kwargs),
+        "config": _dumps(ckpt.config_dict),
+        "input_spec": _dumps(ckpt.data["input_spec"]),
+        "symmetry": _dumps(ckpt.data["symmetry"]),
+        "model_kwargs": _dumps(ckpt.model_kwargs),
         "fingerprint": ckpt.fingerprint,
-        "metrics": dumps(ckpt.metrics),
-        "meta": dumps(ckpt.meta),
-        "export": dumps(export_info),
+        "metrics": _dumps(ckpt.metrics),
+        "meta": _dumps(ckpt.meta),
+        "export": _dumps(export_info),
         "graph_sha256": graph_fingerprint(proto),
     }
-    _set_metadata(proto, values)
+
+
+def _check_export(
+    net: torch.nn.Module,
+    proto: ModelProto,
+    out: Path,
+    shape: tuple[int, int, int],
+    check_batch: int,
+    seed: int,
+    tolerance: float,
+) -> dict[str, Any]:
+    """onnxruntime on the serialised ``proto`` against torch on a seeded random batch.
+
+    Raises:
+        BinposeError: they differ beyond ``tolerance`` (nothing is written).
+    """
+    import torch
+
     exported = parse_onnx_checkpoint(proto.SerializeToString(), out)
     gen = torch.Generator().manual_seed(seed)
-    x = torch.randn((check_batch, *spec.shape), generator=gen, dtype=torch.float32)
+    x = torch.randn((check_batch, *shape), generator=gen, dtype=torch.float32)
     check = _compare(net, exported.build_model("cpu"), x, tolerance)
     if not check["ok"]:
         worst = max(check["max_rel_diff"], key=lambda k: check["max_rel_diff"][k])
@@ -530,11 +585,4 @@ def export_onnx(
             f"{check['max_abs_diff'][worst]:.3g} on {worst!r} (relative "
             f"{check['max_rel_diff'][worst]:.3g} > tolerance {tolerance:g})"
         )
-    export_info["check"] = check
-    values["export"] = dumps(export_info)
-    _set_metadata(proto, values)
-    data = proto.SerializeToString()
-    final = parse_onnx_checkpoint(data, out)
-    with atomic_write(out, "wb") as fh:
-        fh.write(data)
-    return final
+    return check

@@ -17,15 +17,27 @@ precision; for the binned ones see :class:`EulerBin` and :class:`AxisAngleBin`.
 
 Importing this module does not import torch (the CLI lists representations and
 configs in its ``--help``); the tensor code lives in :mod:`.conversions`,
-:mod:`.binning` and :mod:`.losses`, imported on first use.
+:mod:`.binning` and :mod:`.losses`, imported on first use (the module-level names
+``torch``, ``C``, ``binning`` and ``_numerics`` are :func:`binpose._lazy.lazy_module`
+stand-ins).
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from binpose._lazy import lazy_module
+
 if TYPE_CHECKING:
     import torch
+
+    from binpose.rotations import _numerics, binning
+    from binpose.rotations import conversions as C
+else:  # loaded on first use (binpose._lazy): importing this module stays free of torch
+    torch = lazy_module("torch")
+    C = lazy_module("binpose.rotations.conversions")
+    binning = lazy_module("binpose.rotations.binning")
+    _numerics = lazy_module("binpose.rotations._numerics")
 
 __all__ = [
     "REPRESENTATIONS",
@@ -46,8 +58,6 @@ __all__ = [
 
 
 def _tensor(x: Any, name: str) -> torch.Tensor:
-    import torch
-
     if not isinstance(x, torch.Tensor):
         x = torch.as_tensor(x)
     if not x.is_floating_point():
@@ -118,13 +128,9 @@ class Euler(Representation):
     name, label, dim = "euler", "Euler", 3
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.euler_zyx_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_euler_zyx(R)
 
 
@@ -148,27 +154,17 @@ class EulerBin(Representation):
 
     def angles(self, raw: torch.Tensor) -> torch.Tensor:
         """(..., 1080) logits -> (..., 3) soft angles ``(alpha, beta, gamma)``, radians."""
-        from binpose.rotations.binning import EULER_BINS
-
-        return EULER_BINS.soft_angle(raw.reshape(*raw.shape[:-1], 3, 360))
+        return binning.EULER_BINS.soft_angle(raw.reshape(*raw.shape[:-1], 3, 360))
 
     def classes(self, R: torch.Tensor) -> torch.Tensor:
         """(..., 3, 3) rotations -> (..., 3) int64 classes of (alpha, beta, gamma)."""
-        from binpose.rotations import conversions as C
-        from binpose.rotations.binning import EULER_BINS
-
-        return EULER_BINS.classes(C.rotmat_to_euler_zyx(_tensor(R, "R")))
+        return binning.EULER_BINS.classes(C.rotmat_to_euler_zyx(_tensor(R, "R")))
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.euler_zyx_to_rotmat(self.angles(raw))
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-        from binpose.rotations.binning import EULER_BINS
-
-        one_hot = EULER_BINS.one_hot(C.rotmat_to_euler_zyx(R))  # (..., 3, 360)
+        one_hot = binning.EULER_BINS.one_hot(C.rotmat_to_euler_zyx(R))  # (..., 3, 360)
         return one_hot.reshape(*R.shape[:-2], 1080)
 
 
@@ -183,13 +179,9 @@ class Quaternion(Representation):
     name, label, dim = "quat", "Quaternion", 4
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.quat_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_quat(R)
 
 
@@ -199,13 +191,9 @@ class AxisAngle3D(Representation):
     name, label, dim = "aa3d", "A-A 3D", 3
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotvec_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_rotvec(R)
 
 
@@ -222,15 +210,9 @@ class AxisAngle4D(Representation):
     name, label, dim = "aa4d", "A-A 4D", 4
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.axisangle_to_rotmat(raw[..., :3], raw[..., 3])
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        import torch
-
-        from binpose.rotations import conversions as C
-
         axis, angle = C.rotmat_to_axisangle(R)
         return torch.cat((axis, angle[..., None]), dim=-1)
 
@@ -252,30 +234,18 @@ class AxisAngleBin(Representation):
 
     def angle(self, raw: torch.Tensor) -> torch.Tensor:
         """(..., 183) raw -> (...) soft angle in radians."""
-        from binpose.rotations.binning import AA_BINS
-
-        return AA_BINS.soft_angle(raw[..., 3:])
+        return binning.AA_BINS.soft_angle(raw[..., 3:])
 
     def classes(self, R: torch.Tensor) -> torch.Tensor:
         """(..., 3, 3) rotations -> (...) int64 angle classes."""
-        from binpose.rotations import conversions as C
-        from binpose.rotations.binning import AA_BINS
-
-        return AA_BINS.classes(C.rotmat_to_axisangle(_tensor(R, "R"))[1])
+        return binning.AA_BINS.classes(C.rotmat_to_axisangle(_tensor(R, "R"))[1])
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.axisangle_to_rotmat(raw[..., :3], self.angle(raw))
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        import torch
-
-        from binpose.rotations import conversions as C
-        from binpose.rotations.binning import AA_BINS
-
         axis, angle = C.rotmat_to_axisangle(R)
-        return torch.cat((axis, AA_BINS.one_hot(angle)), dim=-1)
+        return torch.cat((axis, binning.AA_BINS.one_hot(angle)), dim=-1)
 
 
 class Stereo5D(Representation):
@@ -288,13 +258,9 @@ class Stereo5D(Representation):
     name, label, dim, continuous = "stereo5d", "Stereo 5D", 5, True
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.stereo5d_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_stereo5d(R)
 
 
@@ -304,13 +270,9 @@ class GramSchmidt6D(Representation):
     name, label, dim, continuous = "gs6d", "GS 6D", 6, True
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.gs6d_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_gs6d(R)
 
 
@@ -320,13 +282,9 @@ class Svd9D(Representation):
     name, label, dim, continuous = "svd9d", "SVD 9D", 9, True
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.matrix9d_to_rotmat(raw)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.rotmat_to_matrix9d(R)
 
 
@@ -340,19 +298,13 @@ class Sym10D(Representation):
     name, label, dim, continuous = "sym10d", "Sym 10D", 10, True
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.quat_to_rotmat(C.symmat10d_to_quat(raw))
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        from binpose.rotations import conversions as C
-
         return C.quat_to_symmat10d(C.rotmat_to_quat(R))
 
     def confidence(self, raw: torch.Tensor) -> torch.Tensor:
         """(...) eigenvalue gap ``lambda_2 - lambda_1`` of A (units of the raw output)."""
-        from binpose.rotations import conversions as C
-
         return C.symmat10d_eigengap(_tensor(raw, "sym10d raw output"))
 
 
@@ -381,12 +333,8 @@ class BinSym9D(Representation):
     name, label, dim, continuous, symmetric = "binsym9d", "Bin-sym 9D", 9, True, "c2z"
 
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:
-        import torch
-
-        from binpose.rotations._numerics import any_orthogonal, safe_atan2, safe_normalize
-
         ez = torch.tensor([0.0, 0.0, 1.0], dtype=raw.dtype, device=raw.device)
-        z = safe_normalize(raw[..., :3], ez)
+        z = _numerics.safe_normalize(raw[..., :3], ez)
         r2 = 2.0**0.5
         a, b, c = raw[..., 3], raw[..., 4], raw[..., 5]
         d, e, f = raw[..., 6] / r2, raw[..., 7] / r2, raw[..., 8] / r2
@@ -397,18 +345,16 @@ class BinSym9D(Representation):
         # M restricted to the plane orthogonal to z, in an in-plane basis (u, v): its
         # principal axis is at angle 0.5 * atan2(2 m_uv, m_uu - m_vv) from u (closed form,
         # finite gradients; the axis does not depend on the basis chosen, up to its sign)
-        u = any_orthogonal(z)
+        u = _numerics.any_orthogonal(z)
         v = torch.linalg.cross(z, u, dim=-1)
         Mu, Mv = (M @ u.unsqueeze(-1)).squeeze(-1), (M @ v.unsqueeze(-1)).squeeze(-1)
         m_uu, m_uv, m_vv = (u * Mu).sum(-1), (u * Mv).sum(-1), (v * Mv).sum(-1)
-        theta = 0.5 * safe_atan2(2.0 * m_uv, m_uu - m_vv)
+        theta = 0.5 * _numerics.safe_atan2(2.0 * m_uv, m_uu - m_vv)
         x = torch.cos(theta).unsqueeze(-1) * u + torch.sin(theta).unsqueeze(-1) * v
         y = torch.linalg.cross(z, x, dim=-1)
         return torch.stack([x, y, z], -1)
 
     def _encode(self, R: torch.Tensor) -> torch.Tensor:
-        import torch
-
         x, z = R[..., :, 0], R[..., :, 2]
         r2 = 2.0**0.5
         return torch.cat(

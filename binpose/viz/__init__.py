@@ -12,8 +12,9 @@ Importing this package is cheap: rerun loads on first use (names resolve lazily)
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from typing import TYPE_CHECKING
+
+from binpose._lazy import lazy_exports
 
 __all__ = [
     "PredictionLogger",
@@ -25,19 +26,21 @@ __all__ = [
     "run_view",
 ]
 
-_WHERE = {
-    "PredictionLogger": "binpose.viz.logger",
-    "ReviewRecording": "binpose.viz.recording",
-    "ReviewThresholds": "binpose.viz.review",
-    "ScanReview": "binpose.viz.review",
-    "ViewOptions": "binpose.viz.pipeline",
-    "ViewResult": "binpose.viz.pipeline",
-    "run_view": "binpose.viz.pipeline",
-}
+if TYPE_CHECKING:  # pragma: no cover
+    from binpose.viz.logger import PredictionLogger
+    from binpose.viz.pipeline import ViewOptions, ViewResult, run_view
+    from binpose.viz.recording import ReviewRecording
+    from binpose.viz.review import ReviewThresholds, ScanReview
 
-
-def __getattr__(name: str) -> Any:
-    module = _WHERE.get(name)
-    if module is None:
-        raise AttributeError(f"module 'binpose.viz' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "PredictionLogger": ".logger",
+        "ReviewRecording": ".recording",
+        "ReviewThresholds": ".review",
+        "ScanReview": ".review",
+        "ViewOptions": ".pipeline",
+        "ViewResult": ".pipeline",
+        "run_view": ".pipeline",
+    },
+)

@@ -26,6 +26,7 @@ from .bins import (
 from .dataset import (
     DEFAULT_BIN_CLASSES,
     SceneSummary,
+    SimulationOptions,
     SimulationSummary,
     perturb_transform,
     simulate_dataset,
@@ -55,6 +56,7 @@ __all__ = [
     "SceneObject",
     "SceneSummary",
     "SimulatedScan",
+    "SimulationOptions",
     "SimulationSummary",
     "TriMesh",
     "bin_corners",

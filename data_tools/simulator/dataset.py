@@ -30,7 +30,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,11 +39,15 @@ from binpose.errors import BinposeError, DataRootError
 from .bins import BIN_CLASSES, BinSpec, bin_corners, sample_bin_spec, write_bin_stl
 from .meshes import make_transform
 from .scanner import REFERENCE_CAMERA, PinholeCamera, RayScene, ScannerModel, simulate_scan
-from .scene import build_scene, sample_camera_pose
+from .scene import BinScene, build_scene, sample_camera_pose
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
 
 __all__ = [
     "DEFAULT_BIN_CLASSES",
     "SceneSummary",
+    "SimulationOptions",
     "SimulationSummary",
     "perturb_transform",
     "simulate_dataset",
@@ -208,41 +212,21 @@ def _prepare_root(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def simulate_dataset(
-    out: str | Path,
-    *,
-    scenes: int = 6,
-    scans_per_scene: int = 12,
-    width: int = 516,
-    height: int = 386,
-    seed: int = 0,
-    synthetic_share: float = 1 / 3,
-    left_handed_share: float = 0.33,
-    bad_share: float = 0.05,
-    clutter: bool = True,
-    bin_classes: Sequence[str] | None = None,
-    size_jitter: float = 0.1,
-    max_tilt_deg: float = 40.0,
-    distance_mm: tuple[float, float] = (800.0, 1800.0),
-    scanner: ScannerModel | None = None,
-    noise_scale_range: tuple[float, float] | None = None,
-    overwrite: bool = False,
-    progress: bool = True,
-) -> SimulationSummary:
-    """Write a dataset root of simulated scans in the bin dataset's exact format.
+@dataclass(frozen=True)
+class SimulationOptions:
+    """The generator settings of :func:`simulate_dataset`, checked where they are built.
 
-    Args:
-        out: the dataset root to create (must be empty or new unless ``overwrite``).
+    Attributes:
         scenes: number of scene folders (>= 1).
         scans_per_scene: scans per scene (1..1000; NNN has 3 digits).
         width, height: image size in pixels; the reference camera (2064 x 1544,
-            f = 2362 px) is scaled to it.
-        seed: the random seed; the same arguments give byte-identical files' arrays.
+            f = 2362 px) is scaled to it (:attr:`camera`).
+        seed: the random seed; the same settings give byte-identical files' arrays.
         synthetic_share: share of scenes written synthetic-like (``round(share * scenes)``).
         left_handed_share: share of the real-like scans annotated left-handed (det = -1).
         bad_share: share of the real-like scans written as ``scan_NNN_bad.txt``.
         clutter: False: only the floor and the bin (no pallet, boxes, second bin, items).
-        bin_classes: size classes to cycle through (keys of ``BIN_CLASSES``); default all
+        bin_classes: size classes to cycle through (keys of ``BIN_CLASSES``); empty: all
             six, the grey box first.
         size_jitter: relative random change of each bin extent (0: the exact classes).
         max_tilt_deg: largest tilt between the bin's z axis and the view direction.
@@ -253,6 +237,252 @@ def simulate_dataset(
             uniform in ``(lo, hi)`` for the scanner's random errors
             (:meth:`ScannerModel.with_noise_scale`); None (default): every scene uses
             ``scanner`` as given (and the random streams are those of earlier versions).
+
+    The values are normalised when built: ints as ints, shares and ranges as floats.
+
+    Raises:
+        BinposeError: an unusable value (the message names the argument).
+    """
+
+    scenes: int = 6
+    scans_per_scene: int = 12
+    width: int = 516
+    height: int = 386
+    seed: int = 0
+    synthetic_share: float = 1 / 3
+    left_handed_share: float = 0.33
+    bad_share: float = 0.05
+    clutter: bool = True
+    bin_classes: tuple[str, ...] = DEFAULT_BIN_CLASSES
+    size_jitter: float = 0.1
+    max_tilt_deg: float = 40.0
+    distance_mm: tuple[float, float] = (800.0, 1800.0)
+    scanner: ScannerModel = field(default_factory=ScannerModel)
+    noise_scale_range: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        def put(name: str, value: object) -> None:
+            object.__setattr__(self, name, value)
+
+        scenes, width, height, seed = self.scenes, self.width, self.height, self.seed
+        if isinstance(scenes, bool) or int(scenes) < 1:
+            raise BinposeError(f"scenes must be >= 1, got {scenes}")
+        if not 1 <= int(self.scans_per_scene) <= 1000:
+            raise BinposeError(f"scans_per_scene must be in 1..1000, got {self.scans_per_scene}")
+        if int(width) < 8 or int(height) < 6 or int(width) > 8192 or int(height) > 8192:
+            raise BinposeError(f"image size must be within 8x6 .. 8192x8192, got {width}x{height}")
+        if isinstance(seed, bool) or int(seed) < 0:
+            raise BinposeError(f"seed must be a non-negative integer, got {seed}")
+        for name in ("scenes", "scans_per_scene", "width", "height", "seed"):
+            put(name, int(getattr(self, name)))
+        for name in ("synthetic_share", "left_handed_share", "bad_share"):
+            put(name, _check_share(name, getattr(self, name)))
+        if self.left_handed_share + self.bad_share > 1.0:
+            raise BinposeError("left_handed_share + bad_share must not exceed 1")
+        classes = tuple(self.bin_classes) if self.bin_classes else DEFAULT_BIN_CLASSES
+        unknown = [c for c in classes if c not in BIN_CLASSES]
+        if unknown:
+            raise BinposeError(f"unknown bin class(es) {unknown}; known: {', '.join(BIN_CLASSES)}")
+        if not 0.0 <= self.size_jitter < 0.5:
+            raise BinposeError(f"size_jitter must be in [0, 0.5), got {self.size_jitter}")
+        if not 0.0 <= self.max_tilt_deg < 60.0:
+            raise BinposeError(
+                "max_tilt_deg must be in [0, 60) degrees (bins face the scanner, R_zz <= -0.5), "
+                f"got {self.max_tilt_deg}"
+            )
+        lo_d, hi_d = (float(v) for v in self.distance_mm)
+        if not (0.0 < lo_d < hi_d and np.isfinite(hi_d)):
+            raise BinposeError(
+                f"distance_mm must be (lo, hi) mm with 0 < lo < hi, got {self.distance_mm}"
+            )
+        if self.noise_scale_range is not None:
+            lo_n, hi_n = (float(v) for v in self.noise_scale_range)
+            if not (0.0 <= lo_n <= hi_n and np.isfinite(hi_n)):
+                raise BinposeError(
+                    "noise_scale_range must be (lo, hi) with 0 <= lo <= hi, "
+                    f"got {self.noise_scale_range}"
+                )
+            put("noise_scale_range", (lo_n, hi_n))
+        put("bin_classes", classes)
+        put("distance_mm", (lo_d, hi_d))
+
+    @property
+    def camera(self) -> PinholeCamera:
+        """The reference camera (2064 x 1544, f = 2362 px) scaled to ``width x height``."""
+        return REFERENCE_CAMERA.scaled(self.width, self.height)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What is drawn once per dataset: the scenes' seeds, which scenes are synthetic, which
+    real-like scans (scene, scan) are written left-handed or as ``_bad``."""
+
+    children: list[np.random.SeedSequence]
+    synthetic: set[int]
+    left_keys: set[tuple[int, int]]
+    bad_keys: set[tuple[int, int]]
+
+
+def _draw_plan(opts: SimulationOptions) -> _Plan:
+    """Child 0 of ``SeedSequence(seed)`` draws the plan; child ``1 + i`` is scene ``i``'s."""
+    children = np.random.SeedSequence(opts.seed).spawn(opts.scenes + 1)
+    plan = np.random.default_rng(children[0])
+    synthetic = _exact_pick(plan, opts.scenes, opts.synthetic_share, set())
+    real_keys = [
+        (i, j)
+        for i in range(opts.scenes)
+        if i not in synthetic
+        for j in range(opts.scans_per_scene)
+    ]
+    n_real = len(real_keys)
+    bad_idx = _exact_pick(plan, n_real, opts.bad_share, set())
+    left_idx = _exact_pick(plan, n_real, opts.left_handed_share, bad_idx)
+    return _Plan(
+        children=children,
+        synthetic=synthetic,
+        left_keys={real_keys[k] for k in left_idx},
+        bad_keys={real_keys[k] for k in bad_idx},
+    )
+
+
+@dataclass
+class _SceneSetup:
+    """One scene, ready to scan: its generator, geometry, tints and scanner."""
+
+    rng: np.random.Generator
+    spec: BinSpec
+    scene: BinScene
+    ray_scene: RayScene
+    tints: np.ndarray
+    scanner: ScannerModel
+    noise_scale: float
+
+
+def _set_up_scene(opts: SimulationOptions, plan: _Plan, i: int) -> _SceneSetup:
+    """Scene ``i``'s bin, clutter, tints and noise factor, drawn in this order from its
+    own generator (the scanner poses and noise follow from the same generator)."""
+    rng = np.random.default_rng(plan.children[1 + i])
+    spec = sample_bin_spec(rng, opts.bin_classes[i % len(opts.bin_classes)], opts.size_jitter)
+    scene = build_scene(rng, spec, clutter=opts.clutter)
+    tints = rng.uniform(0.55, 1.0, size=(len(scene.objects) + 1, 3)).astype(np.float32)
+    tints[-1] = 0.0  # label -1: nothing hit
+    ray_scene = RayScene(scene.objects)
+    scanner, noise = opts.scanner, 1.0
+    if opts.noise_scale_range is not None:
+        noise = float(rng.uniform(*opts.noise_scale_range))
+        scanner = scanner.with_noise_scale(noise)
+    return _SceneSetup(rng, spec, scene, ray_scene, tints, scanner, noise)
+
+
+def _annotation_of(
+    plan: _Plan, key: tuple[int, int], T_cam_bin: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, str]:
+    """The transform written for scan ``key`` and the file suffix: deliberately wrong for
+    a ``_bad`` scan, left-handed (the bin's y column negated) for a left-handed one."""
+    if key in plan.bad_keys:
+        return perturb_transform(rng, T_cam_bin), "_bad"
+    if key in plan.left_keys:
+        return T_cam_bin @ make_transform(np.diag([1.0, -1.0, 1.0])), ""
+    return T_cam_bin, ""
+
+
+def _simulate_scene(
+    opts: SimulationOptions,
+    plan: _Plan,
+    i: int,
+    out: Path,
+    camera: PinholeCamera,
+    bar: tqdm,
+) -> tuple[SceneSummary, list[Path], list[Path]]:
+    """Write scene ``i``: its folder, ``bin.stl``, the flag file and every scan.
+
+    Returns:
+        The scene's summary, and the annotation paths written left-handed and ``_bad``.
+    """
+    from binpose.scans import mark_synthetic, write_scan
+
+    setup = _set_up_scene(opts, plan, i)
+    scene, rng = setup.scene, setup.rng
+    scene_dir = out / f"sim{i:03d}_{setup.spec.name}"
+    is_syn = i in plan.synthetic
+    scene_dir.mkdir(parents=True, exist_ok=True)
+    write_bin_stl(scene.bin_mesh, scene_dir / "bin.stl")
+    if is_syn:
+        mark_synthetic(scene_dir)
+    summary = SceneSummary(
+        dir=scene_dir, bin=setup.spec, synthetic=is_syn, noise_scale=setup.noise_scale
+    )
+    corners_bin = bin_corners(setup.spec)
+    left_paths: list[Path] = []
+    bad_paths: list[Path] = []
+    valid_sum = 0.0
+    for j in range(opts.scans_per_scene):
+        T_cam_world = sample_camera_pose(
+            rng, scene, camera, distance_mm=opts.distance_mm, max_tilt_deg=opts.max_tilt_deg
+        )
+        sim = simulate_scan(setup.ray_scene, T_cam_world, camera, setup.scanner, rng)
+        T_cam_bin = T_cam_world @ scene.T_world_bin
+        valid_sum += float(sim.valid.mean())
+        T_written, suffix = _annotation_of(plan, (i, j), T_cam_bin, rng)
+        corners = None
+        if not is_syn:
+            # the box corners mapped by the annotation as written (its y extent is
+            # symmetric, so a left-handed T maps the same set of corners)
+            corners = corners_bin @ T_written[:3, :3].T + T_written[:3, 3]
+            texture = sim.intensity
+        else:
+            texture = np.clip(sim.intensity[..., None] * setup.tints[sim.labels], 0.0, 1.0)
+        path = write_scan(
+            scene_dir, j, sim.xyz, texture, T_written, corners, synthetic=is_syn, suffix=suffix
+        )
+        summary.scans.append(path)
+        summary.poses.append(T_cam_bin)
+        if suffix:
+            bad_paths.append(path)
+        elif (i, j) in plan.left_keys:
+            left_paths.append(path)
+        bar.update(1)
+    summary.valid_fraction = valid_sum / opts.scans_per_scene
+    return summary, left_paths, bad_paths
+
+
+_DEFAULTS = SimulationOptions()
+
+
+def simulate_dataset(
+    out: str | Path,
+    *,
+    scenes: int = _DEFAULTS.scenes,
+    scans_per_scene: int = _DEFAULTS.scans_per_scene,
+    width: int = _DEFAULTS.width,
+    height: int = _DEFAULTS.height,
+    seed: int = _DEFAULTS.seed,
+    synthetic_share: float = _DEFAULTS.synthetic_share,
+    left_handed_share: float = _DEFAULTS.left_handed_share,
+    bad_share: float = _DEFAULTS.bad_share,
+    clutter: bool = _DEFAULTS.clutter,
+    bin_classes: Sequence[str] | None = None,
+    size_jitter: float = _DEFAULTS.size_jitter,
+    max_tilt_deg: float = _DEFAULTS.max_tilt_deg,
+    distance_mm: tuple[float, float] = _DEFAULTS.distance_mm,
+    scanner: ScannerModel | None = None,
+    noise_scale_range: tuple[float, float] | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> SimulationSummary:
+    """Write a dataset root of simulated scans in the bin dataset's exact format.
+
+    The steps: the settings are checked (:class:`SimulationOptions`), the root prepared,
+    the plan drawn (which scenes are synthetic, which scans left-handed or ``_bad``), then
+    each scene is built and scanned from its own generator.
+
+    Args:
+        out: the dataset root to create (must be empty or new unless ``overwrite``).
+        scenes, scans_per_scene, width, height, seed, synthetic_share, left_handed_share,
+            bad_share, clutter, bin_classes, size_jitter, max_tilt_deg, distance_mm,
+            scanner, noise_scale_range: the generator settings, documented (and checked)
+            as the attributes of :class:`SimulationOptions`; ``bin_classes`` None and
+            ``scanner`` None are the defaults (all six classes, ``ScannerModel()``).
         overwrite: replace the simulator's scene folders in a non-empty ``out``.
         progress: show a tqdm progress bar.
 
@@ -265,143 +495,48 @@ def simulate_dataset(
     """
     from tqdm import tqdm
 
-    from binpose.scans import mark_synthetic, write_scan
-
     t_start = time.perf_counter()
-    if isinstance(scenes, bool) or int(scenes) < 1:
-        raise BinposeError(f"scenes must be >= 1, got {scenes}")
-    if not 1 <= int(scans_per_scene) <= 1000:
-        raise BinposeError(f"scans_per_scene must be in 1..1000, got {scans_per_scene}")
-    if int(width) < 8 or int(height) < 6 or int(width) > 8192 or int(height) > 8192:
-        raise BinposeError(f"image size must be within 8x6 .. 8192x8192, got {width}x{height}")
-    if isinstance(seed, bool) or int(seed) < 0:
-        raise BinposeError(f"seed must be a non-negative integer, got {seed}")
-    synthetic_share = _check_share("synthetic_share", synthetic_share)
-    left_handed_share = _check_share("left_handed_share", left_handed_share)
-    bad_share = _check_share("bad_share", bad_share)
-    if left_handed_share + bad_share > 1.0:
-        raise BinposeError("left_handed_share + bad_share must not exceed 1")
-    classes = tuple(bin_classes) if bin_classes else DEFAULT_BIN_CLASSES
-    unknown = [c for c in classes if c not in BIN_CLASSES]
-    if unknown:
-        raise BinposeError(f"unknown bin class(es) {unknown}; known: {', '.join(BIN_CLASSES)}")
-    if not 0.0 <= size_jitter < 0.5:
-        raise BinposeError(f"size_jitter must be in [0, 0.5), got {size_jitter}")
-    if not 0.0 <= max_tilt_deg < 60.0:
-        raise BinposeError(
-            f"max_tilt_deg must be in [0, 60) degrees (bins face the scanner, R_zz <= -0.5), "
-            f"got {max_tilt_deg}"
-        )
-    lo_d, hi_d = (float(v) for v in distance_mm)
-    if not (0.0 < lo_d < hi_d and np.isfinite(hi_d)):
-        raise BinposeError(f"distance_mm must be (lo, hi) mm with 0 < lo < hi, got {distance_mm}")
-    scenes, scans_per_scene = int(scenes), int(scans_per_scene)
-    width, height = int(width), int(height)
-    scanner = scanner or ScannerModel()
-    if noise_scale_range is not None:
-        lo_n, hi_n = (float(v) for v in noise_scale_range)
-        if not (0.0 <= lo_n <= hi_n and np.isfinite(hi_n)):
-            raise BinposeError(
-                f"noise_scale_range must be (lo, hi) with 0 <= lo <= hi, got {noise_scale_range}"
-            )
-    camera: PinholeCamera = REFERENCE_CAMERA.scaled(width, height)
+    opts = SimulationOptions(
+        scenes=scenes,
+        scans_per_scene=scans_per_scene,
+        width=width,
+        height=height,
+        seed=seed,
+        synthetic_share=synthetic_share,
+        left_handed_share=left_handed_share,
+        bad_share=bad_share,
+        clutter=clutter,
+        bin_classes=tuple(bin_classes or ()),
+        size_jitter=size_jitter,
+        max_tilt_deg=max_tilt_deg,
+        distance_mm=distance_mm,
+        scanner=scanner or ScannerModel(),
+        noise_scale_range=noise_scale_range,
+    )
     out = Path(out)
     _prepare_root(out, overwrite)
-
-    # the plan: which scenes are synthetic, which real scans are left-handed or bad
-    children = np.random.SeedSequence(seed).spawn(scenes + 1)
-    plan = np.random.default_rng(children[0])
-    synthetic = _exact_pick(plan, scenes, synthetic_share, set())
-    real_keys = [
-        (i, j) for i in range(scenes) if i not in synthetic for j in range(scans_per_scene)
-    ]
-    n_real = len(real_keys)
-    bad_idx = _exact_pick(plan, n_real, bad_share, set())
-    left_idx = _exact_pick(plan, n_real, left_handed_share, bad_idx)
-    bad_keys = {real_keys[k] for k in bad_idx}
-    left_keys = {real_keys[k] for k in left_idx}
-
+    plan = _draw_plan(opts)
+    camera = opts.camera
     summaries: list[SceneSummary] = []
     left_paths: list[Path] = []
     bad_paths: list[Path] = []
-    bar = tqdm(
-        total=scenes * scans_per_scene,
-        desc=f"simulating {width}x{height}",
+    with tqdm(
+        total=opts.scenes * opts.scans_per_scene,
+        desc=f"simulating {opts.width}x{opts.height}",
         unit="scan",
         disable=not progress,
         leave=False,
-    )
-    try:
-        for i in range(scenes):
-            rng = np.random.default_rng(children[1 + i])
-            spec = sample_bin_spec(rng, classes[i % len(classes)], size_jitter)
-            scene = build_scene(rng, spec, clutter=clutter)
-            tints = rng.uniform(0.55, 1.0, size=(len(scene.objects) + 1, 3)).astype(np.float32)
-            tints[-1] = 0.0  # label -1: nothing hit
-            ray_scene = RayScene(scene.objects)
-            scene_scanner, scene_noise = scanner, 1.0
-            if noise_scale_range is not None:
-                scene_noise = float(rng.uniform(lo_n, hi_n))
-                scene_scanner = scanner.with_noise_scale(scene_noise)
-            scene_dir = out / f"sim{i:03d}_{spec.name}"
-            is_syn = i in synthetic
-            scene_dir.mkdir(parents=True, exist_ok=True)
-            write_bin_stl(scene.bin_mesh, scene_dir / "bin.stl")
-            if is_syn:
-                mark_synthetic(scene_dir)
-            summary = SceneSummary(
-                dir=scene_dir, bin=spec, synthetic=is_syn, noise_scale=scene_noise
-            )
-            corners_bin = bin_corners(spec)
-            valid_sum = 0.0
-            for j in range(scans_per_scene):
-                T_cam_world = sample_camera_pose(
-                    rng, scene, camera, distance_mm=(lo_d, hi_d), max_tilt_deg=max_tilt_deg
-                )
-                sim = simulate_scan(ray_scene, T_cam_world, camera, scene_scanner, rng)
-                T_cam_bin = T_cam_world @ scene.T_world_bin
-                valid_sum += float(sim.valid.mean())
-                suffix = ""
-                T_written = T_cam_bin
-                if (i, j) in bad_keys:
-                    T_written = perturb_transform(rng, T_cam_bin)
-                    suffix = "_bad"
-                elif (i, j) in left_keys:
-                    T_written = T_cam_bin @ make_transform(np.diag([1.0, -1.0, 1.0]))
-                corners = None
-                if not is_syn:
-                    # the box corners mapped by the annotation as written (its y extent is
-                    # symmetric, so a left-handed T maps the same set of corners)
-                    corners = corners_bin @ T_written[:3, :3].T + T_written[:3, 3]
-                    texture = sim.intensity
-                else:
-                    texture = np.clip(sim.intensity[..., None] * tints[sim.labels], 0.0, 1.0)
-                path = write_scan(
-                    scene_dir,
-                    j,
-                    sim.xyz,
-                    texture,
-                    T_written,
-                    corners,
-                    synthetic=is_syn,
-                    suffix=suffix,
-                )
-                summary.scans.append(path)
-                summary.poses.append(T_cam_bin)
-                if suffix:
-                    bad_paths.append(path)
-                elif (i, j) in left_keys:
-                    left_paths.append(path)
-                bar.update(1)
-            summary.valid_fraction = valid_sum / scans_per_scene
+    ) as bar:
+        for i in range(opts.scenes):
+            summary, left, bad = _simulate_scene(opts, plan, i, out, camera, bar)
             summaries.append(summary)
-    finally:
-        bar.close()
+            left_paths += left
+            bad_paths += bad
     return SimulationSummary(
         root=out,
-        width=width,
-        height=height,
-        seed=int(seed),
+        width=opts.width,
+        height=opts.height,
+        seed=opts.seed,
         scenes=summaries,
         left_handed=left_paths,
         bad=bad_paths,

@@ -368,6 +368,172 @@ def _projector_axes(baseline_mm: float, converge_mm: float) -> np.ndarray:
     return np.stack([x, np.array([0.0, 1.0, 0.0]), z])
 
 
+@dataclass
+class _Hits:
+    """The camera rays of one scan, and those that hit within the working range.
+
+    Vectors are (3, N) arrays (structure of arrays): rotations are (3, 3) x (3, N) BLAS
+    products and gathers stay contiguous, several times faster than (N, 3) in numpy.
+
+    Attributes:
+        t_hit: (H*W,) float32 depth Z of every camera ray's hit, mm (inf: miss).
+        gid: (H*W,) geometry id of every ray's hit (-1: miss).
+        d_all: (3, H*W) float32 camera-frame ray directions (z = 1).
+        idx: (n,) flat pixel index of each hit in the working range.
+        t: (n,) float32 its depth, mm.
+        P: (3, n) float32 its point, camera frame, mm.
+        N: (3, n) float32 the surface normal there, camera frame, facing the camera.
+        cos_cam: (n,) cosine of the camera's incidence angle.
+    """
+
+    t_hit: np.ndarray
+    gid: np.ndarray
+    d_all: np.ndarray
+    idx: np.ndarray
+    t: np.ndarray
+    P: np.ndarray
+    N: np.ndarray
+    cos_cam: np.ndarray
+
+
+def _camera_hits(
+    scene: RayScene,
+    T_world_cam: np.ndarray,
+    R_wc: np.ndarray,
+    camera: PinholeCamera,
+    scanner: ScannerModel,
+) -> _Hits:
+    """Step 1: the camera rays; ``t`` is the depth Z (the directions have z = 1)."""
+    t_hit, gid, pid, d_all, inv_len = _cast(scene, T_world_cam, camera)
+    hit = (gid >= 0) & (t_hit >= scanner.z_min_mm) & (t_hit <= scanner.z_max_mm)
+    idx = np.flatnonzero(hit)
+    t = t_hit[idx]
+    D = d_all[:, idx]
+    P = D * t  # camera frame, mm
+    N = R_wc.T @ scene.face_normals(gid[idx], pid[idx])  # R_cam_world @ n_world
+    cos_cam = -_dot(N, D) * inv_len[idx]
+    N *= np.where(cos_cam < 0, -1.0, 1.0).astype(np.float32)  # face the camera
+    cos_cam = np.abs(cos_cam)
+    return _Hits(t_hit, gid, d_all, idx, t, P, N, cos_cam)
+
+
+def _projector_light(
+    hits: _Hits,
+    scene: RayScene,
+    scanner: ScannerModel,
+    R_wc: np.ndarray,
+    t_wc: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Step 2: which hits the projector lights (in its field of view, facing it, and the
+    segment to it unblocked).
+
+    Returns:
+        ``(lit, r_proj, cos_proj)``: (n,) bool; the distance to the projector, mm; the
+        cosine of the projector's incidence angle.
+    """
+    P, N = hits.P, hits.N
+    proj = np.array([[scanner.baseline_mm], [0.0], [0.0]], dtype=np.float32)
+    to_proj = proj - P
+    r_proj = np.sqrt(_dot(to_proj, to_proj))
+    cos_proj = _dot(N, to_proj) / np.maximum(r_proj, 1e-6)
+    lit = cos_proj > 1e-3
+    if scanner.baseline_mm > 0:
+        Q = _projector_axes(scanner.baseline_mm, scanner.projector_converge_mm).astype(
+            np.float32
+        ) @ (P - proj)  # points in the projector frame
+        tan_x = scanner.projector_fov_scale * (REFERENCE_CAMERA.width / 2) / REFERENCE_CAMERA.fx
+        tan_y = scanner.projector_fov_scale * (REFERENCE_CAMERA.height / 2) / REFERENCE_CAMERA.fy
+        lit &= (Q[2] > 0) & (np.abs(Q[0]) <= tan_x * Q[2]) & (np.abs(Q[1]) <= tan_y * Q[2])
+        # shadow rays for every hit (the few already unlit cost less than gathering the rest)
+        start = P + 0.5 * N  # lifted off the surface, camera frame
+        shadow = np.empty((len(hits.idx), 6), dtype=np.float32)  # world frame rays
+        shadow[:, :3] = (R_wc @ start + t_wc).T
+        shadow[:, 3:] = (R_wc @ (proj - start)).T
+        lit &= ~scene.occluded(shadow)
+    return lit, r_proj, cos_proj
+
+
+def _measure(
+    hits: _Hits,
+    lit: np.ndarray,
+    cos_proj: np.ndarray,
+    signal: np.ndarray,
+    scanner: ScannerModel,
+    rng: np.random.Generator | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 3 to 5: dropouts (incidence, weak returns, speckle), the axial noise and the
+    working range.
+
+    Returns:
+        ``(valid, depth)``: (n,) bool, the hits with a measurement; (n,) float32 measured
+        depth, mm.
+    """
+    t, cos_cam = hits.t, hits.cos_cam
+    # incidence: the larger of the camera's and the projector's angle; the dropout ramp is
+    # evaluated only where it can be non-zero (most surfaces are far from grazing)
+    cos_inc = np.minimum(cos_cam, cos_proj)
+    p_drop = np.zeros(len(hits.idx), dtype=np.float32)
+    steep = np.flatnonzero(cos_inc < np.cos(np.radians(scanner.dropout_start_deg)))
+    incidence = np.degrees(np.arccos(np.clip(cos_inc[steep], 0.0, 1.0)))
+    p_drop[steep] = _smoothstep(incidence, scanner.dropout_start_deg, scanner.dropout_full_deg)
+    depth = t
+    if scanner.noise:
+        assert rng is not None
+        weak = 1.0 - _smoothstep(signal, 0.5 * scanner.min_signal, 2.0 * scanner.min_signal)
+        p_keep = (1.0 - p_drop) * (1.0 - weak) * (1.0 - scanner.speckle_dropout)
+        valid = lit & (rng.random(len(hits.idx), dtype=np.float32) < p_keep)
+        # 5. axial noise along the camera ray
+        gain = np.minimum(1.0 / np.maximum(cos_cam, 1e-3), scanner.max_noise_gain)
+        sigma = (scanner.sigma0_mm + scanner.sigma_z_mm * (t * 1e-3) ** 2) * gain
+        noise = rng.standard_normal(len(hits.idx), dtype=np.float32)
+        depth = t + noise * sigma.astype(np.float32)
+    else:
+        valid = lit & (signal >= scanner.min_signal) & (p_drop < 1.0)
+    valid &= (depth >= scanner.z_min_mm) & (depth <= scanner.z_max_mm)
+    return valid, depth
+
+
+def _to_images(
+    hits: _Hits,
+    lit: np.ndarray,
+    valid: np.ndarray,
+    depth: np.ndarray,
+    intensity_of_hits: np.ndarray,
+    camera: PinholeCamera,
+    T_cam_world: np.ndarray,
+) -> SimulatedScan:
+    """The per-hit results written into (H, W) images."""
+    H, W = camera.height, camera.width
+    n_pix = H * W
+    idx, gid = hits.idx, hits.gid
+    vi = idx[valid]
+    depth_img = np.zeros(n_pix, dtype=np.float32)
+    depth_img[vi] = depth[valid]
+    xyz = np.empty((n_pix, 3), dtype=np.float32)
+    for k in range(3):  # zeros where invalid: the direction times depth 0 ...
+        np.multiply(hits.d_all[k], depth_img, out=xyz[:, k])
+    xyz += 0.0  # ... and -0.0 (negative direction x 0) made +0.0, as the scanner writes
+    intensity = np.zeros(n_pix, dtype=np.float32)
+    intensity[idx] = np.clip(intensity_of_hits, 0.0, 1.0)
+    labels = np.where(gid >= 0, gid, -1).astype(np.int16)
+    camera_hit = np.zeros(n_pix, dtype=bool)
+    camera_hit[idx] = True
+    projector_lit = np.zeros(n_pix, dtype=bool)
+    projector_lit[idx[lit]] = True
+    valid_img = np.zeros(n_pix, dtype=bool)
+    valid_img[vi] = True
+    return SimulatedScan(
+        xyz=xyz.reshape(H, W, 3),
+        valid=valid_img.reshape(H, W),
+        intensity=intensity.reshape(H, W),
+        labels=labels.reshape(H, W),
+        camera_hit=camera_hit.reshape(H, W),
+        projector_lit=projector_lit.reshape(H, W),
+        depth_true=np.where(gid >= 0, hits.t_hit, np.inf).astype(np.float32).reshape(H, W),
+        T_cam_world=T_cam_world,
+    )
+
+
 def simulate_scan(
     scene: RayScene,
     T_cam_world: np.ndarray,
@@ -376,6 +542,9 @@ def simulate_scan(
     rng: np.random.Generator | None = None,
 ) -> SimulatedScan:
     """Simulate one scan of ``scene`` from the camera pose ``T_cam_world``.
+
+    The steps of the module docstring: :func:`_camera_hits` (1), :func:`_projector_light`
+    (2), the signal, :func:`_measure` (3 to 5), the intensity (6), :func:`_to_images`.
 
     Args:
         scene: the prepared scene (world frame, mm).
@@ -394,102 +563,21 @@ def simulate_scan(
         raise ValueError(f"T_cam_world must be (4, 4), got {T_cam_world.shape}")
     if scanner.noise and rng is None:
         raise ValueError("simulate_scan needs an rng when scanner.noise is True")
-    H, W = camera.height, camera.width
-    n_pix = H * W
     T_world_cam = np.linalg.inv(T_cam_world)
     R_wc = T_world_cam[:3, :3].astype(np.float32)
     t_wc = T_world_cam[:3, 3].astype(np.float32)[:, None]
-    # Vectors are (3, N) arrays (structure of arrays): rotations are (3, 3) x (3, N) BLAS
-    # products and gathers stay contiguous, several times faster than (N, 3) in numpy.
 
-    # 1. camera rays; t is the depth Z (directions have z = 1)
-    t_hit, gid, pid, d_all, inv_len = _cast(scene, T_world_cam, camera)
-    hit = (gid >= 0) & (t_hit >= scanner.z_min_mm) & (t_hit <= scanner.z_max_mm)
-    idx = np.flatnonzero(hit)
-    t = t_hit[idx]
-    D = d_all[:, idx]
-    P = D * t  # camera frame, mm
-    N = R_wc.T @ scene.face_normals(gid[idx], pid[idx])  # R_cam_world @ n_world
-    cos_cam = -_dot(N, D) * inv_len[idx]
-    N *= np.where(cos_cam < 0, -1.0, 1.0).astype(np.float32)  # face the camera
-    cos_cam = np.abs(cos_cam)
-
-    # 2. projector: in its field of view, facing it, and the segment to it unblocked
-    proj = np.array([[scanner.baseline_mm], [0.0], [0.0]], dtype=np.float32)
-    to_proj = proj - P
-    r_proj = np.sqrt(_dot(to_proj, to_proj))
-    cos_proj = _dot(N, to_proj) / np.maximum(r_proj, 1e-6)
-    lit = cos_proj > 1e-3
-    if scanner.baseline_mm > 0:
-        Q = _projector_axes(scanner.baseline_mm, scanner.projector_converge_mm).astype(
-            np.float32
-        ) @ (P - proj)  # points in the projector frame
-        tan_x = scanner.projector_fov_scale * (REFERENCE_CAMERA.width / 2) / REFERENCE_CAMERA.fx
-        tan_y = scanner.projector_fov_scale * (REFERENCE_CAMERA.height / 2) / REFERENCE_CAMERA.fy
-        lit &= (Q[2] > 0) & (np.abs(Q[0]) <= tan_x * Q[2]) & (np.abs(Q[1]) <= tan_y * Q[2])
-        # shadow rays for every hit (the few already unlit cost less than gathering the rest)
-        start = P + 0.5 * N  # lifted off the surface, camera frame
-        shadow = np.empty((len(idx), 6), dtype=np.float32)  # world frame rays
-        shadow[:, :3] = (R_wc @ start + t_wc).T
-        shadow[:, 3:] = (R_wc @ (proj - start)).T
-        lit &= ~scene.occluded(shadow)
-
-    # 3. signal, dropouts and working range
-    albedo = scene.albedo[gid[idx]]
+    hits = _camera_hits(scene, T_world_cam, R_wc, camera, scanner)
+    lit, r_proj, cos_proj = _projector_light(hits, scene, scanner, R_wc, t_wc)
+    # 3. the signal the projector returns
+    albedo = scene.albedo[hits.gid[hits.idx]]
     falloff = (scanner.reference_distance_mm / np.maximum(r_proj, 1.0)) ** 2
     shading = np.where(lit, np.clip(cos_proj, 0.0, 1.0) * falloff, 0.0).astype(np.float32)
-    signal = albedo * shading
-    # incidence: the larger of the camera's and the projector's angle; the dropout ramp is
-    # evaluated only where it can be non-zero (most surfaces are far from grazing)
-    cos_inc = np.minimum(cos_cam, cos_proj)
-    p_drop = np.zeros(len(idx), dtype=np.float32)
-    steep = np.flatnonzero(cos_inc < np.cos(np.radians(scanner.dropout_start_deg)))
-    incidence = np.degrees(np.arccos(np.clip(cos_inc[steep], 0.0, 1.0)))
-    p_drop[steep] = _smoothstep(incidence, scanner.dropout_start_deg, scanner.dropout_full_deg)
-    depth = t
-    if scanner.noise:
-        assert rng is not None
-        weak = 1.0 - _smoothstep(signal, 0.5 * scanner.min_signal, 2.0 * scanner.min_signal)
-        p_keep = (1.0 - p_drop) * (1.0 - weak) * (1.0 - scanner.speckle_dropout)
-        valid = lit & (rng.random(len(idx), dtype=np.float32) < p_keep)
-        # 5. axial noise along the camera ray
-        gain = np.minimum(1.0 / np.maximum(cos_cam, 1e-3), scanner.max_noise_gain)
-        sigma = (scanner.sigma0_mm + scanner.sigma_z_mm * (t * 1e-3) ** 2) * gain
-        depth = t + rng.standard_normal(len(idx), dtype=np.float32) * sigma.astype(np.float32)
-    else:
-        valid = lit & (signal >= scanner.min_signal) & (p_drop < 1.0)
-    valid &= (depth >= scanner.z_min_mm) & (depth <= scanner.z_max_mm)
-
-    vi = idx[valid]
-    depth_img = np.zeros(n_pix, dtype=np.float32)
-    depth_img[vi] = depth[valid]
-    xyz = np.empty((n_pix, 3), dtype=np.float32)
-    for k in range(3):  # zeros where invalid: the direction times depth 0 ...
-        np.multiply(d_all[k], depth_img, out=xyz[:, k])
-    xyz += 0.0  # ... and -0.0 (negative direction x 0) made +0.0, as the scanner writes
-
-    # 6. intensity
+    valid, depth = _measure(hits, lit, cos_proj, albedo * shading, scanner, rng)
+    # 6. intensity (its noise drawn after the dropouts' and the depth's)
     inten = albedo * (scanner.ambient + (1.0 - scanner.ambient) * shading)
     if scanner.noise and scanner.intensity_noise > 0:
         assert rng is not None
-        inten = inten + rng.standard_normal(len(idx), dtype=np.float32) * scanner.intensity_noise
-    intensity = np.zeros(n_pix, dtype=np.float32)
-    intensity[idx] = np.clip(inten, 0.0, 1.0)
-
-    labels = np.where(gid >= 0, gid, -1).astype(np.int16)
-    camera_hit = np.zeros(n_pix, dtype=bool)
-    camera_hit[idx] = True
-    projector_lit = np.zeros(n_pix, dtype=bool)
-    projector_lit[idx[lit]] = True
-    valid_img = np.zeros(n_pix, dtype=bool)
-    valid_img[vi] = True
-    return SimulatedScan(
-        xyz=xyz.reshape(H, W, 3),
-        valid=valid_img.reshape(H, W),
-        intensity=intensity.reshape(H, W),
-        labels=labels.reshape(H, W),
-        camera_hit=camera_hit.reshape(H, W),
-        projector_lit=projector_lit.reshape(H, W),
-        depth_true=np.where(gid >= 0, t_hit, np.inf).astype(np.float32).reshape(H, W),
-        T_cam_world=T_cam_world,
-    )
+        n = len(hits.idx)
+        inten = inten + rng.standard_normal(n, dtype=np.float32) * scanner.intensity_noise
+    return _to_images(hits, lit, valid, depth, inten, camera, T_cam_world)
