@@ -177,3 +177,18 @@ def test_representations_use_stand_ins_not_local_imports():
     torch = pytest.importorskip("torch")
     R = torch.eye(3, dtype=torch.float64)[None]
     assert rep.classes(R).shape == (1,)
+
+
+def test_building_every_cli_parser_loads_no_heavy_library():
+    # `binpose --help` builds every subcommand's parser: none may import torch (the
+    # training choices live in binpose.training.choices for that reason)
+    got = run_python(
+        """
+        import json, sys
+        from binpose.cli import build_parser
+        build_parser().format_help()
+        heavy = ("torch", "cv2", "open3d", "rerun", "roma", "binpose.training.loop")
+        print(json.dumps({"loaded": [m for m in heavy if m in sys.modules]}))
+        """
+    )
+    assert got["loaded"] == []

@@ -109,7 +109,7 @@ def _add_input_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 def _add_optimiser_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """Batch, learning rate and its schedule, the symmetry-aware loss."""
-    from binpose.training.loop import SCHEDULES, SYMMETRY_LOSSES
+    from binpose.training.choices import SCHEDULES, SYMMETRY_LOSSES
 
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"

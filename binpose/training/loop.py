@@ -29,6 +29,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.errors import BinposeError, CheckpointError
+from binpose.training.choices import SCHEDULES, SYMMETRY_LOSSES
 from binpose.training.core import (
     ResumeState,
     StepSettings,
@@ -48,6 +49,8 @@ if TYPE_CHECKING:
     from binpose.symmetry import SymmetryGroup
 
 __all__ = [
+    "SCHEDULES",
+    "SYMMETRY_LOSSES",
     "FitResult",
     "FitSettings",
     "autocast_context",
@@ -57,10 +60,6 @@ __all__ = [
     "validate",
 ]
 
-SCHEDULES = ("constant", "cosine")
-"""Learning-rate schedules of :class:`FitSettings`."""
-SYMMETRY_LOSSES = ("canonical", "min")
-"""How the rotation loss treats the object's symmetry (see :class:`FitSettings`)."""
 
 BEST_NAME = "best.pt"
 LAST_NAME = "last.pt"
