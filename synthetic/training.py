@@ -38,7 +38,8 @@ from synthetic.storage import image_path, read_labels, read_manifest
 if TYPE_CHECKING:
     import torch
 
-    from binpose.training.core import ResumeState, StepSettings
+    from binpose.rotations.configs import RotationConfig
+    from binpose.training.core import EpochSums, ResumeState, StepSettings
 
 __all__ = [
     "PROFILES",
@@ -291,6 +292,35 @@ def _result_path(run_dir: Path) -> Path:
     return run_dir / "result.json"
 
 
+def _start(
+    cfg: RotationConfig,
+    protocol: Protocol,
+    seed: int,
+    device: torch.device,
+    weights_path: str | Path | None,
+) -> tuple[torch.nn.Module, torch.optim.Optimizer, torch.Generator]:
+    """The model (the seed's initial weights), its Adam and the batch-order generator.
+
+    For one seed every configuration starts from the same trunk weights and sees the same
+    batch order (the module docstring's fair comparison).
+    """
+    import torch
+
+    from binpose.model import build_model
+
+    torch.manual_seed(seed)
+    model = build_model(
+        cfg,
+        3,
+        trunk=protocol.trunk,
+        head=protocol.head,
+        translation=False,
+        weights_path=weights_path,
+    ).to(device, memory_format=torch.channels_last)
+    opt = torch.optim.Adam(model.parameters(), lr=protocol.lr)
+    return model, opt, torch.Generator().manual_seed(seed)
+
+
 def _resume(
     path: Path, device: torch.device, protocol: Protocol, seed: int
 ) -> tuple[dict[str, Any], ResumeState] | None:
@@ -348,7 +378,6 @@ def train_config(
     import torch
 
     from binpose.metrics import rotation_error_deg, summarize_rotation_errors
-    from binpose.model import build_model
     from binpose.symmetry import NO_SYMMETRY
     from binpose.training.core import ResumeState, save_train_state, train_epoch_core
 
@@ -360,17 +389,7 @@ def train_config(
             return result
     run_dir.mkdir(parents=True, exist_ok=True)
     dev = torch.device(device)
-    torch.manual_seed(seed)
-    model = build_model(
-        cfg,
-        3,
-        trunk=protocol.trunk,
-        head=protocol.head,
-        translation=False,
-        weights_path=weights_path,
-    ).to(dev, memory_format=torch.channels_last)
-    opt = torch.optim.Adam(model.parameters(), lr=protocol.lr)
-    gen = torch.Generator().manual_seed(seed)
+    model, opt, gen = _start(cfg, protocol, seed, dev, weights_path)
     identity = {"protocol": asdict(protocol), "seed": seed}
     history: list[dict[str, float]] = []
     start_epoch, train_seconds = 0, 0.0
@@ -417,19 +436,7 @@ def train_config(
             recompute_batchnorm_stats(model, bn_images, protocol.batch_size, dev, protocol.bf16)
         val_pred = _predict(model, data.images["val"], cfg, 256, dev, protocol.bf16)
         val_err = rotation_error_deg(val_pred, data.rotations["val"])
-        tr = sums.rot_errors_deg if sums.n else np.array([np.nan])
-        history.append(
-            {
-                "epoch": epoch + 1,
-                "train_loss": sums.loss / sums.n if sums.n else float("nan"),
-                "train_mean_deg": float(np.mean(tr)),
-                "train_median_deg": float(np.median(tr)),
-                "val_mean_deg": float(np.mean(val_err)),
-                "val_median_deg": float(np.median(val_err)),
-                "skipped_steps": sums.skipped,
-                "seconds": time.perf_counter() - t0,
-            }
-        )
+        history.append(_history_row(epoch + 1, sums, val_err, time.perf_counter() - t0))
         state = ResumeState(
             epoch=epoch + 1,
             history=history,
@@ -449,13 +456,7 @@ def train_config(
     _write_predictions(run_dir / "test_predictions.csv", data, errors, pred)
     result = {
         "complete": True,
-        "config": {
-            "id": cfg.id,
-            "name": cfg.name,
-            "representation": cfg.representation.name,
-            "representation_label": cfg.representation.label,
-            "loss": cfg.loss_label,
-        },
+        "config": _config_summary(cfg),
         "dataset": data.name,
         "data": str(data.root),
         "sizes": {k: len(v) for k, v in data.rotations.items()},
@@ -473,6 +474,35 @@ def train_config(
     atomic_write_text(done, json.dumps(result, indent=2) + "\n")
     ckpt.unlink(missing_ok=True)
     return result
+
+
+def _config_summary(cfg: RotationConfig) -> dict[str, Any]:
+    """The configuration block of ``result.json``."""
+    return {
+        "id": cfg.id,
+        "name": cfg.name,
+        "representation": cfg.representation.name,
+        "representation_label": cfg.representation.label,
+        "loss": cfg.loss_label,
+    }
+
+
+def _history_row(
+    epoch: int, sums: EpochSums, val_err: np.ndarray, seconds: float
+) -> dict[str, float]:
+    """One row of ``history.csv``: training loss and errors (degrees), validation errors
+    (degrees), skipped steps, seconds."""
+    tr = sums.rot_errors_deg if sums.n else np.array([np.nan])
+    return {
+        "epoch": epoch,
+        "train_loss": sums.loss / sums.n if sums.n else float("nan"),
+        "train_mean_deg": float(np.mean(tr)),
+        "train_median_deg": float(np.median(tr)),
+        "val_mean_deg": float(np.mean(val_err)),
+        "val_median_deg": float(np.median(val_err)),
+        "skipped_steps": sums.skipped,
+        "seconds": seconds,
+    }
 
 
 def _write_history(path: Path, history: list[dict[str, float]]) -> None:

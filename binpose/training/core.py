@@ -59,6 +59,9 @@ __all__ = [
 NAN_POLICIES = ("raise", "skip")
 """What a non-finite loss does: stop the run (``raise``) or skip the step (``skip``)."""
 
+_BAR = {"dynamic_ncols": True, "mininterval": 0.5}
+"""tqdm settings of the training bars."""
+
 TRAIN_STATE_FORMAT = "binpose-train-state"
 TRAIN_STATE_VERSION = 1
 
@@ -201,15 +204,7 @@ def train_epoch_core(
     n = skipped = 0
     check_each = settings.nan_policy == "skip"
     sync_bar = not str(dev).startswith("cuda")
-    bar = tqdm(
-        batches,
-        total=total,
-        desc=desc,
-        leave=False,
-        disable=not progress,
-        dynamic_ncols=True,
-        mininterval=0.5,
-    )
+    bar = tqdm(batches, total=total, desc=desc, leave=False, disable=not progress, **_BAR)
     for step, batch in enumerate(bar):
         if max_steps is not None and step >= max_steps:
             break
@@ -243,17 +238,13 @@ def train_epoch_core(
             f"{desc}: the training loss became {total_loss} (try --precision fp32 or a smaller "
             "learning rate)"
         )
-    errors = (
-        rotation_errors_deg(config, torch.cat(raws), torch.cat(Rs), symmetry)
-        if raws
-        else np.zeros(0)
-    )
+    errors = rotation_errors_deg(config, torch.cat(raws), torch.cat(Rs), symmetry) if raws else None
     return EpochSums(
         loss=total_loss,
         parts={k: float(v) for k, v in part_sums.items()},
         n=n,
         skipped=skipped,
-        rot_errors_deg=errors,
+        rot_errors_deg=np.zeros(0) if errors is None else errors,
     )
 
 

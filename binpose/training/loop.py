@@ -555,6 +555,37 @@ def _save_epoch(
     write_metrics_csv(out_dir / "metrics.csv", state.history)
 
 
+def _maybe_plot(
+    out_dir: Path, history: list[dict[str, Any]], name: str, last_plot: float, *, force: bool
+) -> float:
+    """Redraw ``curves.png`` (about 0.2 s) at most every PLOT_EVERY_S, and when ``force``;
+    returns the time of the last drawing."""
+    if force or time.perf_counter() - last_plot > PLOT_EVERY_S:
+        plot_curves(out_dir / "curves.png", history, title=name)
+        return time.perf_counter()
+    return last_plot
+
+
+def _optimisation(
+    net: torch.nn.Module, settings: FitSettings, dist: DistInfo, state: _RunState
+) -> tuple[torch.nn.Module, torch.optim.Optimizer]:
+    """The model to step (DDP-wrapped when distributed) and its Adam, with a resumed run's
+    optimiser and RNG states restored."""
+    from torch.nn.parallel import DistributedDataParallel
+
+    train_model: torch.nn.Module = net
+    if dist.enabled:
+        dev = torch.device(settings.device)
+        ids = [dev.index or 0] if dev.type == "cuda" else None
+        train_model = DistributedDataParallel(net, device_ids=ids)
+    optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
+    if state.optimizer_state is not None:
+        optimizer.load_state_dict(state.optimizer_state)
+    if state.rng_state is not None:
+        restore_rng_state(state.rng_state)
+    return train_model, optimizer
+
+
 def fit(
     model: torch.nn.Module,
     config: RotationConfig,
@@ -594,13 +625,13 @@ def fit(
     Raises:
         BinposeError: an unusable resume checkpoint, an empty dataset, or a NaN loss.
     """
-    from torch.nn.parallel import DistributedDataParallel
-
     dist = dist or DistInfo()
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
     if len(train_ds) == 0:  # type: ignore[arg-type]
         raise BinposeError("the training set is empty")
+    if len(val_ds) == 0:  # type: ignore[arg-type]
+        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
     net = unwrap_model(model).to(settings.device)
     if settings.channels_last:
         net = net.to(memory_format=torch.channels_last)
@@ -611,23 +642,12 @@ def fit(
         if resume
         else _RunState()
     )
-    train_model: torch.nn.Module = net
-    if dist.enabled:
-        dev = torch.device(settings.device)
-        ids = [dev.index or 0] if dev.type == "cuda" else None
-        train_model = DistributedDataParallel(net, device_ids=ids)
-    optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
-    if state.optimizer_state is not None:
-        optimizer.load_state_dict(state.optimizer_state)
-    if state.rng_state is not None:
-        restore_rng_state(state.rng_state)
+    train_model, optimizer = _optimisation(net, settings, dist, state)
 
     train_loader, train_sampler = _loader(
         train_ds, settings, dist, shuffle=True, drop_last_one=True
     )
     val_loader, _ = _loader(val_ds, settings, dist, shuffle=False, drop_last_one=False)
-    if len(val_ds) == 0:  # type: ignore[arg-type]
-        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
     common = {"config": config, "input_spec": input_spec, "symmetry": symmetry, "meta": meta}
     last_plot = time.perf_counter()
 
@@ -667,10 +687,8 @@ def fit(
             state.best_epoch, state.best_val = epoch, _public(val)
         if dist.is_main:
             _save_epoch(out_dir, net, optimizer, state, epoch, val, common)
-            # the plot costs ~0.2 s: redraw at most every PLOT_EVERY_S, and at the end
-            if epoch == settings.epochs or time.perf_counter() - last_plot > PLOT_EVERY_S:
-                plot_curves(out_dir / "curves.png", state.history, title=name)
-                last_plot = time.perf_counter()
+            last_epoch = epoch == settings.epochs
+            last_plot = _maybe_plot(out_dir, state.history, name, last_plot, force=last_epoch)
             log(_epoch_log(name, settings.epochs, row, val))
         barrier(dist)
 
