@@ -425,15 +425,28 @@ def train_epoch(
 
 @dataclass
 class _RunState:
-    """Where a run stands: the epoch reached, its history and the best epoch so far."""
+    """Where a run stands: its history and best epoch so far, and the state it resumed
+    from (None for a fresh run)."""
 
-    start_epoch: int = 0
-    resumed_from: int | None = None
     history: list[dict[str, Any]] = field(default_factory=list)
     best_epoch: int = 0
     best_val: dict[str, Any] | None = None
-    optimizer_state: dict[str, Any] | None = None
-    rng_state: dict[str, Any] | None = None
+    resumed: ResumeState | None = None
+
+    @classmethod
+    def resuming(cls, resumed: ResumeState | None) -> _RunState:
+        if resumed is None:
+            return cls()
+        return cls(resumed.history, resumed.best_epoch, resumed.best_val, resumed)
+
+    @property
+    def start_epoch(self) -> int:
+        """Epochs completed before this call (0 for a fresh run)."""
+        return 0 if self.resumed is None else self.resumed.epoch
+
+    @property
+    def resumed_from(self) -> int | None:
+        return None if self.resumed is None else self.resumed.epoch
 
 
 def _resume(
@@ -445,11 +458,11 @@ def _resume(
     settings: FitSettings,
     say: Callable[[str], None],
     name: str,
-) -> _RunState:
-    """Load ``last.pt`` into ``net`` and return the run's state, or a fresh one without it."""
+) -> ResumeState | None:
+    """Load ``last.pt`` into ``net`` and return its resume state; None without one."""
     if not last_path.exists():
         say(f"{name}: no {last_path} to resume from; starting at epoch 1")
-        return _RunState()
+        return None
     try:
         ckpt = load_checkpoint(last_path)
     except CheckpointError as exc:
@@ -465,15 +478,7 @@ def _resume(
     net.load_state_dict(ckpt.state_dict)
     resume = ResumeState.from_payload(ckpt.data)
     say(f"{name}: resuming from {last_path} after epoch {resume.epoch}")
-    return _RunState(
-        start_epoch=resume.epoch,
-        resumed_from=resume.epoch,
-        history=resume.history,
-        best_epoch=resume.best_epoch,
-        best_val=resume.best_val,
-        optimizer_state=resume.optimizer_state,
-        rng_state=resume.rng_state,
-    )
+    return resume
 
 
 def _epoch_row(
@@ -579,10 +584,9 @@ def _optimisation(
         ids = [dev.index or 0] if dev.type == "cuda" else None
         train_model = DistributedDataParallel(net, device_ids=ids)
     optimizer = torch.optim.Adam(net.parameters(), lr=settings.lr)
-    if state.optimizer_state is not None:
-        optimizer.load_state_dict(state.optimizer_state)
-    if state.rng_state is not None:
-        restore_rng_state(state.rng_state)
+    if state.resumed is not None:
+        optimizer.load_state_dict(state.resumed.optimizer_state)
+        restore_rng_state(state.resumed.rng_state)
     return train_model, optimizer
 
 
@@ -637,10 +641,8 @@ def fit(
         net = net.to(memory_format=torch.channels_last)
     say = log if dist.is_main else (lambda _msg: None)
     last_path = out_dir / LAST_NAME
-    state = (
-        _resume(last_path, net, config, input_spec, meta, settings, say, name)
-        if resume
-        else _RunState()
+    state = _RunState.resuming(
+        _resume(last_path, net, config, input_spec, meta, settings, say, name) if resume else None
     )
     train_model, optimizer = _optimisation(net, settings, dist, state)
 
