@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Literal, get_args
+from typing import Any, Literal, cast, get_args
 
 import numpy as np
 
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
-__all__ = ["REFINE_MODES", "Pose", "PoseErrors", "RefineMode"]
+__all__ = ["REFINE_MODES", "Pose", "PoseErrors", "RefineMode", "check_refine_mode"]
 
 RefineMode = Literal["icp", "none"]
 """How a pose is refined: ``"icp"`` (the network's pose and its hypotheses refined by ICP,
@@ -36,6 +36,13 @@ the best-verified one kept) or ``"none"`` (the network's pose, verified)."""
 REFINE_MODES: tuple[RefineMode, ...] = get_args(RefineMode)
 """``("icp", "none")``: the refinement modes, in the order the CLIs, the service's
 validation messages and its OpenAPI schema list them."""
+
+
+def check_refine_mode(mode: str) -> RefineMode:
+    """``mode`` when it is one of :data:`REFINE_MODES`, else ValueError naming them."""
+    if mode not in REFINE_MODES:
+        raise ValueError(f"refine must be one of {REFINE_MODES}, got {mode!r}")
+    return cast(RefineMode, mode)
 
 
 @dataclass(frozen=True)

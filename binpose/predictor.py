@@ -43,12 +43,12 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from binpose.errors import ScanFormatError
-from binpose.pose import REFINE_MODES, Pose, RefineMode
+from binpose.pose import REFINE_MODES, Pose, RefineMode, check_refine_mode
 from binpose.scans.types import Scan
 from binpose.symmetry import SymmetryGroup
 from binpose.transforms import orthonormalize
@@ -100,13 +100,6 @@ def check_enough_points(scan: Scan) -> None:
         )
 
 
-def _check_mode(mode: str) -> RefineMode:
-    """``mode`` when it is one of :data:`REFINE_MODES`, else ValueError."""
-    if mode not in REFINE_MODES:
-        raise ValueError(f"refine must be one of {REFINE_MODES}, got {mode!r}")
-    return cast(RefineMode, mode)
-
-
 @functools.lru_cache(maxsize=16)
 def _box_model(bounds: tuple[tuple[float, ...], ...]) -> BinModel:
     """The (immutable, shared) box bin model of these outer bounds (mm, bin frame)."""
@@ -140,7 +133,7 @@ class Predictor:
         self.checkpoint = checkpoint
         self.model = model
         self.device = device
-        self.refine: RefineMode = _check_mode(refine)
+        self.refine: RefineMode = check_refine_mode(refine)
         self.config = checkpoint.config
         self.representation = self.config.representation
         self.input_spec = checkpoint.input_spec
@@ -259,7 +252,7 @@ class Predictor:
 
         from binpose.data import prepare_input
 
-        mode = self.refine if refine is None else _check_mode(refine)
+        mode = self.refine if refine is None else check_refine_mode(refine)
         if len(scans) == 0:
             return []
         prep_ms: list[float] = []

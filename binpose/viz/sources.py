@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from binpose.errors import ScanFormatError
-from binpose.pose import REFINE_MODES, Pose, RefineMode
+from binpose.pose import Pose, RefineMode, check_refine_mode
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 
 if TYPE_CHECKING:
@@ -95,11 +95,9 @@ class CheckpointSource:
     """
 
     def __init__(self, predictor: Predictor, label: str, *, refine: RefineMode = "none") -> None:
-        if refine not in REFINE_MODES:
-            raise ValueError(f"refine must be 'none' or 'icp', got {refine!r}")
+        self.refine: RefineMode = check_refine_mode(refine)
         self.predictor = predictor
         self.label = label
-        self.refine: RefineMode = refine
         self.symmetry = predictor.symmetry
 
     @classmethod
