@@ -25,6 +25,7 @@ ORDER = [
     "renderer",
     "cube-bn",
     "install",
+    "structure",
 ]
 HEADER = """# Benchmarks
 
