@@ -1,4 +1,4 @@
-"""Refine a bin pose with point-to-plane ICP against the bin model (open3d).
+"""Refine a bin pose with point-to-plane ICP against the bin model.
 
 The network's rotation is good to a few tens of degrees; ICP turns that into a sub-degree
 pose where the initial pose lies in ICP's basin of convergence. The steps:
@@ -13,8 +13,10 @@ pose where the initial pose lies in ICP's basin of convergence. The steps:
    symmetry group; for a rectangular bin ``R`` and ``R @ diag(-1, -1, 1)``): keep the
    sampled model points that the camera would see at that pose (ray casting against the
    posed mesh: the scanner sees the rim, the inside and the near outer walls, never the
-   outer bottom nor what the near wall hides), and run open3d's legacy point-to-plane ICP
-   coarse to fine (max correspondence distances 100 -> 50 -> 20 -> 8 mm; the 100 mm stage
+   outer bottom nor what the near wall hides), and run point-to-plane ICP
+   (:func:`point_to_plane_icp`: open3d's legacy algorithm computed in numpy with a scipy
+   k-d tree, so the same input gives the same bits on every run) coarse to fine (max
+   correspondence distances 100 -> 50 -> 20 -> 8 mm; the 100 mm stage
    catches network translations that are several cm off: on the accuracy benchmark's
    4-epoch networks it raised the share of poses refined to < 1 deg from 0.33 to 0.49
    (svd9d) and from 0.26 to 0.36 (gs6d) against 50 -> 20 -> 8 mm).
@@ -58,6 +60,7 @@ __all__ = [
     "crop_mask",
     "crop_points_to_bin",
     "fit_score",
+    "point_to_plane_icp",
     "refine_pose_icp",
     "symmetric_starts",
     "visible_model_points",
@@ -313,6 +316,101 @@ def _score(o3d: Any, source: Any, target: Any, T_target_source: np.ndarray, tau:
     )
 
 
+def _euler_zyx_update(x: np.ndarray) -> np.ndarray:
+    """(4, 4) transform of a point-to-plane step ``x = (a, b, c, tx, ty, tz)``: rotation
+    ``Rz(c) Ry(b) Rx(a)`` (radians), translation mm (open3d's ``TransformVector6dToMatrix4d``)."""
+    a, b, c = x[:3]
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    T = np.eye(4)
+    T[:3, :3] = [
+        [cc * cb, cc * sb * sa - sc * ca, cc * sb * ca + sc * sa],
+        [sc * cb, sc * sb * sa + cc * ca, sc * sb * ca - cc * sa],
+        [-sb, cb * sa, cb * ca],
+    ]
+    T[:3, 3] = x[3:]
+    return T
+
+
+def point_to_plane_icp(
+    source: np.ndarray,
+    target: np.ndarray,
+    target_normals: np.ndarray,
+    max_distance_mm: float,
+    T_init: np.ndarray,
+    *,
+    tree: Any = None,
+    tukey_mm: float = 0.0,
+    max_iterations: int = 30,
+    tolerance: float = 1e-5,
+) -> tuple[np.ndarray, float, float]:
+    """Point-to-plane ICP of ``source`` onto ``target``: open3d's legacy ``registration_icp``
+    (same correspondences, Gauss-Newton step, update parametrisation and stopping rule),
+    computed in numpy so that it is **bit-reproducible** run to run.
+
+    open3d sums the normal equations in OpenMP threads sized by the CPUs the process may
+    use (not ``OMP_NUM_THREADS``), so its sums change in the last bits from run to run; from
+    a start whose correspondences lie on few planes the ill-conditioned 6x6 solve amplifies
+    that to tens of millimetres. Here every sum runs in one fixed order.
+
+    Args:
+        source: (N, 3) points to move (the scan crop), frame F, mm.
+        target: (M, 3) model points, frame G, mm.
+        target_normals: (M, 3) unit normals of ``target``.
+        max_distance_mm: correspondence distance: a source point pairs with its nearest
+            target point when closer than this.
+        T_init: (4, 4) initial transform F -> G.
+        tree: a ``scipy.spatial.cKDTree`` of ``target`` (built when None).
+        tukey_mm: width of a Tukey robust kernel on the residuals (0: plain least squares).
+        max_iterations: at most this many steps.
+        tolerance: stop when fitness and inlier RMSE both change by less than this.
+
+    Returns:
+        ``(T, fitness, rmse_mm)``: the (4, 4) transform F -> G, the share of source points
+        with a correspondence at the end and their RMS distance (mm; 0 without any).
+    """
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(target) if tree is None else tree
+    T = np.asarray(T_init, dtype=np.float64).copy()
+    pts = apply(T, source)
+
+    def match(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        d, idx = tree.query(p, k=1, distance_upper_bound=max_distance_mm)
+        ok = np.isfinite(d)
+        n = int(ok.sum())
+        fitness = n / len(p) if len(p) else 0.0
+        rmse = float(np.sqrt(np.sum(d[ok] ** 2) / n)) if n else 0.0
+        return ok, idx, fitness, rmse
+
+    ok, idx, fitness, rmse = match(pts)
+    for _ in range(max_iterations):
+        if not ok.any():
+            break  # no correspondence: open3d's step is the identity, and it stops
+        s, q, n = pts[ok], target[idx[ok]], target_normals[idx[ok]]
+        r = np.einsum("ij,ij->i", s - q, n)
+        J = np.concatenate([np.cross(s, n), n], axis=1)  # (K, 6)
+        w = np.ones_like(r)
+        if tukey_mm > 0:
+            w = (1.0 - np.minimum(1.0, np.abs(r) / tukey_mm) ** 2) ** 2
+        JTJ = np.einsum("ki,k,kj->ij", J, w, J)
+        JTr = np.einsum("ki,k,k->i", J, w, r)
+        try:
+            x = np.linalg.solve(JTJ, -JTr)
+        except np.linalg.LinAlgError:
+            break  # singular normal equations: no step (open3d: the identity)
+        if not np.all(np.isfinite(x)):
+            break
+        step = _euler_zyx_update(x)
+        T = step @ T
+        pts = apply(step, pts)
+        ok, idx, new_fitness, new_rmse = match(pts)
+        converged = abs(new_fitness - fitness) < tolerance and abs(new_rmse - rmse) < tolerance
+        fitness, rmse = new_fitness, new_rmse
+        if converged:
+            break
+    return T, fitness, rmse
+
+
 def fit_score(
     points_cam: np.ndarray,
     T_cam_bin: np.ndarray,
@@ -396,6 +494,9 @@ class IcpProblem:
             else:
                 coarse = source.voxel_down_sample(v)
                 self.pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
+        self.pyramid_points = {
+            d: np.asarray(pcd.points, dtype=np.float64) for d, pcd in self.pyramid.items()
+        }
 
     def score(self, T_cam_bin: np.ndarray) -> FitScore:
         """The truncated least-squares :class:`FitScore` of a pose on the cropped points."""
@@ -414,27 +515,31 @@ class IcpProblem:
         """
         if not self.enough_points:
             raise ValueError(f"only {self.n_points} scan points near the bin; ICP cannot run")
-        cfg, o3d = self.config, self.o3d
-        reg = o3d.pipelines.registration
-        criteria = reg.ICPConvergenceCriteria(
-            relative_fitness=1e-5, relative_rmse=1e-5, max_iteration=cfg.max_iterations
-        )
+        from scipy.spatial import cKDTree
+
+        cfg = self.config
         T_start = _check_T(T_start, "T_start")
         mp, mn = self.model_points, self.model_normals
         # the model points the scanner could see from this start (self-occlusion)
         visible = visible_model_points(self.model, T_start, mp)
-        target = _pcd(o3d, mp[visible], mn[visible]) if visible.sum() >= 3 else self.full_target
+        if visible.sum() >= 3:
+            mp, mn = mp[visible], mn[visible]
+        tree = cKDTree(mp)
         T_bin_cam = invert(T_start)
         for dist in cfg.distances_mm:
-            if cfg.robust_kernel_mm > 0:
-                kernel = reg.TukeyLoss(k=min(dist, cfg.robust_kernel_mm))
-                est = reg.TransformationEstimationPointToPlane(kernel)
-            else:
-                est = reg.TransformationEstimationPointToPlane()
-            res = reg.registration_icp(self.pyramid[dist], target, dist, T_bin_cam, est, criteria)
-            if np.all(np.isfinite(res.transformation)):
-                T_bin_cam = np.asarray(res.transformation, dtype=np.float64)
-        score = _score(o3d, self.source, self.full_target, T_bin_cam, self.tau_mm)
+            T, _, _ = point_to_plane_icp(
+                self.pyramid_points[dist],
+                mp,
+                mn,
+                dist,
+                T_bin_cam,
+                tree=tree,
+                tukey_mm=min(dist, cfg.robust_kernel_mm) if cfg.robust_kernel_mm > 0 else 0.0,
+                max_iterations=cfg.max_iterations,
+            )
+            if np.all(np.isfinite(T)):
+                T_bin_cam = T
+        score = _score(self.o3d, self.source, self.full_target, T_bin_cam, self.tau_mm)
         T_ref = invert(T_bin_cam)
         # re-orthonormalise (ICP's transforms are rigid up to round-off)
         return with_rotation(T_ref, orthonormalize(T_ref[:3, :3])), score

@@ -26,7 +26,9 @@ Frames and units: points and poses in the camera frame, mm; ``T_cam_bin`` bin ->
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -184,6 +186,21 @@ def verify_pose(
     return PoseVerifier(xyz, valid, model, config, symmetry).verify(T_cam_bin, turn_margin=True)
 
 
+ICP_THREADS = min(4, os.cpu_count() or 1)
+"""ICP starts run side by side on this many threads (the k-d tree queries release the GIL).
+Each run's sums stay in its own thread, in a fixed order, so the poses do not depend on it."""
+
+
+def _run_all(
+    problem: IcpProblem, starts: list[tuple[str, np.ndarray]]
+) -> list[tuple[np.ndarray, FitScore]]:
+    """``problem.run`` of every start, in the starts' order."""
+    if ICP_THREADS <= 1 or len(starts) <= 1:
+        return [problem.run(T) for _, T in starts]
+    with ThreadPoolExecutor(max_workers=min(ICP_THREADS, len(starts))) as pool:
+        return list(pool.map(problem.run, [T for _, T in starts]))
+
+
 def refine_and_select(
     xyz: np.ndarray,
     valid: np.ndarray,
@@ -234,8 +251,7 @@ def refine_and_select(
         problem = IcpProblem(xyz[valid], [T for _, T in starts], model, cfg.icp)
         n_points = problem.n_points
         if problem.enough_points:
-            for name, T_s in starts:
-                T_ref, fit = problem.run(T_s)
+            for (name, _), (T_ref, fit) in zip(starts, _run_all(problem, starts), strict=True):
                 candidates.append(Candidate(name, T_ref, verifier.verify(T_ref), fit))
         else:
             note = f"; only {n_points} scan points near the bin (< {cfg.icp.min_points}), no ICP"

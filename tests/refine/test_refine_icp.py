@@ -209,3 +209,63 @@ def test_load_bin_model_reports_a_corrupt_file(tmp_path):
         load_bin_model(bad)
     with pytest.raises(ScanFormatError, match="not found"):
         load_bin_model(tmp_path / "missing.stl")
+
+
+def _planes_cloud(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) points and unit normals on three orthogonal faces of a 400 mm box corner."""
+    rng = np.random.default_rng(seed)
+    pts, nrm = [], []
+    for axis in range(3):
+        p = rng.uniform(0.0, 400.0, size=(600, 3))
+        p[:, axis] = 0.0
+        n = np.zeros((600, 3))
+        n[:, axis] = 1.0
+        pts.append(p)
+        nrm.append(n)
+    return np.concatenate(pts), np.concatenate(nrm)
+
+
+def test_point_to_plane_icp_recovers_a_rigid_motion_and_repeats_bit_for_bit():
+    from binpose.refine.icp import point_to_plane_icp
+
+    target, normals = _planes_cloud(1)
+    T_true = np.eye(4)
+    T_true[:3, :3] = _axis_angle([1.0, 2.0, 0.5], 3.0)
+    T_true[:3, 3] = [8.0, -5.0, 6.0]
+    # the source is the target seen from the moved frame: T_true maps it back
+    source = (target - T_true[:3, 3]) @ T_true[:3, :3]
+    runs = [point_to_plane_icp(source, target, normals, 50.0, np.eye(4)) for _ in range(3)]
+    T, fitness, rmse = runs[0]
+    rot, trans = _errors(T, T_true)
+    assert rot < 1e-3 and trans < 1e-3, (rot, trans)
+    assert fitness == 1.0 and rmse < 1e-3
+    for T_k, f_k, r_k in runs[1:]:  # the same sums in the same order: identical bits
+        assert np.array_equal(T_k, T) and f_k == fitness and r_k == rmse
+
+
+def test_point_to_plane_icp_without_correspondences_keeps_the_start():
+    from binpose.refine.icp import point_to_plane_icp
+
+    target, normals = _planes_cloud(2)
+    T0 = np.eye(4)
+    T0[:3, 3] = [5000.0, 0.0, 0.0]  # every source point 5 m from the model
+    T, fitness, rmse = point_to_plane_icp(target.copy(), target, normals, 20.0, T0)
+    assert np.array_equal(T, T0) and fitness == 0.0 and rmse == 0.0
+
+
+def test_point_to_plane_icp_tukey_kernel_ignores_far_outliers():
+    from binpose.refine.icp import point_to_plane_icp
+
+    target, normals = _planes_cloud(3)
+    T_true = np.eye(4)
+    T_true[:3, 3] = [0.0, 0.0, 4.0]
+    source = target - T_true[:3, 3]
+    rng = np.random.default_rng(4)
+    # a fifth of the points 30..60 mm in front of the z = 0 face: clutter near the bin
+    out = rng.uniform([0, 0, 30.0], [400, 400, 60.0], size=(len(source) // 5, 3))
+    noisy = np.concatenate([source, out])
+    plain, _, _ = point_to_plane_icp(noisy, target, normals, 100.0, np.eye(4))
+    robust, _, _ = point_to_plane_icp(noisy, target, normals, 100.0, np.eye(4), tukey_mm=10.0)
+    err_plain = _errors(plain, T_true)[1]
+    err_robust = _errors(robust, T_true)[1]
+    assert err_robust < 0.5 < err_plain, (err_robust, err_plain)
