@@ -99,8 +99,10 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace, seed: int)
 
     row_dir = args.out / name
     done = row_dir / "row.json"
-    if done.exists():
-        return json.loads(done.read_text())
+    recorded = args.record / f"{name}.json" if args.record else None
+    for path in (recorded, done):
+        if path is not None and path.exists():
+            return json.loads(path.read_text())
     source = getattr(args, cfg["root"])
     if source is None:
         raise SystemExit(f"row {name} needs --{cfg['root'].replace('_', '-')} ROOT")
@@ -148,11 +150,35 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace, seed: int)
         "test": test,
         "n_test": len(ev.results),
         "checkpoint": str(best),
+        "precision": rows[0]["precision"],
+        "cpu": cpu_description(),
     }
     from binpose.io_utils import atomic_write_text
 
-    atomic_write_text(done, json.dumps(result, indent=2, default=float) + "\n")
+    text = json.dumps(result, indent=2, default=float) + "\n"
+    atomic_write_text(done, text)
+    if recorded is not None:
+        recorded.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(recorded, text)
     return result
+
+
+def cpu_description() -> str:
+    """The CPU's model name and torch's vector capability (a row's speed and its precision
+    ``auto`` depend on them: bf16 on AVX512-BF16/AMX, fp32 elsewhere)."""
+    import platform
+
+    import torch
+
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} CPUs, torch {torch.backends.cpu.get_cpu_capability()}"
 
 
 def train_minutes(result: dict[str, Any]) -> float:
@@ -315,6 +341,14 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="train every row once per seed (folders NAME, NAME-seed1, ...) and write "
         "OUT/seeds.md: mean ± std over the seeds",
+    )
+    ap.add_argument(
+        "--record",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also write each finished row's result to DIR/ROW.json, and skip a row found "
+        "there: a folder to commit, so that a multi-seed run continues in a fresh checkout",
     )
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE", help="base overrides")

@@ -443,6 +443,7 @@ def _train_one(
         "best_val": result.best,
         "epochs": len(result.history),
         "seconds": round(result.seconds, 2),
+        "precision": precision,
         "run_dir": str(run_dir),
         "best_path": str(result.best_path),
     }
