@@ -17,7 +17,7 @@ Layout of the file (format version 1)::
 
     {"format": "binpose-checkpoint", "format_version": 1,
      "weights": {name: tensor}, "weights_sha256": str,
-     "config": {"id", "name", "representation", "loss_label", "dim"},
+     "config": {"id", "name", "representation", "loss_label", "dim", "bin_decode"},
      "model_kwargs": {"in_channels", "trunk", "head", "translation"},
      "input_spec": InputSpec.to_dict(), "symmetry": SymmetryGroup.to_dict(),
      "metrics": {...}, "meta": {...},
@@ -166,6 +166,7 @@ def _config_to_dict(config: Any) -> dict[str, Any]:
             "representation": str(rep.name),
             "loss_label": str(config.loss_label),
             "dim": int(rep.dim),
+            "bin_decode": str(getattr(config, "bin_decode", "soft")),
         }
     except AttributeError as exc:
         raise ValueError(
@@ -271,7 +272,8 @@ class Checkpoint:
     # -- descriptive parts --------------------------------------------------------------
     @property
     def config_dict(self) -> dict[str, Any]:
-        """``{"id", "name", "representation", "loss_label", "dim"}`` as stored."""
+        """``{"id", "name", "representation", "loss_label", "dim", "bin_decode"}`` as stored
+        (``bin_decode`` absent in checkpoints written before it: ``soft``)."""
         return dict(self.data["config"])
 
     @property
@@ -293,7 +295,11 @@ class Checkpoint:
                 f"with {stored['dim']} outputs; this binpose has id {cfg.id} with "
                 f"{cfg.representation.dim}"
             )
-        return cfg
+        try:  # checkpoints before --bin-decode decoded soft
+            return cfg.with_bin_decode(str(stored.get("bin_decode", "soft")))
+        except ValueError as exc:
+            name = stored["name"]
+            raise CheckpointError(f"{self.path}: rotation config {name!r}: {exc}") from exc
 
     @property
     def input_spec(self) -> Any:

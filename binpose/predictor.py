@@ -125,6 +125,7 @@ class Predictor:
         icp_config: RefineConfig | IcpConfig | None = None,
         bin_box_mm: ArrayLike | None = None,
         calibration: Calibration | Literal[False] | None = None,
+        bin_decode: str | None = None,
     ) -> None:
         from binpose.refine.confidence import calibration_for
         from binpose.refine.icp import IcpConfig
@@ -135,6 +136,8 @@ class Predictor:
         self.device = device
         self.refine: RefineMode = check_refine_mode(refine)
         self.config = checkpoint.config
+        if bin_decode is not None:  # a binned head decoded another way than it trained
+            self.config = self.config.with_bin_decode(bin_decode)
         self.representation = self.config.representation
         self.input_spec = checkpoint.input_spec
         self.symmetry: SymmetryGroup = checkpoint.symmetry
@@ -172,6 +175,7 @@ class Predictor:
         bin_box_mm: ArrayLike | None = None,
         warmup: bool = True,
         calibration: Calibration | str | Path | Literal[False] | None = None,
+        bin_decode: str | None = None,
     ) -> Predictor:
         """Load a checkpoint once and build its network in eval mode.
 
@@ -192,6 +196,8 @@ class Predictor:
             calibration: the confidence :class:`binpose.refine.Calibration`, or a path to
                 a calibration JSON; None looks beside the checkpoint, then takes binpose's;
                 False: none (every confidence NaN, nothing verified; ``binpose calibrate``).
+            bin_decode: ``"soft"`` or ``"argmax"``: how a binned head (ids 3, 4, 13, 14)
+                decodes its class logits; None: as it was trained (the checkpoint's).
 
         Raises:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
@@ -214,6 +220,7 @@ class Predictor:
             icp_config=icp_config,
             bin_box_mm=bin_box_mm,
             calibration=calibration,
+            bin_decode=bin_decode,
         )
         if warmup:
             import torch

@@ -344,6 +344,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         max_train=args.max_train,
         bf16=args.bf16,
         precise_bn=args.precise_bn,
+        bin_decode=args.bin_decode,
     )
     if protocol.precise_bn < 0:
         raise ValueError(f"--precise-bn must be >= 0 images, got {protocol.precise_bn}")
@@ -385,6 +386,8 @@ the paper's rule."""
 
 def register(sub: Any) -> None:
     """Add the ``benchmark`` subcommand to ``python -m synthetic``."""
+    from binpose.rotations.representations import BIN_DECODES
+
     p = sub.add_parser(
         "benchmark",
         help="train and compare the rotation configurations on a dataset",
@@ -419,6 +422,14 @@ def register(sub: Any) -> None:
         metavar="N",
         help="recompute batch-norm statistics from N training images before every "
         "evaluation (default: the profile's, 0 = the paper's running averages)",
+    )
+    p.add_argument(
+        "--bin-decode",
+        choices=BIN_DECODES,
+        default=None,
+        help="how the binned configurations 3, 4, 13, 14 decode their class logits: soft "
+        "(the profile's default: a circular soft mean) or argmax (the paper's code; config "
+        "3 then trains through the plain mean of the bin centres over [0, 360) deg)",
     )
     p.add_argument("--seeds", type=int, default=1, help="seeds per configuration (mean ± std)")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda or cuda:N")

@@ -74,6 +74,10 @@ class Protocol:
             ones) with the current weights; 0 keeps the running averages (the paper's
             rule). Training itself is unchanged (train-mode batch norm uses batch
             statistics); see ``docs/cube-benchmark.md`` for why short runs want it.
+        bin_decode: how the binned configurations (3, 4, 13, 14) decode their class
+            logits: ``soft`` (binpose's circular soft mean) or ``argmax`` (the paper's code:
+            the most likely class at test time, config 3 trained through the plain mean of
+            the bin centres over [0, 360) deg); no effect on the other configurations.
     """
 
     name: str
@@ -88,6 +92,7 @@ class Protocol:
     trunk: str = "layer3"
     head: str = "linear"
     precise_bn: int = 0
+    bin_decode: str = "soft"
 
 
 def protocol_dict(protocol: Protocol | dict[str, Any]) -> dict[str, Any]:
@@ -378,6 +383,7 @@ def train_config(
     import torch
 
     from binpose.metrics import rotation_error_deg, summarize_rotation_errors
+    from binpose.rotations import get_config
     from binpose.symmetry import NO_SYMMETRY
     from binpose.training.core import ResumeState, save_train_state, train_epoch_core
 
@@ -388,6 +394,7 @@ def train_config(
         if result.get("complete"):
             return result
     run_dir.mkdir(parents=True, exist_ok=True)
+    cfg = get_config(cfg).with_bin_decode(protocol.bin_decode)
     dev = torch.device(device)
     model, opt, gen = _start(cfg, protocol, seed, dev, weights_path)
     identity = {"protocol": asdict(protocol), "seed": seed}

@@ -55,6 +55,27 @@ def add_bop_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+BIN_DECODE_HELP = (
+    "how the binned heads (ids 3, 4, 13, 14) decode their class logits: soft = the "
+    "softmax-weighted circular mean of the bin centres (binpose's default, no seam at "
+    "+-180 deg); argmax = the rotation paper's code: the most likely class at test time, "
+    "and id 3 trained through the plain mean of the bin centres over [0, 360) deg. No "
+    "effect on the other heads."
+)
+
+
+def add_bin_decode_arg(p: argparse.ArgumentParser, *, training: bool) -> None:
+    """``--bin-decode {soft,argmax}``: default ``soft`` when training, else the
+    checkpoint's own (None)."""
+    from binpose.rotations.representations import BIN_DECODES
+
+    default = "soft" if training else None
+    tail = " (default: soft)" if training else " (default: as the checkpoint was trained)"
+    p.add_argument(
+        "--bin-decode", choices=BIN_DECODES, default=default, help=BIN_DECODE_HELP + tail
+    )
+
+
 def add_z_range_arg(p: argparse.ArgumentParser) -> None:
     """``--z-range LO HI``: the scanner's working range (points outside it are dropped)."""
     p.add_argument(

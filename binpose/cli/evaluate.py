@@ -49,7 +49,12 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_bop_arg, add_frame_args, add_z_range_arg
+    from binpose.cli._outputs import (
+        add_bin_decode_arg,
+        add_bop_arg,
+        add_frame_args,
+        add_z_range_arg,
+    )
     from binpose.evaluation.evaluate import SPLIT_CHOICES
     from binpose.pose import REFINE_MODES
 
@@ -96,6 +101,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_frame_args(p)
     add_bop_arg(p)
     add_z_range_arg(p)
+    add_bin_decode_arg(p, training=False)
     p.set_defaults(func=run)
 
 
@@ -141,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         output_frame=None if frame.is_camera else frame,
         on_pose=collect,
         z_range_mm=z_range_from_args(args),
+        bin_decode=args.bin_decode,
     )
     for writer in writers.values():
         print(f"BOP results: {writer.write()[0]}", file=sys.stderr)

@@ -493,16 +493,20 @@ def evaluate_checkpoints(
     output_frame: OutputFrame | None = None,
     on_pose: Callable[[Predictor, Scan, Pose], None] | None = None,
     z_range_mm: tuple[float, float] | None = None,
+    bin_decode: str | None = None,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`, reading
-    every scan with the working range ``z_range_mm`` (None: the PhoXi range).
+    every scan with the working range ``z_range_mm`` (None: the PhoXi range); binned heads
+    decode ``bin_decode`` (``soft``/``argmax``; None: as each checkpoint trained).
 
     Raises:
         CheckpointError: a missing or corrupt checkpoint (before any scan is read).
     """
     from binpose.predictor import Predictor
 
-    predictors = [Predictor.from_checkpoint(c, device=device) for c in checkpoints]
+    predictors = [
+        Predictor.from_checkpoint(c, device=device, bin_decode=bin_decode) for c in checkpoints
+    ]
     from binpose.scans import read_scan
 
     return evaluate_predictors(

@@ -5,6 +5,7 @@ Public API (see docs/contracts.md)::
     from binpose.rotations import get_representation, REPRESENTATIONS, CONFIGS, get_config
     rep = get_representation("gs6d")     # .name .label .dim .decode .encode .confidence
     cfg = get_config(18)                 # .id .name .representation .loss_label .loss
+    get_config(3).with_bin_decode("argmax")   # a binned head decoding as the reference does
 
 Conventions: rotation matrices (..., 3, 3) act on column vectors; quaternions are
 (x, y, z, w); angles in radians. The tensor code is in :mod:`.conversions` (``<src>_to_<dst>``
@@ -22,6 +23,7 @@ from binpose.rotations.configs import (
     get_config,
 )
 from binpose.rotations.representations import (
+    BIN_DECODES,
     REPRESENTATIONS,
     Representation,
     get_representation,
@@ -30,6 +32,7 @@ from binpose.rotations.representations import (
 __all__ = [
     "BEST_FIVE",
     "BEYOND",
+    "BIN_DECODES",
     "CONFIGS",
     "PAPER",
     "REPRESENTATIONS",

@@ -12,6 +12,16 @@ Two kinds of bins (degrees; class ``k`` covers ``[start + k, start + k + 1)``):
   [0, pi]; its sign is carried by the axis); class ``k`` is centred on ``k + 0.5`` and
   180 deg itself falls in the last class. The soft decoding is the plain weighted average
   of the centres, which stays inside (0, pi).
+
+Two other decodings, the rotation paper's public code (github kiwaikiki/3Drot,
+``siet/my_infer.py`` and ``siet/my_loss.py``), for ``--bin-decode argmax``:
+
+- :meth:`AngleBins.argmax_angle`: the centre of the most likely class, its test-time
+  decoding (it takes the class's lower edge, ``k`` degrees: at most half a bin, 0.5 deg,
+  from the centre used here);
+- :meth:`AngleBins.linear_angle`: its training-time soft decoding of Euler bins (config
+  3): the plain softmax-weighted mean of the bin centres over [0, 360) degrees, which fails
+  across the 0/360 seam (a prediction split between 359.5 and 0.5 decodes near 180).
 """
 
 from __future__ import annotations
@@ -67,6 +77,28 @@ class AngleBins:
             return p @ c
         sc = p @ torch.stack((c.sin(), c.cos()), dim=-1)  # one matrix product: (..., 2)
         return safe_atan2(sc[..., 0], sc[..., 1])
+
+    def argmax_angle(self, logits: torch.Tensor) -> torch.Tensor:
+        """Angles (...) in radians: the centre of each (..., n) logit vector's most likely
+        class (not differentiable; ties go to the lowest class)."""
+        if logits.shape[-1] != self.n:
+            raise ValueError(f"expected (..., {self.n}) logits, got {tuple(logits.shape)}")
+        return self.centres(logits)[torch.argmax(logits, dim=-1)]
+
+    def linear_angle(self, logits: torch.Tensor) -> torch.Tensor:
+        """Angles (...) in radians: the softmax-weighted plain mean of the bin centres, with
+        circular bins' centres taken in [0, 2 pi) as the reference does (differentiable).
+
+        For linear bins this is :meth:`soft_angle`. For circular bins it is the reference's
+        config-3 decoding, kept for ``--bin-decode argmax``: it has a seam at 0 = 360
+        degrees, where a distribution split between the two ends averages to the far side.
+        """
+        if logits.shape[-1] != self.n:
+            raise ValueError(f"expected (..., {self.n}) logits, got {tuple(logits.shape)}")
+        c = self.centres(logits)
+        if self.circular:
+            c = torch.remainder(c, 2 * torch.pi)
+        return torch.softmax(logits, dim=-1) @ c
 
 
 EULER_BINS = AngleBins(n=360, start_deg=-180.0, circular=True)

@@ -10,7 +10,8 @@ mean of a per-sample loss; angles are in **radians**, L2 in the representation's
 id  name              loss        per-sample loss (t = rep.encode(R_gt))
 1   euler-ere         e_RE        e_RE(decode(raw), R_gt)
 2   euler-l2          L2          ||raw - t||^2 on (alpha, beta, gamma)
-3   euler_bin-ere     e_RE        e_RE of the circular-mean soft angles
+3   euler_bin-ere     e_RE        e_RE of the circular-mean soft angles (argmax decode:
+                                  of the plain mean over [0, 360) deg, the reference's)
 4   euler_bin-ce      CE          sum over the three angles of CE(logits, class)
 5   quat-ere          e_RE
 6   quat-l2           L2          ||raw - q||^2, q sign-canonical (w >= 0)
@@ -74,6 +75,9 @@ class RotationConfig:
         representation_name: key of :data:`binpose.rotations.REPRESENTATIONS`.
         loss_label: the paper's loss column (``"e_RE"``, ``"L2+L2"``, ...).
         description: what the loss compares, one line.
+        bin_decode: how a binned head's class logits become angles, ``"soft"`` or
+            ``"argmax"`` (see :data:`binpose.rotations.representations.BIN_DECODES`); always
+            ``"soft"`` for the other heads. Set it with :meth:`with_bin_decode`.
     """
 
     id: int
@@ -82,10 +86,32 @@ class RotationConfig:
     loss_label: str
     description: str
     per_sample: LossFn
+    bin_decode: str = "soft"
 
     @property
     def representation(self) -> Representation:
-        return get_representation(self.representation_name)
+        return get_representation(self.representation_name).with_bin_decode(self.bin_decode)
+
+    @property
+    def binned(self) -> bool:
+        """Whether the head outputs class logits (ids 3, 4, 13, 14)."""
+        return bool(get_representation(self.representation_name).binned)
+
+    def with_bin_decode(self, mode: str) -> RotationConfig:
+        """This config with its binned head decoding ``mode`` (``soft`` or ``argmax``);
+        a head without class logits is returned unchanged (the flag does not apply).
+
+        Raises:
+            ValueError: an unknown mode.
+        """
+        import dataclasses
+
+        from binpose.rotations.representations import check_bin_decode
+
+        check_bin_decode(mode)
+        if not self.binned or mode == self.bin_decode:
+            return self
+        return dataclasses.replace(self, bin_decode=mode)
 
     def loss_per_sample(self, raw: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
         """The loss of each sample.
@@ -121,7 +147,8 @@ class RotationConfig:
 
     def __repr__(self) -> str:
         rep = self.representation.label
-        return f"<RotationConfig {self.id} {self.name!r}: {rep}, {self.loss_label}>"
+        decode = f", {self.bin_decode} decode" if self.binned else ""
+        return f"<RotationConfig {self.id} {self.name!r}: {rep}, {self.loss_label}{decode}>"
 
 
 # --- per-sample loss functions (rep, raw (..., dim), R_gt (..., 3, 3)) -> (...) -----------
@@ -130,7 +157,7 @@ class RotationConfig:
 def _ere(rep: Representation, raw: Any, R: Any) -> Any:
     from binpose.rotations.losses import geodesic_angle
 
-    return geodesic_angle(rep.decode(raw), R)
+    return geodesic_angle(rep.decode_for_loss(raw), R)
 
 
 def _l2(rep: Representation, raw: Any, R: Any) -> Any:
@@ -206,7 +233,7 @@ def _gs6d_ete_ete(rep: Representation, raw: Any, R: Any) -> Any:
 def _chordal(rep: Representation, raw: Any, R: Any) -> Any:
     from binpose.rotations.losses import chordal_sq
 
-    return chordal_sq(rep.decode(raw), R)
+    return chordal_sq(rep.decode_for_loss(raw), R)
 
 
 _TABLE: tuple[tuple[int, str, str, str, str, LossFn], ...] = (

@@ -8,6 +8,7 @@ Each representation is one small object::
     R = rep.decode(raw)               # (..., dim) -> (..., 3, 3) proper rotations
     target = rep.encode(R)            # (..., 3, 3) -> (..., dim) training target
     rep.confidence(raw)               # (...) or None
+    rep.with_bin_decode("argmax")     # the binned ones: the reference's decoding
 
 ``decode`` returns a proper rotation (det +1, orthonormal to float precision) for every
 finite raw output, degenerate ones included (zeros, huge, tiny values); it is
@@ -40,6 +41,7 @@ else:  # loaded on first use (binpose._lazy): importing this module stays free o
     _numerics = lazy_module("binpose.rotations._numerics")
 
 __all__ = [
+    "BIN_DECODES",
     "REPRESENTATIONS",
     "AxisAngle3D",
     "AxisAngle4D",
@@ -55,6 +57,25 @@ __all__ = [
     "Sym10D",
     "get_representation",
 ]
+
+
+BIN_DECODES: tuple[str, ...] = ("soft", "argmax")
+"""How a binned head (Euler bin, A-A bin) turns its class logits into angles:
+
+- ``soft`` (binpose's default): the softmax-weighted circular mean of the bin centres for
+  the Euler angles (no seam at +-180 deg), the weighted mean for the axis-angle angle; the
+  same in training (config 3's e_RE) and at test time;
+- ``argmax``: the rotation paper's public code: the most likely class at test time, and
+  config 3 trained through the plain weighted mean of the Euler bins' centres over
+  [0, 360) deg (:meth:`binpose.rotations.binning.AngleBins.linear_angle`).
+"""
+
+
+def check_bin_decode(mode: str) -> str:
+    """``mode`` if it is one of :data:`BIN_DECODES`, else a ValueError naming them."""
+    if mode not in BIN_DECODES:
+        raise ValueError(f"bin decode must be one of {', '.join(BIN_DECODES)}; got {mode!r}")
+    return mode
 
 
 def _tensor(x: Any, name: str) -> torch.Tensor:
@@ -107,6 +128,23 @@ class Representation:
         """(...) a confidence per raw output (higher: more certain), or None."""
         return None
 
+    bin_decode: str = "soft"
+    """How class logits become angles (:data:`BIN_DECODES`); only binned ones differ."""
+
+    def decode_for_loss(self, raw: torch.Tensor) -> torch.Tensor:
+        """The rotation a decoding loss (e_RE, chordal) compares: :meth:`decode`, except for
+        a binned head's ``argmax`` decoding, which is not differentiable and trains through
+        the reference's soft decoding instead."""
+        return self.decode(raw)
+
+    def with_bin_decode(self, mode: str) -> Representation:
+        """This representation decoding class logits the ``mode`` way (see
+        :data:`BIN_DECODES`); a representation without class logits is returned as is."""
+        check_bin_decode(mode)
+        if not self.binned or mode == self.bin_decode:
+            return self
+        return _BIN_VARIANTS[(self.name, mode)]
+
     def _decode(self, raw: torch.Tensor) -> torch.Tensor:  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -114,7 +152,8 @@ class Representation:
         raise NotImplementedError
 
     def __repr__(self) -> str:
-        return f"<{type(self).__name__} {self.name!r} ({self.label}, dim {self.dim})>"
+        decode = f", {self.bin_decode} decode" if self.binned else ""
+        return f"<{type(self).__name__} {self.name!r} ({self.label}, dim {self.dim}{decode})>"
 
 
 class Euler(Representation):
@@ -148,13 +187,31 @@ class EulerBin(Representation):
       returns R to within half a bin per angle.
     - ``decode(raw)``: softmax per angle, circular mean of the bin centres (angles wrap),
       then eq. euler2matrix. Used where the loss needs a rotation (config 3).
+    - ``EulerBin("argmax")`` (``with_bin_decode("argmax")``): ``decode`` takes each
+      angle's most likely class centre, ``decode_for_loss`` the plain weighted mean of the
+      centres over [0, 360) deg (the reference's config 3).
     """
 
     name, label, dim, binned = "euler_bin", "Euler bin", 1080, True
 
+    def __init__(self, bin_decode: str = "soft") -> None:
+        self.bin_decode = check_bin_decode(bin_decode)
+
     def angles(self, raw: torch.Tensor) -> torch.Tensor:
-        """(..., 1080) logits -> (..., 3) soft angles ``(alpha, beta, gamma)``, radians."""
-        return binning.EULER_BINS.soft_angle(raw.reshape(*raw.shape[:-1], 3, 360))
+        """(..., 1080) logits -> (..., 3) angles ``(alpha, beta, gamma)``, radians: soft
+        (circular mean) or the argmax class centres, as :attr:`bin_decode` says."""
+        logits = raw.reshape(*raw.shape[:-1], 3, 360)
+        if self.bin_decode == "argmax":
+            return binning.EULER_BINS.argmax_angle(logits)
+        return binning.EULER_BINS.soft_angle(logits)
+
+    def decode_for_loss(self, raw: torch.Tensor) -> torch.Tensor:
+        """Soft: :meth:`decode`; argmax: the reference's linear mean over [0, 360) deg."""
+        if self.bin_decode != "argmax":
+            return self.decode(raw)
+        raw = _tensor(raw, f"{self.name} raw output")
+        logits = raw.reshape(*raw.shape[:-1], 3, 360)
+        return C.euler_zyx_to_rotmat(binning.EULER_BINS.linear_angle(logits))
 
     def classes(self, R: torch.Tensor) -> torch.Tensor:
         """(..., 3, 3) rotations -> (..., 3) int64 classes of (alpha, beta, gamma)."""
@@ -228,12 +285,19 @@ class AxisAngleBin(Representation):
       a target, not logits (``decode(cat(axis, 50 * one_hot))`` returns R to within half a
       degree).
     - ``decode(raw)``: the normalised axis and the softmax-weighted mean of the bin centres.
+    - ``AxisAngleBin("argmax")``: the angle is the most likely class's centre (the
+      reference's test-time decoding); its losses (configs 13, 14) use no decoding.
     """
 
     name, label, dim, binned = "aa_bin", "A-A bin", 183, True
 
+    def __init__(self, bin_decode: str = "soft") -> None:
+        self.bin_decode = check_bin_decode(bin_decode)
+
     def angle(self, raw: torch.Tensor) -> torch.Tensor:
-        """(..., 183) raw -> (...) soft angle in radians."""
+        """(..., 183) raw -> (...) angle in radians: soft or argmax (:attr:`bin_decode`)."""
+        if self.bin_decode == "argmax":
+            return binning.AA_BINS.argmax_angle(raw[..., 3:])
         return binning.AA_BINS.soft_angle(raw[..., 3:])
 
     def classes(self, R: torch.Tensor) -> torch.Tensor:
@@ -390,7 +454,14 @@ REPRESENTATIONS: dict[str, Representation] = {
         BinSym9D(),
     )
 }
-"""All representations by name, the paper's eight first (its table order), then beyond."""
+"""All representations by name, the paper's eight first (its table order), then beyond
+(the binned ones decoding ``soft``)."""
+
+_BIN_VARIANTS: dict[tuple[str, str], Representation] = {
+    (rep.name, mode): rep for mode in BIN_DECODES for rep in (EulerBin(mode), AxisAngleBin(mode))
+}
+"""The binned representations by (name, bin decode); the ``soft`` ones are the registry's."""
+_BIN_VARIANTS.update({(n, "soft"): REPRESENTATIONS[n] for n in ("euler_bin", "aa_bin")})
 
 
 def get_representation(name: str | Representation) -> Representation:

@@ -234,6 +234,26 @@ def test_precise_bn_changes_the_evaluation_not_the_training(dataset, tmp_path):
     assert pbn["metrics"] != plain["metrics"] and pbn["protocol"]["precise_bn"] == 16
 
 
+def test_bin_decode_argmax_changes_the_test_decoding_of_a_ce_head_not_its_training(
+    dataset, tmp_path
+):
+    from dataclasses import replace
+
+    from binpose.rotations import get_config
+
+    data = load_bench_data(dataset, TINY, progress=False)
+    cfg = get_config(4)  # Euler bin, CE: the loss does not decode
+    soft = train_config(cfg, data, TINY, tmp_path / "a", seed=2, progress=False)
+    argmax = replace(TINY, bin_decode="argmax")
+    arg = train_config(cfg, data, argmax, tmp_path / "b", seed=2, progress=False)
+    h_soft, h_arg = read_history(tmp_path / "a"), read_history(tmp_path / "b")
+    assert [h["train_loss"] for h in h_arg] == [h["train_loss"] for h in h_soft]
+    assert arg["metrics"]["mean"] != soft["metrics"]["mean"]
+    assert arg["protocol"]["bin_decode"] == "argmax" and soft["protocol"]["bin_decode"] == "soft"
+    with pytest.raises(ValueError, match="bin decode"):
+        train_config(cfg, data, replace(TINY, bin_decode="x"), tmp_path / "c", progress=False)
+
+
 def test_recompute_batchnorm_stats_averages_over_the_images():
     from binpose.model import build_model
     from binpose.rotations import get_config
