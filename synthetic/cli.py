@@ -33,6 +33,12 @@ the object's rotation (object -> world): 3 numbers = Euler angles in degrees, Bl
 mode, R = Rz(c)·Ry(b)·Rx(a); 4 = quaternion x y z w; 9 = matrix, row-major. --as rotvec
 reads 3 numbers as a rotation vector (axis times angle in degrees). Default: identity."""
 
+PALETTE_HELP = """\
+texture colours. reference: the reference's texture images (voronoi cyan to magenta,
+strong saturated random hues, monochrome lavender). random-hue: binpose's first colours
+(voronoi random moderate hues, the same strong, monochrome warm grey), those of every
+dataset made before this option"""
+
 
 def parse_rotation(values: Sequence[float] | None, kind: str | None = None) -> np.ndarray:
     """A rotation matrix from the command line's numbers.
@@ -90,9 +96,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     from synthetic.render import CubeRenderer
 
     R = parse_rotation(args.rotation, args.rotation_as)
-    renderer = CubeRenderer(args.texture, args.size, antialias=args.antialias)
+    renderer = CubeRenderer(args.texture, args.size, antialias=args.antialias, palette=args.palette)
     path = write_png(args.out, renderer.render(R))
-    print(f"wrote {path} ({args.size}x{args.size}, texture {args.texture})")
+    print(f"wrote {path} ({args.size}x{args.size}, texture {args.texture}, palette {args.palette})")
     return 0
 
 
@@ -107,6 +113,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         sampler=args.sampler,
         antialias=args.antialias,
         texture_seed=args.texture_seed,
+        palette=args.palette,
     )
     m = generate_dataset(args.out, settings, workers=args.workers, plot=not args.no_plot)
     sizes = m["sizes"]
@@ -137,7 +144,8 @@ def _cmd_contact_sheet(args: argparse.Namespace) -> int:
     from synthetic.sampling import sample_euler_xyz
 
     rotations = sample_euler_xyz(np.random.default_rng(args.seed), args.columns)
-    path = write_png(args.out, contact_sheet(rotations, size=args.size, antialias=args.antialias))
+    sheet = contact_sheet(rotations, size=args.size, antialias=args.antialias, palette=args.palette)
+    path = write_png(args.out, sheet)
     print(f"wrote {path}")
     return 0
 
@@ -145,7 +153,7 @@ def _cmd_contact_sheet(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m synthetic`` argument parser."""
     from synthetic.datasets import DATASETS, SAMPLERS
-    from synthetic.textures import TEXTURE_STYLES
+    from synthetic.textures import TEXTURE_PALETTES, TEXTURE_STYLES
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
@@ -169,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="how to read --rotation (default: from the count of numbers)",
     )
     p.add_argument("--texture", choices=TEXTURE_STYLES, default="voronoi", help="texture style")
+    p.add_argument("--palette", choices=TEXTURE_PALETTES, default="reference", help=PALETTE_HELP)
     p.add_argument("--size", type=int, default=256, help="image width and height, pixels")
     p.add_argument("--antialias", type=int, default=1, help="k: k×k rays per pixel")
     p.add_argument("--out", required=True, help="PNG to write")
@@ -202,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--antialias", type=int, default=1, help="k: k×k rays per pixel")
     p.add_argument("--texture-seed", type=int, default=0, help="seed of the Voronoi texture")
+    p.add_argument("--palette", choices=TEXTURE_PALETTES, default="reference", help=PALETTE_HELP)
     p.add_argument(
         "--workers",
         type=int,
@@ -219,6 +229,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=3, help="seed of the Euler-sampled rotations")
     p.add_argument("--size", type=int, default=256, help="tile size, pixels")
     p.add_argument("--antialias", type=int, default=2, help="k: k×k rays per pixel")
+    p.add_argument("--palette", choices=TEXTURE_PALETTES, default="reference", help=PALETTE_HELP)
     p.set_defaults(func=_cmd_contact_sheet)
 
     try:

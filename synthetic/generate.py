@@ -3,8 +3,10 @@
 Deterministic for a seed (rotations, texture and renderer are), and resumable: the
 manifest records the settings; a re-run with the same settings recomputes the (cheap)
 rotations, rewrites the labels, skips every image already present and complete (PNG
-header and end chunk checked), and renders only the missing ones. Images are written
-atomically, so an interrupted run never leaves a half-written PNG under its final name.
+header and end chunk checked), and renders only the missing ones; a folder made with
+other settings is refused (a manifest from before the ``palette`` setting counts as
+``random-hue``, the colours it was made with). Images are written atomically, so an
+interrupted run never leaves a half-written PNG under its final name.
 With ``workers`` > 1 rendering runs in that many processes, each with a single-threaded
 renderer; with 1, in this process with open3d casting rays on all cores. The default
 (:func:`default_workers`) is one process on machines of up to 2 cores, where two processes
@@ -38,13 +40,18 @@ from synthetic.storage import (
     DatasetFormatError,
     image_path,
     png_is_valid,
+    read_manifest,
     write_labels,
     write_manifest,
 )
+from synthetic.textures import check_palette
 
 __all__ = ["GenerateSettings", "default_workers", "generate_dataset", "write_png"]
 
 GENERATOR_VERSION = 1
+#: Settings a manifest may lack, with the value that its dataset was made with: datasets
+#: written before palettes existed have binpose's first colours.
+_SETTINGS_BEFORE_THEY_WERE_RECORDED = {"palette": "random-hue"}
 
 
 @dataclass(frozen=True)
@@ -60,6 +67,8 @@ class GenerateSettings:
         sampler: ``euler`` (the paper's) or ``haar``.
         antialias: k×k rays per pixel.
         texture_seed: seed of the Voronoi texture.
+        palette: texture colours, ``reference`` (the reference's) or ``random-hue``
+            (binpose's first, which every dataset made before this setting has).
     """
 
     dataset: str = "random"
@@ -69,6 +78,7 @@ class GenerateSettings:
     sampler: str = "euler"
     antialias: int = 1
     texture_seed: int = 0
+    palette: str = "reference"
 
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
@@ -93,7 +103,9 @@ def default_workers() -> int:
 _WORKER_RENDERER: Any = None
 
 
-def _worker_init(texture: str, size: int, antialias: int, texture_seed: int, threads: int):
+def _worker_init(
+    texture: str, size: int, antialias: int, texture_seed: int, palette: str, threads: int
+):
     global _WORKER_RENDERER
     from synthetic.render import CubeRenderer
 
@@ -102,6 +114,7 @@ def _worker_init(texture: str, size: int, antialias: int, texture_seed: int, thr
         size,
         antialias=antialias,
         texture_seed=texture_seed,
+        palette=palette,
         nthreads=threads,
     )
 
@@ -127,7 +140,13 @@ def _render_all(
     from tqdm import tqdm
 
     bar = tqdm(total=len(jobs), unit="img", desc=f"render {settings.dataset}", disable=not progress)
-    init_args = (texture, settings.size, settings.antialias, settings.texture_seed)
+    init_args = (
+        texture,
+        settings.size,
+        settings.antialias,
+        settings.texture_seed,
+        settings.palette,
+    )
     try:
         if workers <= 1 or len(jobs) < 64:
             _worker_init(*init_args, 0)
@@ -152,16 +171,19 @@ def _render_all(
 def _check_existing(out: Path, settings: GenerateSettings) -> None:
     manifest = out / MANIFEST
     if manifest.is_file():
-        from synthetic.storage import read_manifest
-
-        old = read_manifest(out).get("settings", {})
+        old = {**_SETTINGS_BEFORE_THEY_WERE_RECORDED, **read_manifest(out).get("settings", {})}
         new = asdict(settings)
         diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
         if diff:
             desc = ", ".join(f"{k}: {a!r} there, {b!r} asked" for k, (a, b) in diff.items())
+            hint = (
+                f" (or --palette {old['palette']} to complete it)"
+                if set(diff) == {"palette"}
+                else ""
+            )
             raise DatasetFormatError(
                 f"{out}: holds a dataset made with other settings ({desc}); "
-                "choose another --out or delete that folder"
+                f"choose another --out or delete that folder{hint}"
             )
     elif out.exists() and any(out.iterdir()):
         raise DatasetFormatError(
@@ -197,6 +219,7 @@ def generate_dataset(
     spec = get_dataset(settings.dataset)
     if settings.size < 8:
         raise ValueError(f"size must be at least 8 pixels, got {settings.size}")
+    check_palette(settings.palette)
     out = Path(out)
     _check_existing(out, settings)
     out.mkdir(parents=True, exist_ok=True)

@@ -98,6 +98,7 @@ def contact_sheet(
     textures: Sequence[str] = ("voronoi", "strong", "monochrome"),
     size: int = 256,
     antialias: int = 1,
+    palette: str = "reference",
 ) -> np.ndarray:
     """A grid of renders: one row per texture style, one column per rotation.
 
@@ -106,6 +107,7 @@ def contact_sheet(
         textures: texture styles (the rows).
         size: side of each image in pixels.
         antialias: k×k rays per pixel.
+        palette: the textures' colours (:data:`synthetic.textures.TEXTURE_PALETTES`).
 
     Returns:
         (rows·(size+4)+4, C·(size+4)+4, 3) uint8 RGB image, each tile labelled with its
@@ -120,7 +122,7 @@ def contact_sheet(
     rows, cols = len(textures), len(rotations)
     sheet = np.full((rows * (size + gap) + gap, cols * (size + gap) + gap, 3), 255, np.uint8)
     for r, texture in enumerate(textures):
-        renderer = CubeRenderer(texture, size, antialias=antialias)
+        renderer = CubeRenderer(texture, size, antialias=antialias, palette=palette)
         for c, R in enumerate(rotations):
             tile = np.ascontiguousarray(renderer.render(R))
             cv2.putText(

@@ -203,6 +203,9 @@ class CubeRenderer:
         height: image height in pixels (defaults to ``width``).
         antialias: k×k rays per pixel (1 = one ray through each pixel centre).
         texture_seed: seed of the Voronoi texture (fixed: the same object every run).
+        palette: the texture's colours, ``"reference"`` (the reference's) or
+            ``"random-hue"`` (binpose's first); see :mod:`synthetic.textures`. Taken from
+            the texture when ``texture`` is a :class:`~synthetic.textures.Texture`.
         texels_per_unit: resolution of the baked texture (see
             :class:`~synthetic.textures.BakedTexture`); ``None`` picks 0.25 texels per
             object unit per ray across the image width (a ray's footprint at the object
@@ -224,6 +227,7 @@ class CubeRenderer:
     height: int | None = None
     antialias: int = 1
     texture_seed: int = 0
+    palette: str = "reference"
     texels_per_unit: float | None = None
     texture_lookup: str = "baked"
     camera: CameraSpec = field(default_factory=CameraSpec)
@@ -244,8 +248,9 @@ class CubeRenderer:
         self.mesh = object_mesh(BOXES)
         texture = self.texture
         if isinstance(texture, str):
-            texture = make_texture(texture, self.mesh, seed=self.texture_seed)
+            texture = make_texture(texture, self.mesh, seed=self.texture_seed, palette=self.palette)
         self.texture = texture
+        self.palette = texture.palette
         if self.texels_per_unit is None:
             self.texels_per_unit = float(max(16, int(np.ceil(0.25 * self.width * self.antialias))))
         self.baked = bake_texture(texture, self.mesh, self.texels_per_unit)

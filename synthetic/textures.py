@@ -7,10 +7,32 @@ uniformly by area from a fixed generator seed, hence the same object every run.
 
 Styles (the reference's three):
 
-- ``voronoi``: the default coloured mosaic, moderately saturated colours.
+- ``voronoi``: the default coloured mosaic (datasets random, big-hole, many-holes).
 - ``strong``: strongly coloured, saturated hues and a wide spread of brightness, so
-  neighbouring cells contrast more.
+  neighbouring cells contrast more (dataset textured).
 - ``monochrome``: one flat colour; only shape and shading tell the pose.
+
+Palettes (the cells' colours; the cell layout is the same under both for a seed):
+
+- ``reference`` (the default): the colours of the reference's texture images
+  (kiwaikiki/3Drot, ``blendre/blend.py`` and ``blendre/textury/pretty_voronoi.py``).
+  ``voronoi`` is ``textury/cool_voronoi.png``: a 2-D Voronoi mosaic of 1000 random points
+  coloured with matplotlib's "cool" colormap, sRGB (t, 1 - t, 1) from cyan (0, 1, 1) to
+  magenta (1, 0, 1), without any change of lightness (its pixels are exactly cool(t)).
+  Here t is drawn uniformly per cell and looked up in matplotlib's 256-entry table, so
+  the colours are (k/255, 1 - k/255, 1). Known differences: the cells here lie in 3D on
+  the surface (about 150, see above), and the reference took t = the cell's region index /
+  number of regions (scipy/qhull order), which correlates neighbouring cells' colours;
+  ours are independent. ``strong`` is ``textury/voronoi.png`` (the "colorful" set):
+  saturated random colours of every hue (HSV saturation median 0.77, value median 0.87),
+  which the random-hue ``strong`` already matches, so it is the same texture under both
+  palettes. ``monochrome`` is ``textury/lavender.png``: every pixel sRGB
+  (139, 136, 248) / 255, a saturated lavender.
+- ``random-hue``: binpose's first colours, kept bit for bit (the same generator draws,
+  the same colours for a seed): ``voronoi`` random hues at moderate saturation
+  (0.25..0.6) and value (0.55..0.9), ``strong`` as above, ``monochrome`` a light warm
+  grey sRGB (0.78, 0.72, 0.62). Its voronoi carries more colour information than the
+  reference's cyan-magenta, which narrows the gap between the random and textured sets.
 
 Colours are stored as linear RGB in [0, 1] (the renderer shades in linear light and
 encodes sRGB at the end).
@@ -25,29 +47,58 @@ import numpy as np
 from synthetic.geometry import ObjectMesh
 
 __all__ = [
+    "TEXTURE_PALETTES",
     "TEXTURE_STYLES",
     "BakedTexture",
     "Texture",
     "bake_texture",
+    "check_palette",
+    "linear_to_srgb",
     "make_texture",
     "srgb_to_linear",
 ]
 
 TEXTURE_STYLES = ("voronoi", "strong", "monochrome")
+#: Colour palettes of the styles; the first is the default.
+TEXTURE_PALETTES = ("reference", "random-hue")
 
 #: Cells per object unit² of surface (about 150 cells on the object's ~84 units²).
 DEFAULT_CELL_DENSITY = 1.8
 #: Texels per object unit of the baked texture at the default 256 x 256 (a pixel spans
 #: about 0.04 object units at the object, so a texel is about 0.4 pixel).
 DEFAULT_TEXELS_PER_UNIT = 64
-#: The monochrome object's colour (sRGB): a light warm grey.
+#: The random-hue monochrome object's colour (sRGB): a light warm grey.
 MONOCHROME_SRGB = (0.78, 0.72, 0.62)
+#: The reference's monochrome colour (sRGB), every pixel of its ``textury/lavender.png``.
+LAVENDER_SRGB = (139 / 255, 136 / 255, 248 / 255)
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """sRGB-encoded values in [0, 1] to linear light, (...) -> (...) float64."""
     c = np.asarray(c, dtype=np.float64)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear light in [0, 1] to sRGB-encoded values, (...) -> (...) float64.
+
+    The inverse of :func:`srgb_to_linear` (no clipping, no quantisation).
+    """
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
+
+
+def check_palette(palette: str) -> str:
+    """``palette`` if it is one of :data:`TEXTURE_PALETTES`, else a ValueError naming it."""
+    if palette not in TEXTURE_PALETTES:
+        raise ValueError(f"unknown texture palette {palette!r}; choose one of {TEXTURE_PALETTES}")
+    return palette
+
+
+def _cool_srgb(t: np.ndarray) -> np.ndarray:
+    """matplotlib's "cool" colormap (its 256-entry table), (N,) t in [0, 1] -> (N, 3) sRGB."""
+    k = np.minimum(np.floor(np.asarray(t, dtype=np.float64) * 256), 255) / 255
+    return np.stack([k, 1 - k, np.ones_like(k)], 1)
 
 
 def _hsv_to_rgb(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -74,11 +125,13 @@ class Texture:
 
     Attributes:
         style: one of :data:`TEXTURE_STYLES`.
+        palette: one of :data:`TEXTURE_PALETTES`, the colours it was made with.
         seeds: (S, 3) float64 seed points on the surface (object frame).
         colors: (S, 3) float64 linear-RGB albedo of each cell.
     """
 
     style: str
+    palette: str
     seeds: np.ndarray
     colors: np.ndarray
 
@@ -131,34 +184,54 @@ def _surface_points(mesh: ObjectMesh, rng: np.random.Generator, n: int) -> np.nd
 
 
 def make_texture(
-    style: str, mesh: ObjectMesh, seed: int = 0, cell_density: float = DEFAULT_CELL_DENSITY
+    style: str,
+    mesh: ObjectMesh,
+    seed: int = 0,
+    cell_density: float = DEFAULT_CELL_DENSITY,
+    palette: str = "reference",
 ) -> Texture:
     """Build one of the three texture styles for ``mesh``.
+
+    The seed points (the cells) depend on ``style``, ``seed`` and ``cell_density`` only,
+    so the two palettes colour the same cells; ``strong`` is the same under both.
 
     Args:
         style: ``"voronoi"``, ``"strong"`` or ``"monochrome"``.
         mesh: the object surface the seeds are placed on.
         seed: generator seed; the same seed gives the same texture.
         cell_density: Voronoi cells per object unit² of surface.
+        palette: ``"reference"`` (the reference's colours) or ``"random-hue"``
+            (binpose's first colours); see the module docstring.
 
     Returns:
         The :class:`Texture`.
+
+    Example:
+        >>> from synthetic.geometry import object_mesh
+        >>> make_texture("monochrome", object_mesh()).colors.shape
+        (1, 3)
     """
     if style not in TEXTURE_STYLES:
         raise ValueError(f"unknown texture style {style!r}; choose one of {TEXTURE_STYLES}")
+    check_palette(palette)
     if style == "monochrome":
-        return Texture(style, np.zeros((1, 3)), srgb_to_linear(np.array([MONOCHROME_SRGB])))
+        flat = LAVENDER_SRGB if palette == "reference" else MONOCHROME_SRGB
+        return Texture(style, palette, np.zeros((1, 3)), srgb_to_linear(np.array([flat])))
     if cell_density <= 0:
         raise ValueError(f"cell_density must be positive, got {cell_density}")
     rng = np.random.default_rng([seed, TEXTURE_STYLES.index(style)])
     n = max(2, round(cell_density * float(mesh.triangle_areas.sum())))
     seeds = _surface_points(mesh, rng, n)
-    hue = rng.random(n)
-    if style == "voronoi":
+    hue = rng.random(n)  # the reference voronoi's colormap position t
+    if style == "voronoi" and palette == "reference":
+        srgb = _cool_srgb(hue)
+    elif style == "voronoi":
         sat, val = rng.uniform(0.25, 0.6, n), rng.uniform(0.55, 0.9, n)
+        srgb = _hsv_to_rgb(hue, sat, val)
     else:  # strong: saturated, and a wide spread of brightness between cells
         sat, val = rng.uniform(0.85, 1.0, n), rng.uniform(0.25, 1.0, n)
-    return Texture(style, seeds, srgb_to_linear(_hsv_to_rgb(hue, sat, val)))
+        srgb = _hsv_to_rgb(hue, sat, val)
+    return Texture(style, palette, seeds, srgb_to_linear(srgb))
 
 
 @dataclass(frozen=True)

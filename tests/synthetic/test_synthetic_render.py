@@ -87,8 +87,10 @@ def test_shading_depends_on_the_light(rotations):
 
 
 def test_texture_styles(rotations):
+    """The random-hue palette's styles (tests/synthetic/test_texture_palettes.py: reference)."""
     R = rotations[1]
-    imgs = {s: CubeRenderer(s, SIZE).render(R) for s in ("voronoi", "strong", "monochrome")}
+    styles = ("voronoi", "strong", "monochrome")
+    imgs = {s: CubeRenderer(s, SIZE, palette="random-hue").render(R) for s in styles}
     bg = imgs["voronoi"][0, 0]
     obj = (imgs["monochrome"] != bg).any(-1)
     # Shading changes brightness pixel by pixel; only the textures change the hue.
