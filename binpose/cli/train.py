@@ -4,27 +4,83 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from binpose.training.runs import TrainOptions
 
 EPILOG = """\
-Defaults follow the rotation paper's bin experiment: Adam, learning rate 1e-3, 200 epochs,
-the five best heads (11 aa4d-l2, 15 stereo5d-ere, 18 gs6d-ere, 19 gs6d-l2l2, 20 gs6d-eteete),
-ResNet18 cut after layer3, the best validation epoch kept (best.pt). The split is the
-paper's: entry i of each training root validates when i % 5 == 0.
+Defaults (--protocol default) keep the rotation paper's Adam at learning rate 1e-3, 200 epochs,
+the five best heads (11 aa4d-l2, 15 stereo5d-ere, 18 gs6d-ere, 19 gs6d-l2l2, 20 gs6d-eteete)
+and ResNet18 cut after layer3, with binpose's recipe for the rest (input size and channels,
+warm-up + cosine schedule, augmentation, a translation head); best.pt keeps the best
+validation epoch. The split is the paper's: entry i of each training root validates when
+i % 5 == 0.
 
 On a CPU, 200 epochs x 5 heads takes hours. A quick look on 2 cores:
   binpose train data/sim --epochs 10 --width 128 --height 96 --head 18
-Run the paper's protocol on a GPU (picked automatically), or interrupt and continue with
+Run --protocol paper on a GPU (picked automatically), or interrupt and continue with
 --resume (same result as an uninterrupted run). --seeds 3 repeats each head with seeds
 S, S+1, S+2 and reports mean ± std. Multi-process training:
   torchrun --nproc-per-node 2 -m binpose train data/sim ...   (gloo on the CPU)
 
 Output: OUT/<config>/best.pt, last.pt, metrics.csv, curves.png (OUT/<config>/seed<S>/...
 with --seeds > 1), and OUT/summary.csv / summary.json.
+
+--protocol paper, the rotation paper's bin experiment as one preset; any flag you give wins
+over it, and the run prints what it set and records it in its checkpoints (meta.protocol):
+{paper}
+  binpose train data/real --protocol paper --head 18 --weights resnet18.pth
 """
+
+
+class _Unset:
+    """The parse-time default of every option: tells a flag given from one left out."""
+
+    def __repr__(self) -> str:
+        return "<not given>"
+
+
+UNSET: Any = _Unset()
+
+
+def _as_flags(p: argparse.ArgumentParser, settings: dict[str, Any]) -> list[str]:
+    """``settings`` (TrainOptions field -> value) as the flags of ``p`` that give them,
+    one ``"--flag value"`` string each."""
+    flags = {a.dest: a for a in p._actions if a.option_strings}
+    out = []
+    for key, value in settings.items():
+        action = flags[key]
+        if isinstance(action, argparse.BooleanOptionalAction):
+            out.append(action.option_strings[0 if value else 1])
+        else:
+            shown = f"{value:g}" if isinstance(value, float) else str(value)
+            out.append(f"{action.option_strings[0]} {shown}")
+    return out
+
+
+def _fill(words: list[str], first: str, rest: str, width: int = 92) -> str:
+    """``words`` wrapped greedily to ``width``, never inside one word (a flag and its
+    value stay together)."""
+    lines, line = [], first + words[0]
+    for w in words[1:]:
+        if len(line) + 1 + len(w) > width:
+            lines.append(line)
+            line = rest + w
+        else:
+            line += " " + w
+    return "\n".join([*lines, line])
+
+
+def _epilog(p: argparse.ArgumentParser) -> str:
+    """:data:`EPILOG` with the paper preset's flags and differences (from its one place,
+    :mod:`binpose.training.protocols`)."""
+    from binpose.training.protocols import IMAGENET_NOTE_RANDOM, PAPER_PROTOCOL
+
+    paper = PAPER_PROTOCOL
+    items = [["sets", *_as_flags(p, dict(paper.settings))]]
+    items += [f"not reproduced: {d}".split() for d in (IMAGENET_NOTE_RANDOM, *paper.differences)]
+    return EPILOG.format(paper="\n".join(_fill(words, "  - ", "    ") for words in items))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,9 +94,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "Train one ResNet18 pose network per rotation head on one or more dataset roots\n"
             "in the bin dataset's format. After every epoch a validation pass measures the\n"
             "symmetry-aware rotation error (mean, median, mAA@5/10/20) and the translation\n"
-            "error (mm); best.pt keeps the epoch with the lowest mean rotation error."
+            "error (mm); best.pt keeps the epoch with the lowest mean rotation error (or, with\n"
+            "--select-by loss, the lowest validation loss)."
         ),
-        epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     _add_data_arguments(p, d)
@@ -49,14 +105,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_start_arguments(p, d)
     _add_model_arguments(p, d)
     _add_runtime_arguments(p, d)
+    p.epilog = _epilog(p)
+    _leave_defaults_unset(p)
     p.set_defaults(func=run)
+
+
+def _leave_defaults_unset(p: argparse.ArgumentParser) -> None:
+    """Every option parses to :data:`UNSET` when not given, so :func:`run` can tell the
+    flags the user gave (they win over ``--protocol``) from the defaults (TrainOptions')."""
+    for action in p._actions:
+        # the positional roots are required; --head extends a list (None = not given)
+        if action.dest in ("help", "heads") or action.required:
+            continue
+        action.default = UNSET
 
 
 def _add_data_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """The roots, the output folder, the heads to train, the data filter and the epochs."""
+    from binpose.training.protocols import PROTOCOLS
     from binpose.training.runs import DEFAULT_HEADS
 
     p.add_argument("train_roots", nargs="+", metavar="TRAIN_ROOT", help="dataset root(s)")
+    p.add_argument(
+        "--protocol",
+        choices=tuple(PROTOCOLS),
+        default="default",
+        help="a preset of these flags: default (binpose's recipe) or paper (the rotation "
+        "paper's bin experiment, see below); flags you give win over it (default default)",
+    )
     p.add_argument("--out", default=d.out, help=f"output folder (default {d.out})")
     p.add_argument(
         "--head",
@@ -105,11 +181,19 @@ def _add_input_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         "normals from the organised cloud (xyzn, xyzin); auto = xyzin when every scan has an "
         f"intensity image, else xyzn (default {d.channels}, or the --init checkpoint's)",
     )
+    p.add_argument(
+        "--standardize",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="standardise each channel by the training split's mean and std over the valid "
+        "pixels (default); --no-standardize feeds the raw channels (XYZ in mm, as the paper): "
+        "the checkpoint's input spec then has mean 0 and std 1",
+    )
 
 
 def _add_optimiser_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
-    """Batch, learning rate and its schedule, the symmetry-aware loss."""
-    from binpose.training.choices import SCHEDULES, SYMMETRY_LOSSES
+    """Batch, learning rate and its schedule, the symmetry-aware loss, the best epoch."""
+    from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"
@@ -135,6 +219,14 @@ def _add_optimiser_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> Non
         default=d.symmetry_loss,
         help="canonical: the loss against the bin paper's canonical label; min: the loss "
         f"minimised over the bin's symmetry group (default {d.symmetry_loss})",
+    )
+    p.add_argument(
+        "--select-by",
+        choices=SELECT_BY,
+        default=d.select_by,
+        help="which epoch best.pt keeps: error = the lowest validation mean rotation error; "
+        "loss = the lowest validation loss (the training loss on the validation set, as the "
+        f"paper's code) (default {d.select_by})",
     )
 
 
@@ -168,7 +260,9 @@ def _add_start_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 
 def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
-    """The network: trunk, heads, translation."""
+    """The network: trunk, heads, translation, the binned heads' decoding."""
+    from binpose.cli._outputs import add_bin_decode_arg
+
     p.add_argument(
         "--trunk",
         choices=("layer3", "full"),
@@ -182,10 +276,10 @@ def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         help="linear heads (the paper) or a small MLP (the bin paper) (default linear)",
     )
     p.add_argument(
-        "--no-translation",
-        dest="translation",
-        action="store_false",
-        help="no translation head (rotation only, as the rotation paper)",
+        "--translation",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="a translation head (default); --no-translation: rotation only, as the rotation paper",
     )
     p.add_argument(
         "--translation-weight",
@@ -193,12 +287,16 @@ def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         default=d.translation_weight,
         help="weight of the translation L1 loss on the normalised target (default 1)",
     )
+    add_bin_decode_arg(p, training=True)
 
 
 def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """Augmentation, data loading, precision, device, progress bars."""
     p.add_argument(
-        "--no-augment", dest="augment", action="store_false", help="switch augmentation off"
+        "--augment",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="augment the training scans (default); --no-augment switches it off",
     )
     p.add_argument(
         "--workers",
@@ -224,39 +322,43 @@ def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")
 
 
-def run(args: argparse.Namespace) -> int:
-    from binpose.training.runs import TrainOptions, train_runs
+def explicit_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``TrainOptions`` fields the user gave on the command line (``--protocol`` aside).
 
-    opts = TrainOptions(
-        train_roots=[str(r) for r in args.train_roots],
-        out=str(args.out),
-        heads=[str(h) for h in args.heads] if args.heads else None,
-        real_only=args.real_only,
-        epochs=args.epochs,
-        width=args.width,
-        height=args.height,
-        channels=args.channels,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        seeds=args.seeds,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        weights=args.weights,
-        trunk=args.trunk,
-        head_type=args.head_type,
-        translation=args.translation,
-        translation_weight=args.translation_weight,
-        augment=args.augment,
-        workers=args.workers,
-        precision=args.precision,
-        device=args.device,
-        progress=args.progress,
-        schedule=args.schedule,
-        warmup_epochs=args.warmup_epochs,
-        symmetry_loss=args.symmetry_loss,
-        init=args.init,
-    )
+    Every option parses to :data:`UNSET` when left out (``--head``: to None), so a flag
+    given with its default value still counts as given.
+    """
+    import dataclasses
+
+    from binpose.training.runs import TrainOptions
+
+    names = {f.name for f in dataclasses.fields(TrainOptions)} - {"protocol"}
+    given = {
+        k: v
+        for k, v in vars(args).items()
+        if k in names and v is not UNSET and not (k == "heads" and v is None)
+    }
+    given["train_roots"] = [str(r) for r in args.train_roots]
+    if "out" in given:
+        given["out"] = str(given["out"])
+    if "heads" in given:
+        given["heads"] = [str(h) for h in given["heads"]]
+    return given
+
+
+def options_from_args(args: argparse.Namespace) -> TrainOptions:
+    """The ``TrainOptions`` of a parsed ``binpose train`` command line: the ``--protocol``
+    preset with the flags the user gave on top."""
+    from binpose.training.runs import TrainOptions
+
+    protocol = "default" if args.protocol is UNSET else args.protocol
+    return TrainOptions.for_protocol(protocol, **explicit_options(args))
+
+
+def run(args: argparse.Namespace) -> int:
+    from binpose.training.runs import train_runs
+
+    opts = options_from_args(args)
     try:
         train_runs(opts)
     except KeyboardInterrupt:

@@ -139,6 +139,28 @@ class InputSpec:
         """The :class:`~binpose.data.ResizeRule` of this spec (from its flat fields)."""
         return ResizeRule(self.resize, self.min_valid_fraction, self.max_depth_spread_mm)
 
+    @property
+    def standardized(self) -> bool:
+        """Whether the channels are standardised (some mean != 0 or std != 1); False for
+        :meth:`unstandardized`'s raw channels."""
+        return any(m != 0.0 for m in self.mean) or any(s != 1.0 for s in self.std)
+
+    def unstandardized(self) -> InputSpec:
+        """A copy that feeds the channels as they are: mean 0 and std 1 in every channel.
+
+        The rotation paper's input (raw camera-frame XYZ in mm); invalid pixels still
+        become exactly 0, as its zeros of missing points. Every consumer of the spec
+        (training, the Predictor, the service) applies it unchanged.
+
+        Example:
+            >>> spec = InputSpec(64, 48, "xyz", mean=(0.0, 0.0, 1200.0), std=(200.0, 150.0, 300.0))
+            >>> raw = spec.unstandardized()
+            >>> raw.mean, raw.std, raw.standardized
+            ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), False)
+        """
+        n = self.num_channels
+        return dataclasses.replace(self, mean=(0.0,) * n, std=(1.0,) * n)
+
     def with_resize_rule(self, rule: ResizeRule) -> InputSpec:
         """A copy of this spec that resizes by ``rule``."""
         return dataclasses.replace(

@@ -4,9 +4,11 @@
 ``"input"`` (C, H, W) float32, ``"R"`` (3, 3) float32 canonical ``R_cam_obj``, optionally
 ``"t"`` (3,) float32 mm and ``"index"`` (int) — :class:`binpose.data.BinScanDataset`
 yields exactly that. After every epoch it measures the symmetry-aware rotation error
-(mean, median, mAA@5/10/20, degrees) and the translation error (mm) on the validation
-set, writes ``best.pt`` (lowest validation mean rotation error so far), ``last.pt``
-(resumable: optimiser, epoch, RNG states), ``metrics.csv`` and ``curves.png``.
+(mean, median, mAA@5/10/20, degrees), the translation error (mm) and the validation loss
+(the training loss on the validation set) and writes ``best.pt`` (the best epoch so far by
+``FitSettings.select_by``: the lowest validation mean rotation error, or the lowest
+validation loss as the rotation paper's code keeps), ``last.pt`` (resumable: optimiser,
+epoch, RNG states), ``metrics.csv`` and ``curves.png``.
 
 Resume: ``fit(..., resume=True)`` reloads ``last.pt`` and continues; the sampler order,
 the augmentation and the worker seeds are functions of (seed, epoch) and the global RNG
@@ -29,7 +31,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.errors import BinposeError, CheckpointError
-from binpose.training.choices import SCHEDULES, SYMMETRY_LOSSES
+from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 from binpose.training.core import (
     ResumeState,
     StepSettings,
@@ -50,11 +52,14 @@ if TYPE_CHECKING:
 
 __all__ = [
     "SCHEDULES",
+    "SELECT_BY",
     "SYMMETRY_LOSSES",
     "FitResult",
     "FitSettings",
     "autocast_context",
     "fit",
+    "rotation_loss",
+    "rotation_loss_per_sample",
     "step_settings",
     "train_epoch",
     "validate",
@@ -65,6 +70,8 @@ BEST_NAME = "best.pt"
 LAST_NAME = "last.pt"
 PLOT_EVERY_S = 30.0
 """``curves.png`` is redrawn after an epoch when this many seconds passed since the last."""
+SELECT_KEYS = {"error": "mean", "loss": "loss"}
+"""The key of :func:`validate`'s result that each ``FitSettings.select_by`` minimises."""
 
 
 @dataclass
@@ -95,6 +102,10 @@ class FitSettings:
         symmetry_loss: ``"canonical"`` (the bin paper: the loss against the canonical
             label) or ``"min"`` (the loss minimised over the symmetry group: each sample's
             loss is the smallest over the targets ``R @ S_k``).
+        select_by: what picks ``best.pt``: ``"error"`` (the lowest validation mean rotation
+            error, binpose's) or ``"loss"`` (the lowest validation loss, i.e. the training
+            loss computed on the validation set: the rotation paper's code). A strictly
+            lower value makes a new best; a resumed run must keep the criterion.
     """
 
     epochs: int = 200
@@ -111,6 +122,7 @@ class FitSettings:
     warmup_epochs: float = 1.0
     min_lr_ratio: float = 0.01
     symmetry_loss: str = "canonical"
+    select_by: str = "error"
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -133,6 +145,8 @@ class FitSettings:
             raise ValueError(
                 f"symmetry_loss must be one of {SYMMETRY_LOSSES}, got {self.symmetry_loss!r}"
             )
+        if self.select_by not in SELECT_BY:
+            raise ValueError(f"select_by must be one of {SELECT_BY}, got {self.select_by!r}")
 
     def lr_at(self, step: int, steps_per_epoch: int) -> float:
         """The learning rate of optimisation step ``step`` (0-based, over the whole run).
@@ -229,19 +243,23 @@ def validate(
 
     Returns:
         ``{"n", "mean", "median", "maa5", "maa10", "maa20"}`` (degrees / fractions,
-        symmetry-aware) and ``"t_mean_mm"``, ``"t_median_mm"`` (None without a translation
-        head or label); ``"rot_errors"`` / ``"t_errors"`` per sample (index order).
+        symmetry-aware), ``"loss"`` (the mean over the samples of the training loss,
+        :func:`sample_losses`) and ``"t_mean_mm"``, ``"t_median_mm"`` (None without a
+        translation head or label); ``"rot_errors"`` / ``"t_errors"`` per sample (index
+        order).
     """
     from binpose.metrics import summarize_rotation_errors, translation_error_mm
 
     dist = dist or DistInfo()
     net = unwrap_model(model)
-    idx_l, rot_l, t_l = [], [], []
+    idx_l, rot_l, t_l, loss_l = [], [], [], []
     for b, out in eval_batches(net, loader, step_settings(settings)):
         # decoded under the forward pass's autocast, as the bin trainer always validated
         # (the shipped model's best epoch was chosen so); the cube benchmark decodes in fp32
         with autocast_context(settings.device, settings.precision):
             rot_l.append(rotation_errors_deg(config, out["rotation"], b["R"], symmetry))
+        # the loss in float32 outside autocast, as train_epoch computes it
+        loss_l.append(sample_losses(net, config, out, b, symmetry, settings).double().cpu())
         if "translation" in out and "t" in b:
             te = translation_error_mm(out["translation"].double().cpu(), b["t"].double().cpu())
             t_l.append(np.asarray(te, dtype=np.float64))
@@ -253,19 +271,23 @@ def validate(
         np.concatenate(idx_l) if idx_l else np.zeros(0, np.int64),
         np.concatenate(rot_l) if rot_l else np.zeros(0),
         np.concatenate(t_l) if t_l else None,
+        np.concatenate([x.numpy() for x in loss_l]) if loss_l else np.zeros(0),
     )
     parts = all_gather_objects(dist, local)
     idx = np.concatenate([p[0] for p in parts])
     rot = np.concatenate([p[1] for p in parts])
     t_err = None if any(p[2] is None for p in parts) else np.concatenate([p[2] for p in parts])
+    losses = np.concatenate([p[3] for p in parts])
     if dist.enabled and (idx >= 0).all():  # the sampler pads shards with repeats: dedupe
         idx, first = np.unique(idx, return_index=True)
         rot = rot[first]
+        losses = losses[first]
         t_err = None if t_err is None else t_err[first]
     if rot.size == 0:
         raise BinposeError("the validation set is empty: nothing to select the best epoch by")
     summary = {k: float(v) for k, v in summarize_rotation_errors(rot).items()}
     result: dict[str, Any] = {"n": int(rot.size), **summary}
+    result["loss"] = float(np.mean(losses))
     result["t_mean_mm"] = None if t_err is None else float(np.mean(t_err))
     result["t_median_mm"] = None if t_err is None else float(np.median(t_err))
     result["rot_errors"] = rot
@@ -278,13 +300,26 @@ def _public(val: dict[str, Any]) -> dict[str, Any]:
 
 
 def _check_resumable(
-    ckpt: Checkpoint, config: RotationConfig, net: Any, input_spec: InputSpec, meta: dict
+    ckpt: Checkpoint,
+    config: RotationConfig,
+    net: Any,
+    input_spec: InputSpec,
+    meta: dict,
+    settings: FitSettings,
 ) -> None:
-    """Refuse to resume a run whose model, data or optimisation settings changed."""
+    """Refuse to resume a run whose model, data, optimisation or selection settings changed."""
     stored = ckpt.data
     problems = []
     if stored["config"]["name"] != config.name:
         problems.append(f"rotation config {stored['config']['name']!r} != {config.name!r}")
+    # runs written before these settings existed decoded softly and selected by the error
+    old_decode = stored["config"].get("bin_decode", "soft")
+    new_decode = getattr(config, "bin_decode", "soft")
+    if old_decode != new_decode:
+        problems.append(f"bin_decode was {old_decode!r}, now {new_decode!r}")
+    old_select = (stored.get("metrics") or {}).get("select_by", "error")
+    if old_select != settings.select_by:
+        problems.append(f"select_by was {old_select!r}, now {settings.select_by!r}")
     if stored["model_kwargs"] != net.model_kwargs:
         problems.append(f"model {stored['model_kwargs']} != {net.model_kwargs}")
     if stored["input_spec"] != input_spec.to_dict():
@@ -307,10 +342,10 @@ def _check_resumable(
         )
 
 
-def rotation_loss(
+def rotation_loss_per_sample(
     config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
 ) -> torch.Tensor:
-    """The batch's rotation loss under ``settings.symmetry_loss``.
+    """Each sample's rotation loss under ``settings.symmetry_loss``.
 
     Args:
         config: the ``RotationConfig`` (its ``loss_per_sample``).
@@ -321,16 +356,59 @@ def rotation_loss(
             (per sample, the smallest loss over ``R @ S_k``).
 
     Returns:
-        The scalar batch mean.
+        (B,) losses.
     """
     if settings.symmetry_loss == "canonical" or len(symmetry) == 1:
-        return config.loss(raw, R)
+        return config.loss_per_sample(raw, R)
     S = torch.as_tensor(np.array(symmetry.elements), dtype=R.dtype, device=R.device)  # (K, 3, 3)
     targets = torch.einsum("bij,kjl->kbil", R, S)  # (K, B, 3, 3)
     K = targets.shape[0]
     raw_k = raw.unsqueeze(0).expand(K, *raw.shape)
     per = config.loss_per_sample(raw_k, targets)  # (K, B)
-    return per.min(dim=0).values.mean()
+    return per.min(dim=0).values
+
+
+def rotation_loss(
+    config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
+) -> torch.Tensor:
+    """The batch mean of :func:`rotation_loss_per_sample` (same arguments); a scalar."""
+    return rotation_loss_per_sample(config, raw, R, symmetry, settings).mean()
+
+
+def sample_losses(
+    net: Any,
+    config: Any,
+    out: dict[str, torch.Tensor],
+    b: dict[str, Any],
+    symmetry: Any,
+    settings: FitSettings,
+) -> torch.Tensor:
+    """Each sample's training loss (what :func:`train_epoch` minimises, per sample).
+
+    The rotation loss (:func:`rotation_loss_per_sample`) plus, with a translation head and
+    label, ``translation_weight`` times the mean absolute error of the normalised
+    translation over x, y, z; the batch mean of this is the training loss.
+
+    Args:
+        net: the PoseNet (its ``translation_mm_to_normalized``).
+        config: the ``RotationConfig``.
+        out: the model's outputs, ``"rotation"`` (B, dim) [, ``"translation"`` (B, 3) mm].
+        b: the batch, ``"R"`` (B, 3, 3) [, ``"t"`` (B, 3) mm].
+        symmetry: the ``SymmetryGroup``.
+        settings: ``symmetry_loss`` and ``translation_weight``.
+
+    Returns:
+        (B,) float32 losses.
+    """
+    loss = rotation_loss_per_sample(
+        config, out["rotation"].float(), b["R"].float(), symmetry, settings
+    )
+    if "translation" in out and "t" in b:
+        t_err = net.translation_mm_to_normalized(
+            out["translation"].float()
+        ) - net.translation_mm_to_normalized(b["t"].float())
+        loss = loss + settings.translation_weight * t_err.abs().mean(dim=-1)
+    return loss
 
 
 def step_settings(settings: FitSettings) -> StepSettings:
@@ -467,7 +545,7 @@ def _resume(
         ckpt = load_checkpoint(last_path)
     except CheckpointError as exc:
         raise BinposeError(f"cannot resume: {exc}") from exc
-    _check_resumable(ckpt, config, net, input_spec, meta)
+    _check_resumable(ckpt, config, net, input_spec, meta, settings)
     old_epochs = (ckpt.meta.get("args") or {}).get("epochs")
     if settings.schedule == "cosine" and old_epochs not in (None, settings.epochs):
         say(
@@ -479,6 +557,15 @@ def _resume(
     resume = ResumeState.from_payload(ckpt.data)
     say(f"{name}: resuming from {last_path} after epoch {resume.epoch}")
     return resume
+
+
+def _improves(val: dict[str, Any], best_val: dict[str, Any] | None, select_by: str) -> bool:
+    """Whether ``val`` beats the best so far by ``select_by`` (strictly lower; the first
+    epoch always, and an old best without the criterion's key)."""
+    key = SELECT_KEYS[select_by]
+    if best_val is None or best_val.get(key) is None:
+        return True
+    return bool(val[key] < best_val[key])
 
 
 def _epoch_row(
@@ -500,6 +587,7 @@ def _epoch_row(
         "train_rot_loss": tot["rot"] / nn_,
         "train_t_loss": tot["t"] / nn_ if has_t else None,
         "train_rot_mean_deg": tot["err"] / nn_,
+        "val_loss": val["loss"],
         "val_rot_mean_deg": val["mean"],
         "val_rot_median_deg": val["median"],
         "val_maa5": val["maa5"],
@@ -520,7 +608,8 @@ def _epoch_log(name: str, epochs: int, row: dict[str, Any], val: dict[str, Any])
     t_txt = "" if val["t_mean_mm"] is None else f"  t {val['t_mean_mm']:.1f} mm"
     return (
         f"{name} epoch {row['epoch']}/{epochs}  loss {row['train_loss']:.4f}  "
-        f"train {row['train_rot_mean_deg']:.2f}°  val mean {val['mean']:.2f}° "
+        f"train {row['train_rot_mean_deg']:.2f}°  val loss {val['loss']:.4f}  "
+        f"val mean {val['mean']:.2f}° "
         f"median {val['median']:.2f}°  mAA@5/10/20 {val['maa5']:.2f}/"
         f"{val['maa10']:.2f}/{val['maa20']:.2f}{t_txt}  {row['seconds']:.1f} s"
         + ("  *best" if row["best"] else "")
@@ -535,8 +624,11 @@ def _save_epoch(
     epoch: int,
     val: dict[str, Any],
     common: dict[str, Any],
+    select_by: str,
 ) -> None:
-    """``best.pt`` (when this epoch is the best), the resumable ``last.pt``, metrics.csv."""
+    """``best.pt`` (when this epoch is the best), the resumable ``last.pt``, metrics.csv.
+
+    Both checkpoints' ``metrics`` hold ``select_by``, the criterion of ``best_epoch``."""
     resume = ResumeState(
         epoch=epoch,
         history=state.history,
@@ -545,7 +637,7 @@ def _save_epoch(
         best_epoch=state.best_epoch,
         best_val=state.best_val,
     )
-    metrics = {**resume.metrics(), "val": _public(val)}
+    metrics = {**resume.metrics(), "val": _public(val), "select_by": select_by}
     if state.best_epoch == epoch:
         save_checkpoint(out_dir / BEST_NAME, net, metrics=metrics, epoch=epoch, **common)
     save_checkpoint(
@@ -673,7 +765,7 @@ def fit(
         tot = {k: sum(s[k] for s in all_gather_objects(dist, sums)) for k in sums}
         train_seconds = time.perf_counter() - t0
         val = validate(net, val_loader, config, symmetry, settings, dist)
-        is_best = state.best_val is None or val["mean"] < state.best_val["mean"]
+        is_best = _improves(val, state.best_val, settings.select_by)
         row = _epoch_row(
             epoch,
             tot,
@@ -688,7 +780,7 @@ def fit(
         if is_best:
             state.best_epoch, state.best_val = epoch, _public(val)
         if dist.is_main:
-            _save_epoch(out_dir, net, optimizer, state, epoch, val, common)
+            _save_epoch(out_dir, net, optimizer, state, epoch, val, common, settings.select_by)
             last_epoch = epoch == settings.epochs
             last_plot = _maybe_plot(out_dir, state.history, name, last_plot, force=last_epoch)
             log(_epoch_log(name, settings.epochs, row, val))

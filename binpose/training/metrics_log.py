@@ -23,6 +23,7 @@ CSV_COLUMNS = (
     "train_rot_loss",
     "train_t_loss",
     "train_rot_mean_deg",
+    "val_loss",
     "val_rot_mean_deg",
     "val_rot_median_deg",
     "val_maa5",
@@ -35,7 +36,9 @@ CSV_COLUMNS = (
     "train_images_per_s",
     "best",
 )
-"""Columns of ``metrics.csv``: errors in degrees / mm, mAA as fractions, ``best`` 0/1."""
+"""Columns of ``metrics.csv``: errors in degrees / mm, mAA as fractions, ``best`` 0/1 (the
+epoch improved on the run's selection criterion, ``val_rot_mean_deg`` or ``val_loss``, the
+training loss on the validation set)."""
 
 
 def _fmt(v: Any) -> str:

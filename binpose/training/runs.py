@@ -14,7 +14,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -56,6 +56,12 @@ class TrainOptions:
     :func:`train_runs`. ``None`` for ``heads``, ``width``, ``height`` and ``channels``
     means the ``--init`` checkpoint's value where one is given, else :data:`DEFAULT_HEADS`,
     :data:`DEFAULT_SIZE` and :data:`DEFAULT_CHANNELS` (see :meth:`resolved`).
+
+    ``standardize=False`` feeds the channels as they are (an ``InputSpec`` with mean 0 and
+    std 1, :meth:`~binpose.data.InputSpec.unstandardized`); with ``--init`` the initial
+    checkpoint's spec is kept either way. ``protocol`` names the preset the options were
+    built from and ``protocol_overrides`` the preset keys the user gave other values: build
+    both with :meth:`for_protocol` (a run refuses options that contradict their protocol).
     """
 
     train_roots: list[str]
@@ -86,6 +92,35 @@ class TrainOptions:
     warmup_epochs: float = 1.0
     symmetry_loss: str = "canonical"
     init: str | None = None
+    standardize: bool = True
+    select_by: str = "error"
+    bin_decode: str = "soft"
+    protocol: str = "default"
+    protocol_overrides: list[str] = field(default_factory=list)
+
+    @classmethod
+    def for_protocol(cls, name: str, **explicit: Any) -> TrainOptions:
+        """The options of protocol ``name`` with the ``explicit`` ones on top.
+
+        Args:
+            name: a key of :data:`binpose.training.protocols.PROTOCOLS` (``default``,
+                ``paper``).
+            explicit: the fields the user gave (``train_roots`` among them); a field not
+                given takes the preset's value, else the dataclass default.
+
+        Raises:
+            BinposeError: an unknown protocol.
+
+        Example:
+            >>> opts = TrainOptions.for_protocol("paper", train_roots=["data"], batch_size=8)
+            >>> opts.batch_size, opts.width, opts.protocol_overrides
+            (8, 258, ['batch_size'])
+        """
+        from binpose.training.protocols import get_protocol
+
+        protocol = get_protocol(name)
+        values, overridden = protocol.apply(explicit)
+        return cls(**values, protocol=protocol.name, protocol_overrides=list(overridden))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -258,9 +293,33 @@ def _prepare_run_dir(run_dir: Path, opts: TrainOptions) -> None:
         (run_dir / f).unlink()
 
 
+def _check_protocol(opts: TrainOptions) -> None:
+    """Refuse options whose values contradict the protocol they name (built by hand rather
+    than by :meth:`TrainOptions.for_protocol`): the record in the checkpoints would lie."""
+    from binpose.training.protocols import get_protocol
+
+    protocol = get_protocol(opts.protocol)
+    unknown = sorted(set(opts.protocol_overrides) - set(protocol.settings))
+    if unknown:
+        raise BinposeError(f"protocol {protocol.name!r} sets no {', '.join(unknown)}")
+    differ = [
+        f"{k} {getattr(opts, k)!r} (the preset's is {v!r})"
+        for k, v in protocol.settings.items()
+        if k not in opts.protocol_overrides and getattr(opts, k) != v
+    ]
+    if differ:
+        raise BinposeError(
+            f"options name protocol {protocol.name!r} but differ from it without being "
+            f"listed as overridden: {'; '.join(differ)} (build them with "
+            "TrainOptions.for_protocol)"
+        )
+
+
 def _check_options(opts: TrainOptions) -> None:
     """Refuse resolved options no run can use (one message naming the flag)."""
     from binpose.data.spec import CHANNEL_SETS
+    from binpose.rotations.representations import BIN_DECODES
+    from binpose.training.choices import SELECT_BY
 
     assert opts.width is not None and opts.height is not None and opts.channels is not None
     if opts.seeds < 1:
@@ -276,8 +335,36 @@ def _check_options(opts: TrainOptions) -> None:
         raise BinposeError(
             f"--channels must be auto or one of {', '.join(CHANNEL_SETS)}, got {opts.channels!r}"
         )
+    if opts.select_by not in SELECT_BY:
+        raise BinposeError(
+            f"--select-by must be one of {', '.join(SELECT_BY)}, got {opts.select_by!r}"
+        )
+    if opts.bin_decode not in BIN_DECODES:
+        raise BinposeError(
+            f"--bin-decode must be one of {', '.join(BIN_DECODES)}, got {opts.bin_decode!r}"
+        )
     if opts.weights is not None and not Path(opts.weights).is_file():
         raise BinposeError(f"{opts.weights}: no such weights file (--weights)")
+    _check_protocol(opts)
+
+
+def _check_init_standardize(opts: TrainOptions, init_ckpt: Checkpoint | None) -> None:
+    """``--no-standardize`` with ``--init``: the run keeps the initial spec, so it must
+    already feed the raw channels."""
+    if init_ckpt is None or opts.standardize or not init_ckpt.input_spec.standardized:
+        return
+    spec = init_ckpt.input_spec
+    raise BinposeError(
+        f"--init {opts.init} ({init_ckpt.path}) standardises its input (mean {spec.mean}, "
+        f"std {spec.std}), this run asks for the raw channels (--no-standardize); a run "
+        "keeps the initial checkpoint's input spec: pass --standardize"
+    )
+
+
+def _head_configs(opts: TrainOptions) -> list[RotationConfig]:
+    """The run's rotation configs, their binned heads decoding as ``opts.bin_decode``."""
+    configs = resolve_heads(opts.heads or [])
+    return [cfg.with_bin_decode(opts.bin_decode) for cfg in configs]
 
 
 def _describe(
@@ -297,7 +384,9 @@ def _describe(
         f"data: {s['n_train']} training + {s['n_val']} validation scans "
         f"({'real only' if opts.real_only else 'real + synthetic'}, "
         f"{s['n_synthetic_train']} synthetic in training) from {', '.join(s['train_roots'])}; "
-        f"input {opts.width}x{opts.height} {data.spec.channels}; read in {read_s:.1f} s"
+        f"input {opts.width}x{opts.height} {data.spec.channels}"
+        f"{'' if data.spec.standardized else ' (raw, not standardised)'}; "
+        f"read in {read_s:.1f} s"
     )
     init = f"ImageNet weights from {opts.weights}" if opts.weights else "random initialisation"
     if init_ckpt is not None:
@@ -315,7 +404,8 @@ def _describe(
     )
     say(
         f"device: {device}, precision {precision}{world}; Adam lr {opts.lr:g} ({sched}); "
-        f"symmetry: {opts.symmetry_loss} loss"
+        f"symmetry: {opts.symmetry_loss} loss; best epoch by validation "
+        f"{'loss' if opts.select_by == 'loss' else 'mean rotation error'}"
         + (
             " (pose-class heads are symmetric by construction)"
             if any(c.representation.symmetric for c in configs)
@@ -337,6 +427,8 @@ def _run_meta(
     """The JSON-able run description stored in every checkpoint of one run."""
     import torch
 
+    from binpose.training.protocols import get_protocol
+
     init = "imagenet" if opts.weights else "random"
     if init_ckpt is not None:
         init = f"checkpoint:{init_ckpt.fingerprint}"
@@ -350,6 +442,7 @@ def _run_meta(
         "augment": None if augment is None else augment.to_dict(),
         "data": data.summary,
         "data_fingerprint": data.fingerprint,
+        "protocol": get_protocol(opts.protocol).record(opts),
         "torch": torch.__version__,
     }
 
@@ -372,6 +465,7 @@ def _fit_settings(opts: TrainOptions, seed: int, device: str, precision: str) ->
         schedule=opts.schedule,
         warmup_epochs=opts.warmup_epochs,
         symmetry_loss=opts.symmetry_loss,
+        select_by=opts.select_by,
     )
 
 
@@ -429,8 +523,10 @@ def _train_one(
         log=say,
         name=label,
     )
+    loss_txt = f"val loss {result.best.get('loss', float('nan')):.4f}, "
     say(
-        f"{label}: best epoch {result.best_epoch} (val mean "
+        f"{label}: best epoch {result.best_epoch} ("
+        f"{loss_txt if opts.select_by == 'loss' else ''}val mean "
         f"{result.best.get('mean', float('nan')):.2f}°) -> {result.best_path}"
     )
     return {
@@ -449,6 +545,15 @@ def _train_one(
     }
 
 
+def _say_protocol(say: Callable[[str], None], opts: TrainOptions) -> None:
+    """The protocol block at start (nothing for the default protocol)."""
+    from binpose.training.protocols import get_protocol
+
+    lines = get_protocol(opts.protocol).describe(opts)
+    if lines:
+        say("\n".join(lines))
+
+
 def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
     """Train every (head, seed) of ``opts``; returns one summary row per run.
 
@@ -458,6 +563,8 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     Raises:
         BinposeError: bad options, missing data, unknown heads, an unresumable run.
     """
+    import dataclasses
+
     import torch
 
     from binpose.data import AugmentConfig
@@ -473,7 +580,8 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     assert opts.width is not None and opts.height is not None and opts.channels is not None
     assert opts.heads is not None
     _check_options(opts)
-    configs = resolve_heads(opts.heads)
+    _check_init_standardize(opts, init_ckpt)
+    configs = _head_configs(opts)
     if init_ckpt is not None:
         from binpose.training.init import check_init_compatible
 
@@ -486,6 +594,7 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
     if device.startswith("cuda"):
         torch.backends.cudnn.benchmark = True
     try:
+        _say_protocol(say, opts)
         t0 = time.perf_counter()
         init_spec = None if init_ckpt is None else init_ckpt.input_spec
         data = prepare_training_data(
@@ -499,6 +608,9 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
             progress=opts.progress and dist.is_main,
             spec=init_spec,
         )
+        if init_spec is None and not opts.standardize:
+            # the statistics were computed (cheap, from the cache) and are not used
+            data = dataclasses.replace(data, spec=data.spec.unstandardized())
         read_s = time.perf_counter() - t0
         _describe(say, opts, data, configs, init_ckpt, device, precision, dist, read_s)
         augment = AugmentConfig() if opts.augment else None
