@@ -67,6 +67,9 @@ class _Timed:
         self.loader, self.warmup, self.t0 = loader, warmup, None
         self.cpu0 = None
 
+    def __len__(self) -> int:  # train_epoch sizes its learning-rate schedule by it
+        return len(self.loader)
+
     def __iter__(self):
         for i, b in enumerate(self.loader):
             if i == self.warmup:

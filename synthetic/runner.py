@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
@@ -150,6 +151,7 @@ def run_benchmark(
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
     out = Path(out)
+    _warn_emulated_bf16(protocol, device)
     bench = _start_benchmark(data, out, config_ids, protocol, seeds, device, weights_path, progress)
     tasks = _tasks(out, config_ids, seeds)
     kwargs: dict[str, Any] = {"device": device, "weights_path": weights_path}
@@ -163,6 +165,26 @@ def run_benchmark(
     else:
         _train_in_pool(tasks, data, protocol, kwargs, jobs, threads, report)
     return write_report(out, bench.name, plots=plots)
+
+
+def _warn_emulated_bf16(protocol: Protocol, device: str) -> None:
+    """Say so when the protocol's bf16 autocast would run emulated on this CPU.
+
+    The ``cpu-small`` profile's bf16 was measured on a CPU with AMX (1.3-1.6x faster than
+    float32); on one without AVX512-BF16/AMX oneDNN emulates it, and a ResNet18 layer3
+    training step at 64 x 64 took 10x as long as in float32 (AMD EPYC, AVX2). The protocol
+    is kept (it is part of the results' identity); the user decides.
+    """
+    from binpose.training.runs import bf16_supported
+
+    if protocol.bf16 and device == "cpu" and not bf16_supported("cpu"):
+        print(
+            "warning: this CPU has no AVX512-BF16 or AMX, so the protocol's bf16 autocast "
+            "is emulated (about 10x slower than float32 measured on an AVX2 CPU); "
+            "--no-bf16 trains in float32 (another protocol: use another --out)",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 _Task = tuple[int, int, Path]

@@ -287,3 +287,17 @@ def test_results_folders_from_before_precise_bn_still_resume(tmp_path):
         from dataclasses import replace
 
         _check_plan(tmp_path, {"protocol": asdict(replace(TINY, precise_bn=8)), "data": "d"})
+
+
+def test_emulated_bf16_is_reported_only_where_the_cpu_lacks_it(capsys):
+    from dataclasses import replace
+
+    from binpose.training.runs import bf16_supported
+    from synthetic.runner import _warn_emulated_bf16
+
+    _warn_emulated_bf16(replace(TINY, bf16=True), "cpu")
+    warned = "emulated" in capsys.readouterr().err
+    assert warned == (not bf16_supported("cpu"))
+    for protocol, device in ((TINY, "cpu"), (replace(TINY, bf16=True), "cuda")):
+        _warn_emulated_bf16(protocol, device)
+        assert capsys.readouterr().err == ""
