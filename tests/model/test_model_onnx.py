@@ -131,7 +131,8 @@ def test_metadata_round_trip(tiny_pt, tiny_onnx):
     assert props["binpose.format"] == FORMAT == "binpose-onnx/1"
     assert {f"binpose.{k}" for k in METADATA_KEYS} <= set(props)
     assert json.loads(props["binpose.config"]) == {
-        "id": 18, "name": "gs6d-ere", "representation": "gs6d", "loss_label": "e_RE", "dim": 6
+        "id": 18, "name": "gs6d-ere", "representation": "gs6d", "loss_label": "e_RE", "dim": 6,
+        "bin_decode": "soft",
     }  # fmt: skip
     assert json.loads(props["binpose.input_spec"]) == pt.data["input_spec"]
     (inp,) = proto.graph.input
