@@ -9,7 +9,7 @@ strings; JSON where noted)::
 
     binpose.format         "binpose-onnx/1"
     binpose.version        the binpose version that exported it
-    binpose.config         JSON {"id", "name", "representation", "loss_label", "dim"}
+    binpose.config         JSON {"id", "name", "representation", "loss_label", "dim", "bin_decode"}
     binpose.input_spec     JSON InputSpec.to_dict(), as the checkpoint stores it
     binpose.symmetry       JSON SymmetryGroup.to_dict()
     binpose.model_kwargs   JSON {"in_channels", "trunk", "head", "translation"}
