@@ -291,8 +291,8 @@ def seeds_table(results: list[dict[str, Any]]) -> str:
         groups.setdefault(r["row"].split("-seed")[0], []).append(r)
     lines = [
         "| row | Id | Representation | Loss | seeds | test mean ° | test median ° "
-        "| mAA(5°) | mAA(10°) | mAA(20°) | t mean mm | per seed: mean ° |",
-        "|" + "---|" * 12,
+        "| mAA(5°) | mAA(10°) | mAA(20°) | t mean mm | per seed: mean ° | precision |",
+        "|" + "---|" * 13,
     ]
     for name, rows in groups.items():
         cfg = get_config(rows[0]["head"])
@@ -304,10 +304,12 @@ def seeds_table(results: list[dict[str, Any]]) -> str:
 
         per = ", ".join(f"{r['test']['mean']:.2f}" for r in sorted(rows, key=lambda r: r["seed"]))
         seeds = ",".join(str(r["seed"]) for r in sorted(rows, key=lambda r: r["seed"]))
+        # rows recorded before the precision was: unknown
+        precisions = ",".join(sorted({str(r.get("precision", "?")) for r in rows}))
         lines.append(
             f"| {name} | {cfg.id} | {cfg.representation.label} | {cfg.loss_label} | {seeds} "
             f"| {ms('mean')} | {ms('median')} | {ms('maa5')} | {ms('maa10')} | {ms('maa20')} "
-            f"| {ms('t_mean_mm', digits=1)} | {per} |"
+            f"| {ms('t_mean_mm', digits=1)} | {per} | {precisions} |"
         )
     return "\n".join(lines)
 
