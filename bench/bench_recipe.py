@@ -153,6 +153,7 @@ def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace, seed: int)
         "precision": rows[0]["precision"],
         "cpu": cpu_description(),
     }
+    result["train_minutes"] = round(train_minutes(result), 2)
     from binpose.io_utils import atomic_write_text
 
     text = json.dumps(result, indent=2, default=float) + "\n"
@@ -187,8 +188,12 @@ def train_minutes(result: dict[str, Any]) -> float:
     first part), from the run's metrics.csv."""
     from binpose.training.metrics_log import read_metrics_csv
 
-    rows = read_metrics_csv(Path(result["checkpoint"]).parent / "metrics.csv")
-    return sum(float(r["seconds"]) for r in rows) / 60.0
+    if "train_minutes" in result:  # recorded with the row (--record: the run may be gone)
+        return float(result["train_minutes"])
+    path = Path(result["checkpoint"]).parent / "metrics.csv"
+    if not path.is_file():
+        return float("nan")
+    return sum(float(r["seconds"]) for r in read_metrics_csv(path)) / 60.0
 
 
 def table(results: list[dict[str, Any]]) -> str:

@@ -153,7 +153,10 @@ class Predictor:
             "source": None if self.calibration is None else self.calibration.source,
             # a calibration is fitted for one model's poses; another model's is only a default
             "fitted_for_this_model": bool(
-                fitted_on and fitted_on.get("checkpoint_fingerprint") == checkpoint.fingerprint
+                fitted_on
+                and fitted_on.get("checkpoint_fingerprint") == checkpoint.fingerprint
+                # decoded another way than trained: not the poses it was fitted on
+                and self.config.bin_decode == checkpoint.config.bin_decode
             ),
         }
         if bin_box_mm is None:

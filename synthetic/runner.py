@@ -84,12 +84,21 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     from synthetic.training import protocol_dict
 
     old["protocol"] = protocol_dict(old.get("protocol", {}))
-    for key in ("protocol", "data", "pretrained"):
+    old.setdefault("palette", "random-hue")  # folders from before palettes: the first colours
+    for key in ("protocol", "data", "pretrained", "palette"):
         if old.get(key) != plan.get(key):
             raise BinposeError(
                 f"{path}: this folder holds a benchmark with another {key} "
                 f"({old.get(key)!r}, now {plan.get(key)!r}); use another --out"
             )
+
+
+def dataset_palette(data: str | Path) -> str:
+    """The texture palette a dataset folder was rendered with (its ``dataset.json``; one
+    from before palettes existed: ``random-hue``, the colours of then)."""
+    from synthetic.storage import read_manifest
+
+    return str(read_manifest(data).get("settings", {}).get("palette", "random-hue"))
 
 
 def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[Any]:
@@ -210,6 +219,7 @@ def _start_benchmark(
 
     plan: dict[str, Any] = {
         "data": str(Path(data).resolve()),
+        "palette": dataset_palette(data),
         "protocol": asdict(protocol),
         "pretrained": weights_path is not None,
         "configs": list(config_ids),

@@ -8,31 +8,35 @@ uniformly by area from a fixed generator seed, hence the same object every run.
 Styles (the reference's three):
 
 - ``voronoi``: the default coloured mosaic (datasets random, big-hole, many-holes).
-- ``strong``: strongly coloured, saturated hues and a wide spread of brightness, so
-  neighbouring cells contrast more (dataset textured).
+- ``strong``: strongly coloured: every hue, neighbouring cells contrasting more (dataset
+  textured).
 - ``monochrome``: one flat colour; only shape and shading tell the pose.
 
 Palettes (the cells' colours; the cell layout is the same under both for a seed):
 
 - ``reference`` (the default): the colours of the reference's texture images
-  (kiwaikiki/3Drot, ``blendre/blend.py`` and ``blendre/textury/pretty_voronoi.py``).
-  ``voronoi`` is ``textury/cool_voronoi.png``: a 2-D Voronoi mosaic of 1000 random points
+  (kiwaikiki/3Drot: ``blendre/blend.py`` maps its datasets to them,
+  ``blendre/textury/pretty_voronoi.py`` draws such mosaics).
+  ``voronoi`` is ``textury/cool_voronoi.png``: a 2-D Voronoi mosaic of random points
   coloured with matplotlib's "cool" colormap, sRGB (t, 1 - t, 1) from cyan (0, 1, 1) to
-  magenta (1, 0, 1), without any change of lightness (its pixels are exactly cool(t)).
-  Here t is drawn uniformly per cell and looked up in matplotlib's 256-entry table, so
-  the colours are (k/255, 1 - k/255, 1). Known differences: the cells here lie in 3D on
-  the surface (about 150, see above), and the reference took t = the cell's region index /
-  number of regions (scipy/qhull order), which correlates neighbouring cells' colours;
-  ours are independent. ``strong`` is ``textury/voronoi.png`` (the "colorful" set):
-  saturated random colours of every hue (HSV saturation median 0.77, value median 0.87),
-  which the random-hue ``strong`` already matches, so it is the same texture under both
-  palettes. ``monochrome`` is ``textury/lavender.png``: every pixel sRGB
+  magenta (1, 0, 1); its pixels are exactly cool(t) (the script's current version scales
+  the lightness by 1.1, so the image predates that line). Here t is drawn uniformly per
+  cell and looked up in matplotlib's 256-entry table, so the colours are
+  (k/255, 1 - k/255, 1). Known differences: the cells here lie in 3D on the surface
+  (about 150, see above), and the reference took t = the cell's region index / number of
+  regions (scipy/qhull order), which correlates neighbouring cells' colours; ours are
+  independent. ``strong`` is ``textury/voronoi.png`` (the "colorful" set): its ~175 cells'
+  colours are what independent uniform sRGB channels give (each channel's quartiles
+  about 0.2 / 0.5 / 0.77, channel correlations under 0.1, HSV saturation median 0.75 and
+  value median 0.87, measured on the image), so each cell's sRGB is drawn uniformly in
+  [0, 1]^3. ``monochrome`` is ``textury/lavender.png``: every pixel sRGB
   (139, 136, 248) / 255, a saturated lavender.
 - ``random-hue``: binpose's first colours, kept bit for bit (the same generator draws,
   the same colours for a seed): ``voronoi`` random hues at moderate saturation
-  (0.25..0.6) and value (0.55..0.9), ``strong`` as above, ``monochrome`` a light warm
-  grey sRGB (0.78, 0.72, 0.62). Its voronoi carries more colour information than the
-  reference's cyan-magenta, which narrows the gap between the random and textured sets.
+  (0.25..0.6) and value (0.55..0.9), ``strong`` random hues at high saturation
+  (0.85..1) and a wide spread of value (0.25..1), ``monochrome`` a light warm grey sRGB
+  (0.78, 0.72, 0.62). Its voronoi carries more colour information than the reference's
+  cyan-magenta, which narrows the gap between the random and textured sets.
 
 Colours are stored as linear RGB in [0, 1] (the renderer shades in linear light and
 encodes sRGB at the end).
@@ -125,15 +129,16 @@ class Texture:
 
     Attributes:
         style: one of :data:`TEXTURE_STYLES`.
-        palette: one of :data:`TEXTURE_PALETTES`, the colours it was made with.
         seeds: (S, 3) float64 seed points on the surface (object frame).
         colors: (S, 3) float64 linear-RGB albedo of each cell.
+        palette: the :data:`TEXTURE_PALETTES` entry it was made with by
+            :func:`make_texture`; ``"custom"`` for colours given by hand.
     """
 
     style: str
-    palette: str
     seeds: np.ndarray
     colors: np.ndarray
+    palette: str = "custom"
 
     def albedo(self, points: np.ndarray) -> np.ndarray:
         """Linear-RGB albedo at surface points.
@@ -193,7 +198,7 @@ def make_texture(
     """Build one of the three texture styles for ``mesh``.
 
     The seed points (the cells) depend on ``style``, ``seed`` and ``cell_density`` only,
-    so the two palettes colour the same cells; ``strong`` is the same under both.
+    so the two palettes colour the same cells.
 
     Args:
         style: ``"voronoi"``, ``"strong"`` or ``"monochrome"``.
@@ -216,7 +221,7 @@ def make_texture(
     check_palette(palette)
     if style == "monochrome":
         flat = LAVENDER_SRGB if palette == "reference" else MONOCHROME_SRGB
-        return Texture(style, palette, np.zeros((1, 3)), srgb_to_linear(np.array([flat])))
+        return Texture(style, np.zeros((1, 3)), srgb_to_linear(np.array([flat])), palette)
     if cell_density <= 0:
         raise ValueError(f"cell_density must be positive, got {cell_density}")
     rng = np.random.default_rng([seed, TEXTURE_STYLES.index(style)])
@@ -228,10 +233,12 @@ def make_texture(
     elif style == "voronoi":
         sat, val = rng.uniform(0.25, 0.6, n), rng.uniform(0.55, 0.9, n)
         srgb = _hsv_to_rgb(hue, sat, val)
+    elif palette == "reference":  # strong: each cell's sRGB uniform in [0, 1]^3
+        srgb = rng.random((n, 3))
     else:  # strong: saturated, and a wide spread of brightness between cells
         sat, val = rng.uniform(0.85, 1.0, n), rng.uniform(0.25, 1.0, n)
         srgb = _hsv_to_rgb(hue, sat, val)
-    return Texture(style, palette, seeds, srgb_to_linear(srgb))
+    return Texture(style, seeds, srgb_to_linear(srgb), palette)
 
 
 @dataclass(frozen=True)

@@ -57,10 +57,10 @@ def add_bop_arg(p: argparse.ArgumentParser) -> None:
 
 BIN_DECODE_HELP = (
     "how the binned heads (ids 3, 4, 13, 14) decode their class logits: soft = the "
-    "softmax-weighted circular mean of the bin centres (binpose's default, no seam at "
-    "+-180 deg); argmax = the rotation paper's code: the most likely class at test time, "
-    "and id 3 trained through the plain mean of the bin centres over [0, 360) deg. No "
-    "effect on the other heads."
+    "softmax-weighted mean of the bin centres (binpose's default; circular for the Euler "
+    "bins, so no seam at +-180 deg); argmax = the rotation paper's code: the most likely "
+    "class at test time, and id 3 trained through the plain mean of the Euler bin centres "
+    "over [0, 360) deg. No effect on the other heads."
 )
 
 

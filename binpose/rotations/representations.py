@@ -300,6 +300,13 @@ class AxisAngleBin(Representation):
             return binning.AA_BINS.argmax_angle(raw[..., 3:])
         return binning.AA_BINS.soft_angle(raw[..., 3:])
 
+    def decode_for_loss(self, raw: torch.Tensor) -> torch.Tensor:
+        """The soft decoding in either mode (argmax has no gradient; the angle bins are
+        linear, so the soft mean is the reference's too). Configs 13 and 14 do not decode
+        in their losses; this serves a decoding loss on this representation."""
+        raw = _tensor(raw, f"{self.name} raw output")
+        return C.axisangle_to_rotmat(raw[..., :3], binning.AA_BINS.soft_angle(raw[..., 3:]))
+
     def classes(self, R: torch.Tensor) -> torch.Tensor:
         """(..., 3, 3) rotations -> (...) int64 angle classes."""
         return binning.AA_BINS.classes(C.rotmat_to_axisangle(_tensor(R, "R"))[1])

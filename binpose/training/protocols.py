@@ -8,15 +8,16 @@ options, and every run records ``{"name", "settings", "overridden"}`` in its che
 
 - ``default``: binpose's recipe, the defaults of ``TrainOptions`` themselves (it sets
   nothing).
-- ``paper``: the bin experiment of the rotation paper, as its public code runs it
+- ``paper``: the bin experiment of the rotation paper, as its public bin code runs it
   (github.com/kiwaikiki/3Drot, ``siet_for_bins/``: ``train.py``, ``dataset.py``,
   ``network.py``, ``loss.py``): batch 32; input 258 x 193; the raw XYZ point cloud in mm,
   3 channels, not standardised; no translation head; no augmentation (its augmentation is
   the identity by default); Adam at a constant learning rate of 1e-3, no warm-up; 200
   epochs (the script runs 201, the paper says 200); the loss against the canonical
   symmetry label; ResNet18 cut after layer3 with linear heads; the epoch of lowest
-  validation loss kept (``is_best = min(val_loss_all) == last``); the binned heads decoded
-  by argmax, as its test code does.
+  validation loss kept (``is_best = min(val_loss_all) == last``). Its bin code has no
+  binned heads; the preset decodes them by argmax as the cube code's test script does
+  (``siet/my_infer.py``), for a user who trains one.
 
 Importable without torch (``binpose train --help`` reads it).
 """
@@ -138,6 +139,10 @@ PAPER_PROTOCOL = Protocol(
         "the reference resizes with cv2.resize(xyz, (w, h), cv2.INTER_NEAREST_EXACT), which "
         "passes the flag as dst and so resizes bilinearly; binpose keeps its validity-aware "
         "area resize",
+        "the reference's GS 6D heads regress the bin's z and y columns (binpose's: x and y, "
+        "the paper's definition), and for GS e_TE+e_TE its validation loss takes the y "
+        "angle up to sign (|cos|) where its training loss does not; binpose's validation "
+        "loss is its training loss",
     ),
 )
 

@@ -143,3 +143,29 @@ def test_checkpoints_from_before_bin_decode_decode_soft(tmp_path):
     torch.save(payload, path)
     with pytest.raises(CheckpointError, match="median"):
         load_checkpoint(path).config  # noqa: B018
+
+
+def test_aa_bin_trains_soft_in_both_modes():
+    arg = get_representation("aa_bin").with_bin_decode("argmax")
+    raw = torch.randn(3, 183, dtype=torch.float64, requires_grad=True)
+    soft = get_representation("aa_bin").decode(raw)
+    assert torch.allclose(arg.decode_for_loss(raw), soft)
+    arg.decode_for_loss(raw).sum().backward()
+    assert raw.grad is not None and raw.grad[:, 3:].abs().sum() > 0  # the angle logits learn
+
+
+def test_a_decode_override_is_not_the_model_a_calibration_was_fitted_for(tmp_path):
+    from binpose.checkpoint import load_checkpoint
+    from binpose.predictor import Predictor
+    from binpose.refine.confidence import FEATURE_NAMES, Calibration
+
+    path = save_tiny_checkpoint(tmp_path / "c.pt", 4)
+    n = len(FEATURE_NAMES)
+    calib = Calibration(
+        FEATURE_NAMES, (0.0,) * n, (1.0,) * n, (1.0,) * n, 0.0, 0.5,
+        info={"checkpoint_fingerprint": load_checkpoint(path).fingerprint},
+    )  # fmt: skip
+    same = Predictor.from_checkpoint(path, warmup=False, calibration=calib)
+    other = Predictor.from_checkpoint(path, warmup=False, calibration=calib, bin_decode="argmax")
+    assert same.calibration_info["fitted_for_this_model"]
+    assert not other.calibration_info["fitted_for_this_model"]

@@ -282,11 +282,34 @@ def test_results_folders_from_before_precise_bn_still_resume(tmp_path):
     old = asdict(TINY)
     del old["precise_bn"]  # written before the field existed
     (tmp_path / "benchmark.json").write_text(json.dumps({"protocol": old, "data": "d"}))
-    _check_plan(tmp_path, {"protocol": asdict(TINY), "data": "d"})
+    # written before palettes existed too: its runs saw the random-hue colours
+    now = {"protocol": asdict(TINY), "data": "d", "palette": "random-hue"}
+    _check_plan(tmp_path, now)
     with pytest.raises(BinposeError, match="another protocol"):
         from dataclasses import replace
 
-        _check_plan(tmp_path, {"protocol": asdict(replace(TINY, precise_bn=8)), "data": "d"})
+        _check_plan(tmp_path, {**now, "protocol": asdict(replace(TINY, precise_bn=8))})
+    with pytest.raises(BinposeError, match="another palette"):
+        _check_plan(tmp_path, {**now, "palette": "reference"})
+
+
+def test_a_results_folder_refuses_a_dataset_of_another_palette(dataset, tmp_path):
+    from binpose.errors import BinposeError
+    from synthetic.runner import dataset_palette, run_benchmark
+
+    assert dataset_palette(dataset) == "reference"  # the fixture's: the default
+    other = tmp_path / "old"
+    generate_dataset(other, GenerateSettings("big-hole", scale=0.004, size=24,
+                     palette="random-hue"), workers=1, progress=False, plot=False)  # fmt: skip
+    out = tmp_path / "results"
+    run_benchmark(dataset, out, [18], TINY, device="cpu", progress=False, plots=False)
+    plan = json.loads((out / "benchmark.json").read_text())
+    assert plan["palette"] == "reference"
+    # the same path re-rendered with the other palette: refused, naming the palette
+    plan["data"] = str(other.resolve())
+    (out / "benchmark.json").write_text(json.dumps(plan))
+    with pytest.raises(BinposeError, match="another palette"):
+        run_benchmark(other, out, [18], TINY, device="cpu", progress=False, plots=False)
 
 
 def test_emulated_bf16_is_reported_only_where_the_cpu_lacks_it(capsys):

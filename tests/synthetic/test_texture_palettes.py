@@ -107,10 +107,7 @@ def test_palettes_colour_the_same_cells(mesh, seed):
         ref = make_texture(style, mesh, seed=seed)
         old = make_texture(style, mesh, seed=seed, palette="random-hue")
         np.testing.assert_array_equal(ref.seeds, old.seeds)
-        if style == "strong":
-            np.testing.assert_array_equal(ref.colors, old.colors)
-        else:
-            assert not np.allclose(ref.colors, old.colors)
+        assert not np.allclose(ref.colors, old.colors)
 
 
 def test_unknown_palette_is_refused(mesh, tmp_path):
@@ -141,9 +138,21 @@ def test_renders_per_palette_differ_and_repeat():
     mono = CubeRenderer("monochrome", SIZE).render(R_TEST)[obj].astype(int)
     assert (mono[:, 2] > mono[:, 0]).all() and (mono[:, 0] >= mono[:, 1]).all()
     strong = CubeRenderer("strong", SIZE).render(R_TEST)
-    np.testing.assert_array_equal(
-        strong, CubeRenderer("strong", SIZE, palette="random-hue").render(R_TEST)
-    )
+    np.testing.assert_array_equal(strong, CubeRenderer("strong", SIZE).render(R_TEST))
+    assert (strong != CubeRenderer("strong", SIZE, palette="random-hue").render(R_TEST)).any()
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_reference_strong_is_uniform_srgb(mesh, seed):
+    # the reference's colorful image: independent uniform sRGB channels per cell
+    srgb = linear_to_srgb(make_texture("strong", mesh, seed=seed).colors)
+    assert srgb.min() >= 0.0 and srgb.max() <= 1.0 + 1e-12
+    assert np.all(np.abs(srgb.mean(0) - 0.5) < 0.1)  # ~150 cells: the mean within 0.1
+    assert np.all(np.abs(np.corrcoef(srgb.T)[np.triu_indices(3, 1)]) < 0.3)
+    # random-hue's strong is saturated (HSV saturation >= 0.85); the reference's is not
+    old = linear_to_srgb(make_texture("strong", mesh, seed=seed, palette="random-hue").colors)
+    sat = lambda c: 1 - c.min(1) / c.max(1)  # noqa: E731
+    assert sat(old).min() >= 0.85 - 1e-9 and np.median(sat(srgb)) < 0.85
 
 
 def test_renderer_takes_the_palette_of_a_given_texture(mesh):
@@ -168,7 +177,7 @@ def test_cli_palette_option(tmp_path, capsys):
         sheets[palette] = import_cv2().imread(str(path))
     rows = {p: (s[4:28], s[32:56]) for p, s in sheets.items()}  # voronoi, strong tiles
     assert (rows["reference"][0] != rows["random-hue"][0]).any()
-    np.testing.assert_array_equal(rows["reference"][1], rows["random-hue"][1])
+    assert (rows["reference"][1] != rows["random-hue"][1]).any()
 
     for command in ("render", "generate", "contact-sheet"):
         with pytest.raises(SystemExit):

@@ -318,3 +318,15 @@ def test_no_standardize_refuses_a_standardised_init(tmp_path, tiny_root, capsys)
     err = capsys.readouterr().err
     assert "standardises its input" in err and "--no-standardize" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_binned_run_resumes_only_with_its_decoding(tmp_path, tiny_root, capsys):
+    argv = ["train", str(tiny_root), "--head", "4", *TINY, "--out", str(tmp_path / "r")]
+    assert main([*argv, "--epochs", "1", "--bin-decode", "argmax"]) == 0
+    assert load_checkpoint(tmp_path / "r" / "euler_bin-ce" / "last.pt").config.bin_decode == (
+        "argmax"
+    )
+    capsys.readouterr()
+    assert main([*argv, "--epochs", "2", "--resume"]) == 2  # the default decoding: soft
+    assert "bin_decode was 'argmax', now 'soft'" in capsys.readouterr().err
+    assert main([*argv, "--epochs", "2", "--resume", "--bin-decode", "argmax"]) == 0
