@@ -35,9 +35,9 @@ reads 3 numbers as a rotation vector (axis times angle in degrees). Default: ide
 
 PALETTE_HELP = """\
 texture colours. reference: the reference's texture images (voronoi cyan to magenta,
-strong saturated random hues, monochrome lavender). random-hue: binpose's first colours
-(voronoi random moderate hues, the same strong, monochrome warm grey), those of every
-dataset made before this option"""
+strong cells of uniform random sRGB, monochrome lavender). random-hue: binpose's first
+colours (voronoi random moderate hues, strong saturated random hues, monochrome warm
+grey), those of every dataset made before this option"""
 
 
 def parse_rotation(values: Sequence[float] | None, kind: str | None = None) -> np.ndarray:
