@@ -8,6 +8,8 @@ order under one index, so that docs/benchmarks.md is never edited by hand.
 
 from __future__ import annotations
 
+import posixpath
+import re
 from pathlib import Path
 
 ORDER = [
@@ -38,6 +40,22 @@ Regenerate this page with `.venv/bin/python bench/merge_docs.py` after rerunning
 """
 
 
+LINK = re.compile(r"(\]\()([^)\s]+)\)")
+
+
+def rebase_links(text: str) -> str:
+    """A page's relative links and images, written from docs/bench/, made to point from
+    docs/ (``training.md`` -> ``bench/training.md``, ``../README.md`` -> ``README.md``)."""
+
+    def rebase(m: re.Match[str]) -> str:
+        target = m[2]
+        if target.startswith(("#", "/")) or "://" in target or target.startswith("mailto:"):
+            return m[0]
+        return f"{m[1]}{posixpath.normpath(posixpath.join('bench', target))})"
+
+    return LINK.sub(rebase, text)
+
+
 def main() -> None:
     root = Path(__file__).resolve().parents[1]
     pages = root / "docs" / "bench"
@@ -45,7 +63,7 @@ def main() -> None:
     names += sorted(p.stem for p in pages.glob("*.md") if p.stem not in ORDER)
     parts = [HEADER, "Contents: " + ", ".join(f"[{n}](#{n})" for n in names) + "\n"]
     for name in names:
-        text = (pages / f"{name}.md").read_text(encoding="utf-8").strip()
+        text = rebase_links((pages / f"{name}.md").read_text(encoding="utf-8").strip())
         lines = text.splitlines()
         if lines and lines[0].startswith("# "):
             lines[0] = "#" + lines[0]  # demote each page's title to a section
