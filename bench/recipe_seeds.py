@@ -18,13 +18,7 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-HEADS = {
-    18: ("GS 6D", "e_RE"),
-    11: ("A-A 4D", "L2"),
-    15: ("Stereo 5D", "e_RE"),
-    19: ("GS 6D", "L2+L2"),
-    20: ("GS 6D", "e_TE+e_TE"),
-}
+HEADS = (18, 11, 15, 19, 20)  # the bin paper's five, in its table's order
 ROW = re.compile(r"\| (\d+) \| [^|]+ \| [^|]+ \| ([\d.]+) \| ([\d.]+) \| [\d.]+/([\d.]+)/[\d.]+ \|")
 
 
@@ -54,6 +48,8 @@ def recorded_rows(folder: Path) -> dict[int, dict[int, dict[str, Any]]]:
 
 
 def main() -> int:
+    from binpose.rotations import get_config
+
     first = seed0_rows((ROOT / "docs/bench/recipe.md").read_text())
     recorded = recorded_rows(ROOT / "docs/bench/recipe-seeds")
     seeds = sorted({s for rows in recorded.values() for s in rows})
@@ -63,20 +59,17 @@ def main() -> int:
         + " | mean ± std ° (n) | median ° per seed | mAA(10°) per seed |"
     )
     print("|" + "---|" * (7 + len(seeds)))
-    for head, (rep, loss) in HEADS.items():
-        runs = [first[head]] + [
-            recorded.get(head, {})[s] for s in seeds if s in recorded.get(head, {})
-        ]
+    for head in HEADS:
+        cfg, mine = get_config(head), recorded.get(head, {})
+        runs = [first[head]] + [mine[s] for s in seeds if s in mine]
         means = [r["mean"] for r in runs]
         sd = f"{statistics.stdev(means):.2f}" if len(means) > 1 else "–"
-        per_seed = [
-            f"{recorded[head][s]['mean']:.2f}" if s in recorded.get(head, {}) else "–"
-            for s in seeds
-        ]
+        per_seed = [f"{mine[s]['mean']:.2f}" if s in mine else "–" for s in seeds]
         medians = ", ".join(f"{r['median']:.2f}" for r in runs)
         maa = ", ".join(f"{r['maa10']:.2f}" for r in runs)
         print(
-            f"| {head} | {rep} | {loss} | {first[head]['mean']:.2f} | {' | '.join(per_seed)} "
+            f"| {head} | {cfg.representation.label} | {cfg.loss_label} "
+            f"| {first[head]['mean']:.2f} | {' | '.join(per_seed)} "
             f"| {statistics.mean(means):.2f} ± {sd} ({len(means)}) | {medians} | {maa} |"
         )
     return 0
