@@ -40,7 +40,7 @@ from synthetic.storage import (
     DatasetFormatError,
     image_path,
     png_is_valid,
-    read_manifest,
+    read_settings,
     write_labels,
     write_manifest,
 )
@@ -49,9 +49,6 @@ from synthetic.textures import check_palette
 __all__ = ["GenerateSettings", "default_workers", "generate_dataset", "write_png"]
 
 GENERATOR_VERSION = 1
-#: Settings a manifest may lack, with the value that its dataset was made with: datasets
-#: written before palettes existed have binpose's first colours.
-_SETTINGS_BEFORE_THEY_WERE_RECORDED = {"palette": "random-hue"}
 
 
 @dataclass(frozen=True)
@@ -171,7 +168,7 @@ def _render_all(
 def _check_existing(out: Path, settings: GenerateSettings) -> None:
     manifest = out / MANIFEST
     if manifest.is_file():
-        old = {**_SETTINGS_BEFORE_THEY_WERE_RECORDED, **read_manifest(out).get("settings", {})}
+        old = read_settings(out)
         new = asdict(settings)
         diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
         if diff:

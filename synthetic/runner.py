@@ -81,10 +81,12 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     if not path.is_file():
         return
     old = json.loads(path.read_text(encoding="utf-8"))
+    from synthetic.storage import SETTINGS_BEFORE_THEY_WERE_RECORDED
     from synthetic.training import protocol_dict
 
     old["protocol"] = protocol_dict(old.get("protocol", {}))
-    old.setdefault("palette", "random-hue")  # folders from before palettes: the first colours
+    # a folder from before palettes trained on the colours of then, as its dataset had
+    old.setdefault("palette", SETTINGS_BEFORE_THEY_WERE_RECORDED["palette"])
     for key in ("protocol", "data", "pretrained", "palette"):
         if old.get(key) != plan.get(key):
             raise BinposeError(
@@ -96,9 +98,9 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
 def dataset_palette(data: str | Path) -> str:
     """The texture palette a dataset folder was rendered with (its ``dataset.json``; one
     from before palettes existed: ``random-hue``, the colours of then)."""
-    from synthetic.storage import read_manifest
+    from synthetic.storage import read_settings
 
-    return str(read_manifest(data).get("settings", {}).get("palette", "random-hue"))
+    return str(read_settings(data)["palette"])
 
 
 def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[Any]:

@@ -32,6 +32,7 @@ __all__ = [
     "png_is_valid",
     "read_labels",
     "read_manifest",
+    "read_settings",
     "write_labels",
     "write_manifest",
 ]
@@ -144,6 +145,21 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
         return json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise DatasetFormatError(f"{path}: not valid JSON ({exc})") from None
+
+
+#: Settings a manifest may lack, with the value that its dataset was made with: datasets
+#: written before palettes existed have binpose's first colours.
+SETTINGS_BEFORE_THEY_WERE_RECORDED = {"palette": "random-hue"}
+
+
+def read_settings(root: str | Path) -> dict[str, Any]:
+    """The generator settings the dataset was made with (``dataset.json``'s ``settings``),
+    with :data:`SETTINGS_BEFORE_THEY_WERE_RECORDED` filled in where a manifest lacks them.
+
+    Raises:
+        DatasetFormatError: if the manifest is missing or not valid JSON.
+    """
+    return {**SETTINGS_BEFORE_THEY_WERE_RECORDED, **read_manifest(root).get("settings", {})}
 
 
 def write_manifest(root: str | Path, manifest: dict[str, Any]) -> Path:
