@@ -77,6 +77,14 @@ def parse_configs(spec: str, beyond: bool = False) -> list[int]:
 
 
 def _check_plan(out: Path, plan: dict[str, Any]) -> None:
+    """Refuse to add runs to ``out`` whose protocol or data differ from its first runs'.
+
+    The data are the same when the dataset's generator settings (``dataset.json``: kind,
+    size, seeds, sampler, palette, ...) are, wherever the folder lies now: a results folder
+    committed in one checkout continues from a regenerated dataset in another. A folder
+    from before the settings were recorded (no ``data_settings``) is checked by the
+    dataset's path, as it was then.
+    """
     path = out / "benchmark.json"
     if not path.is_file():
         return
@@ -87,12 +95,23 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
     old["protocol"] = protocol_dict(old.get("protocol", {}))
     # a folder from before palettes trained on the colours of then, as its dataset had
     old.setdefault("palette", SETTINGS_BEFORE_THEY_WERE_RECORDED["palette"])
-    for key in ("protocol", "data", "pretrained", "palette"):
+    data_key = "data_settings" if "data_settings" in old else "data"
+    for key in ("protocol", "pretrained", "palette", data_key):
         if old.get(key) != plan.get(key):
             raise BinposeError(
-                f"{path}: this folder holds a benchmark with another {key} "
-                f"({old.get(key)!r}, now {plan.get(key)!r}); use another --out"
+                f"{path}: this folder holds a benchmark with another "
+                f"{_describe_difference(key, old.get(key), plan.get(key))}; use another --out"
             )
+
+
+def _describe_difference(key: str, old: Any, now: Any) -> str:
+    """``"palette ('random-hue', now 'reference')"``; for settings only the keys that differ."""
+    if isinstance(old, dict) and isinstance(now, dict):
+        keys = sorted(k for k in old.keys() | now.keys() if old.get(k) != now.get(k))
+        old = {k: old.get(k) for k in keys}
+        now = {k: now.get(k) for k in keys}
+    name = "dataset (its generator settings)" if key == "data_settings" else key
+    return f"{name} ({old!r}, now {now!r})"
 
 
 def dataset_palette(data: str | Path) -> str:
@@ -217,10 +236,12 @@ def _start_benchmark(
     Returns:
         The loaded benchmark data (``synthetic.training.load_bench_data``).
     """
+    from synthetic.storage import read_settings
     from synthetic.training import load_bench_data
 
     plan: dict[str, Any] = {
         "data": str(Path(data).resolve()),
+        "data_settings": read_settings(data),
         "palette": dataset_palette(data),
         "protocol": asdict(protocol),
         "pretrained": weights_path is not None,

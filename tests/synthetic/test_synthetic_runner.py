@@ -312,6 +312,44 @@ def test_a_results_folder_refuses_a_dataset_of_another_palette(dataset, tmp_path
         run_benchmark(other, out, [18], TINY, device="cpu", progress=False, plots=False)
 
 
+def test_a_results_folder_continues_from_the_same_dataset_anywhere(dataset, tmp_path):
+    import shutil
+
+    from binpose.errors import BinposeError
+    from synthetic.runner import run_benchmark
+
+    out = tmp_path / "results"
+    run_benchmark(dataset, out, [18], TINY, device="cpu", progress=False, plots=False)
+    result = out / "runs" / "18-gs6d-ere" / "seed0" / "result.json"
+    before = result.read_bytes()
+    # a checkout elsewhere: the same dataset under another path continues the folder
+    moved = shutil.copytree(dataset, tmp_path / "elsewhere" / "random")
+    rows = run_benchmark(moved, out, [18], TINY, device="cpu", progress=False, plots=False)
+    assert [r.id for r in rows] == [18] and result.read_bytes() == before
+    assert json.loads((out / "benchmark.json").read_text())["data"] == str(moved.resolve())
+    # the same kind and size drawn with another seed is another dataset: refused, naming it
+    other = tmp_path / "seed1"
+    generate_dataset(other, GenerateSettings("big-hole", scale=0.004, size=24, seed=1),
+                     workers=1, progress=False, plot=False)  # fmt: skip
+    with pytest.raises(BinposeError, match=r"another dataset .*'seed': 0\}, now \{'seed': 1"):
+        run_benchmark(other, out, [18], TINY, device="cpu", progress=False, plots=False)
+
+
+def test_a_folder_from_before_data_settings_is_checked_by_its_path(tmp_path):
+    from dataclasses import asdict
+
+    from binpose.errors import BinposeError
+    from synthetic.runner import _check_plan
+
+    now = {"protocol": asdict(TINY), "data": "/a", "palette": "reference",
+           "data_settings": {"seed": 0}}  # fmt: skip
+    old = {k: v for k, v in now.items() if k != "data_settings"}
+    (tmp_path / "benchmark.json").write_text(json.dumps(old))
+    _check_plan(tmp_path, now)
+    with pytest.raises(BinposeError, match="another data \\('/a', now '/b'\\)"):
+        _check_plan(tmp_path, {**now, "data": "/b"})
+
+
 def test_emulated_bf16_is_reported_only_where_the_cpu_lacks_it(capsys):
     from dataclasses import replace
 
