@@ -27,6 +27,7 @@ __all__ = [
     "late_epoch_markdown",
     "markdown_table",
     "paper_comparison_markdown",
+    "seed_counts",
     "spearman",
     "write_tables",
 ]
@@ -104,29 +105,44 @@ def _best(rows: list[TableRow], metric: str) -> float:
     return min(vals) if LOWER_IS_BETTER[metric] else max(vals)
 
 
-def _cell(row: TableRow, metric: str, best: float | None, with_std: bool) -> str:
+def _cell(row: TableRow, metric: str, best: float | None) -> str:
+    """``mean ± std`` for a row of several seeds, the bare value for one (no spread to say)."""
     text = f"{row.mean[metric]:.2f}"
-    if with_std:
+    if row.seeds > 1:
         text += f" ± {row.std[metric]:.2f}"
     return f"**{text}**" if best is not None and round(row.mean[metric], 6) == best else text
 
 
+def seed_counts(rows: list[TableRow]) -> str:
+    """``"3"``, or ``"1–2"`` while the rows hold different numbers of finished seeds."""
+    counts = sorted({r.seeds for r in rows})
+    return str(counts[0]) if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+
+
 def markdown_table(rows: list[TableRow]) -> str:
-    """The paper's table in Markdown; best value of each column in bold."""
+    """The paper's table in Markdown; best value of each column in bold.
+
+    A row of several seeds shows mean ± std; while the rows hold different numbers of
+    seeds (a run in progress) a Seeds column says how many each averages.
+    """
     if not rows:
         return "(no completed configurations yet)\n"
-    with_std = any(r.seeds > 1 for r in rows)
+    mixed = len({r.seeds for r in rows}) > 1
     best: dict[str, float | None] = {}
     for m in METRICS:  # no mark where every row ties (e.g. all mAA 0.00)
         vals = {round(r.mean[m], 6) for r in rows}
         best[m] = round(_best(rows, m), 6) if len(vals) > 1 else None
+    seeds_head, seeds_rule = (" Seeds |", "---:|") if mixed else ("", "")
     lines = [
-        "| Id | Representation | Loss function | " + " | ".join(HEADERS) + " |",
-        "|---:|---|---|" + "---:|" * len(HEADERS),
+        f"| Id | Representation | Loss function |{seeds_head} " + " | ".join(HEADERS) + " |",
+        f"|---:|---|---|{seeds_rule}" + "---:|" * len(HEADERS),
     ]
     for r in rows:
-        cells = [_cell(r, m, best[m], with_std) for m in METRICS]
-        lines.append(f"| {r.id} | {r.representation} | {r.loss} | " + " | ".join(cells) + " |")
+        cells = [_cell(r, m, best[m]) for m in METRICS]
+        seeds = f" {r.seeds} |" if mixed else ""
+        lines.append(
+            f"| {r.id} | {r.representation} | {r.loss} |{seeds} " + " | ".join(cells) + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -171,9 +187,16 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     rank_ours = np.argsort(np.argsort(ours, kind="stable"), kind="stable") + 1
     rank_theirs = np.argsort(np.argsort(theirs, kind="stable"), kind="stable") + 1
     head = " | ".join(f"{h} | {h} (paper)" for h in HEADERS)
-    lines = [
-        f"Dataset `{dataset}`: ours beside the paper's; e_RE in degrees.",
-        "",
+    seeds = seed_counts(rows)
+    of_seeds = f" (ours: the mean over {seeds} seeds)" if seeds != "1" else ""
+    lines = [f"Dataset `{dataset}`: ours beside the paper's{of_seeds}; e_RE in degrees.", ""]
+    if "–" in seeds:
+        lines += [
+            f"Not every row has all its seeds yet ({seeds}, see `table.md`): the ranks and "
+            "the correlation move as the rest land.",
+            "",
+        ]
+    lines += [
         f"| Id | Representation | Loss | {head} | Rank | Rank (paper) |",
         "|---:|---|---|" + "---:|" * (2 * len(HEADERS) + 2),
     ]
@@ -260,9 +283,13 @@ def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[Ta
     """
     results_dir = Path(results_dir)
     rows = aggregate(collect_runs(results_dir))
-    seeds = max((r.seeds for r in rows), default=0)
     title = f"Test-set results{f' on dataset `{dataset}`' if dataset else ''}"
-    note = f" (mean ± std over {seeds} seeds)" if seeds > 1 else ""
+    counts = seed_counts(rows) if rows else "1"
+    note = ""
+    if "–" in counts:  # a run in progress
+        note = f" (mean ± std over the seeds finished so far, {counts} per row: its Seeds)"
+    elif counts != "1":
+        note = f" (mean ± std over {counts} seeds)"
     atomic_write_text(
         results_dir / "table.md",
         f"{title}{note}; e_RE in degrees, best of each column in bold.\n\n{markdown_table(rows)}"

@@ -127,7 +127,12 @@ def test_table_marks_best_and_reports_seed_spread():
     assert "| 2 | GS 6D | e_RE | **1.50** | **1.50** | **0.70** |" in text
     assert "| 1 | GS 6D | e_RE | 2.50 | 2.50 | 0.50 |" in text
     text = markdown_table([row(1, 2.5, 0.5, 0.25, 3), row(2, 1.5, 0.7, 0.1, 3)])
-    assert "**1.50 ± 0.10**" in text and "2.50 ± 0.25" in text
+    assert "**1.50 ± 0.10**" in text and "2.50 ± 0.25" in text and "Seeds" not in text
+    # a run in progress: a Seeds column, and no ± 0.00 for the row of one seed
+    text = markdown_table([row(1, 2.5, 0.5, 0.25, 2), row(2, 1.5, 0.7)])
+    assert "| Id | Representation | Loss function | Seeds | Mean |" in text
+    assert "| 1 | GS 6D | e_RE | 2 | 2.50 ± 0.25 |" in text
+    assert "| 2 | GS 6D | e_RE | 1 | **1.50** | **1.50** | **0.70** |" in text
     assert spearman(np.array([1, 2, 3.0]), np.array([10, 30, 20.0])) == pytest.approx(0.5)
 
 
@@ -150,6 +155,12 @@ def test_paper_comparison_puts_every_metric_beside_the_papers():
     assert "beyond the paper" in text
     assert "| 21 | R | L | 1.00 | 0.50 | 0.10 | 0.20 | 0.30 |" in text
     assert "no paper results" in paper_comparison_markdown([row(21, 1.0)], "random")
+    assert "mean over" not in text and "seeds yet" not in text
+    # three seeds of 19, one of 3 so far: said above the table
+    three = TableRow(19, "c19", "R", "L", row(19, 2.0).mean, row(19, 2.0).std, 3, 1.0, [])
+    text = paper_comparison_markdown([row(3, 40.0), three], "random")
+    assert "ours beside the paper's (ours: the mean over 1–3 seeds)" in text
+    assert "Not every row has all its seeds yet (1–3" in text
 
 
 def _children(pid: int) -> list[int]:
