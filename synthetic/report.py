@@ -27,7 +27,7 @@ __all__ = [
     "late_epoch_markdown",
     "markdown_table",
     "paper_comparison_markdown",
-    "seed_counts",
+    "seed_range",
     "spearman",
     "write_tables",
 ]
@@ -113,10 +113,15 @@ def _cell(row: TableRow, metric: str, best: float | None) -> str:
     return f"**{text}**" if best is not None and round(row.mean[metric], 6) == best else text
 
 
-def seed_counts(rows: list[TableRow]) -> str:
-    """``"3"``, or ``"1–2"`` while the rows hold different numbers of finished seeds."""
-    counts = sorted({r.seeds for r in rows})
-    return str(counts[0]) if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+def seed_range(rows: list[TableRow]) -> tuple[int, int]:
+    """The fewest and most finished seeds of the (non-empty) rows: unequal while a run is
+    in progress."""
+    return min(r.seeds for r in rows), max(r.seeds for r in rows)
+
+
+def _seeds_label(lo: int, hi: int) -> str:
+    """``"3"``, or ``"1–2"`` for rows of unequal seed counts."""
+    return str(lo) if lo == hi else f"{lo}–{hi}"
 
 
 def markdown_table(rows: list[TableRow]) -> str:
@@ -127,7 +132,8 @@ def markdown_table(rows: list[TableRow]) -> str:
     """
     if not rows:
         return "(no completed configurations yet)\n"
-    mixed = len({r.seeds for r in rows}) > 1
+    lo, hi = seed_range(rows)
+    mixed = lo != hi
     best: dict[str, float | None] = {}
     for m in METRICS:  # no mark where every row ties (e.g. all mAA 0.00)
         vals = {round(r.mean[m], 6) for r in rows}
@@ -187,10 +193,11 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     rank_ours = np.argsort(np.argsort(ours, kind="stable"), kind="stable") + 1
     rank_theirs = np.argsort(np.argsort(theirs, kind="stable"), kind="stable") + 1
     head = " | ".join(f"{h} | {h} (paper)" for h in HEADERS)
-    seeds = seed_counts(rows)
-    of_seeds = f" (ours: the mean over {seeds} seeds)" if seeds != "1" else ""
+    lo, hi = seed_range(rows)
+    seeds = _seeds_label(lo, hi)
+    of_seeds = f" (ours: the mean over {seeds} seeds)" if hi > 1 else ""
     lines = [f"Dataset `{dataset}`: ours beside the paper's{of_seeds}; e_RE in degrees.", ""]
-    if "–" in seeds:
+    if lo != hi:
         lines += [
             f"Not every row has all its seeds yet ({seeds}, see `table.md`): the ranks and "
             "the correlation move as the rest land.",
@@ -284,12 +291,15 @@ def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[Ta
     results_dir = Path(results_dir)
     rows = aggregate(collect_runs(results_dir))
     title = f"Test-set results{f' on dataset `{dataset}`' if dataset else ''}"
-    counts = seed_counts(rows) if rows else "1"
+    lo, hi = seed_range(rows) if rows else (1, 1)
     note = ""
-    if "–" in counts:  # a run in progress
-        note = f" (mean ± std over the seeds finished so far, {counts} per row: its Seeds)"
-    elif counts != "1":
-        note = f" (mean ± std over {counts} seeds)"
+    if lo != hi:  # a run in progress
+        note = (
+            f" (mean ± std over the seeds finished so far, {_seeds_label(lo, hi)} per row: "
+            "its Seeds)"
+        )
+    elif hi > 1:
+        note = f" (mean ± std over {hi} seeds)"
     atomic_write_text(
         results_dir / "table.md",
         f"{title}{note}; e_RE in degrees, best of each column in bold.\n\n{markdown_table(rows)}"

@@ -239,10 +239,11 @@ def _start_benchmark(
     from synthetic.storage import read_settings
     from synthetic.training import load_bench_data
 
+    settings = read_settings(data)
     plan: dict[str, Any] = {
         "data": str(Path(data).resolve()),
-        "data_settings": read_settings(data),
-        "palette": dataset_palette(data),
+        "data_settings": settings,
+        "palette": settings["palette"],
         "protocol": asdict(protocol),
         "pretrained": weights_path is not None,
         "configs": list(config_ids),
