@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,7 @@ class TableRow:
         seeds: number of seeds.
         train_seconds: mean training time per seed.
         run_dirs: the seed folders.
+        by_seed: seed -> metric -> value, the runs the means average.
     """
 
     id: int
@@ -62,6 +63,7 @@ class TableRow:
     seeds: int
     train_seconds: float
     run_dirs: list[Path]
+    by_seed: dict[int, dict[str, float]] = field(default_factory=dict)
 
 
 def collect_runs(results_dir: str | Path) -> dict[int, list[dict[str, Any]]]:
@@ -95,6 +97,8 @@ def aggregate(runs: dict[int, list[dict[str, Any]]]) -> list[TableRow]:
                 seeds=len(results),
                 train_seconds=float(np.mean([r["train_seconds"] for r in results])),
                 run_dirs=[Path(r["run_dir"]) for r in results],
+                by_seed={int(r["seed"]): {m: float(r["metrics"][m]) for m in METRICS}
+                         for r in results},  # fmt: skip
             )
         )
     return rows
@@ -170,6 +174,34 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(ra, rb)[0, 1])
 
 
+def _seed_correlations(common: list[TableRow], theirs: np.ndarray) -> list[str]:
+    """Lines on how much of the correlation with the paper is seed noise.
+
+    For the seeds every row of ``common`` has (two or more), the Spearman correlation of
+    each seed's mean errors alone with the paper's (``theirs``, aligned with ``common``),
+    and of each pair of our seeds with each other: the agreement two runs of the same
+    protocol reach, roughly the most to expect of the agreement with another lab's single
+    run. Nothing while fewer than two seeds are shared.
+    """
+    shared = sorted(set.intersection(*(set(r.by_seed) for r in common)))
+    if len(shared) < 2 or len(common) < 2:
+        return []
+    per_seed = {s: np.array([r.by_seed[s]["mean"] for r in common]) for s in shared}
+    alone = ", ".join(f"{spearman(per_seed[s], theirs):.2f} (seed {s})" for s in shared)
+    pairs = [
+        f"{spearman(per_seed[a], per_seed[b]):.2f} (seeds {a} and {b})"
+        for i, a in enumerate(shared)
+        for b in shared[i + 1 :]
+    ]
+    return [
+        "",
+        f"Each seed alone against the paper: {alone}. Our seeds against each other: "
+        f"{', '.join(pairs)}: the agreement two runs of this same protocol reach, so a "
+        "correlation with the paper's single run near these is as close as seed noise lets "
+        "the two tables come.",
+    ]
+
+
 def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     """Our numbers beside the paper's for the same dataset, with ranks by mean error.
 
@@ -180,7 +212,8 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
     Returns:
         Markdown: one table with every metric as "ours | paper" for the configurations the
         paper has (ids 1..20), the ranks by mean error, the Spearman rank correlation of
-        the mean errors, and our rows for configurations the paper lacks (21..23); an
+        the mean errors (and, with two or more seeds, of each seed alone and of our seeds
+        with each other), and our rows for configurations the paper lacks (21..23); an
         explanatory line when there is nothing to compare.
     """
     paper = PAPER_RESULTS.get(dataset)
@@ -220,6 +253,7 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
         f"Spearman rank correlation of the mean errors over {len(common)} "
         f"configurations: {rho:.2f}",
     ]
+    lines += _seed_correlations(common, theirs)
     extra = [r for r in rows if paper is None or r.id not in paper]
     if extra:
         lines += [

@@ -163,6 +163,34 @@ def test_paper_comparison_puts_every_metric_beside_the_papers():
     assert "Not every row has all its seeds yet (1–3" in text
 
 
+def test_paper_comparison_says_how_much_of_the_correlation_is_seed_noise():
+    from synthetic.paper_results import PAPER_RESULTS
+    from synthetic.report import TableRow, paper_comparison_markdown
+
+    paper = PAPER_RESULTS["random"]
+    ids = [3, 19, 11]  # the paper's order by mean: 19, 11, 3
+
+    def rows(per_seed: dict[int, list[float]]) -> list[TableRow]:
+        out = []
+        for k, i in enumerate(ids):
+            by_seed = {s: dict.fromkeys(("mean", "median", "maa5", "maa10", "maa20"), v[k])
+                       for s, v in per_seed.items()}  # fmt: skip
+            mean = {m: float(np.mean([b[m] for b in by_seed.values()])) for m in by_seed[0]}
+            out.append(TableRow(i, f"c{i}", "R", "L", mean, dict.fromkeys(mean, 0.0),
+                                len(by_seed), 1.0, [], by_seed))  # fmt: skip
+        return out
+
+    # seed 0 ranks as the paper (19, 11, 3); seed 1 reverses 19 and 11
+    text = paper_comparison_markdown(rows({0: [30.0, 2.0, 5.0], 1: [30.0, 6.0, 4.0]}), "random")
+    alone = [spearman(np.array(v), np.array([paper[i][0] for i in ids]))
+             for v in ([30, 2, 5.0], [30, 6, 4.0])]  # fmt: skip
+    assert alone == [pytest.approx(1.0), pytest.approx(0.5)]
+    assert "Each seed alone against the paper: 1.00 (seed 0), 0.50 (seed 1)." in text
+    assert "Our seeds against each other: 0.50 (seeds 0 and 1)" in text
+    # one seed: nothing to say
+    assert "Each seed alone" not in paper_comparison_markdown(rows({0: [30, 2, 5.0]}), "random")
+
+
 def _children(pid: int) -> list[int]:
     """Pids whose parent is ``pid`` (Linux /proc)."""
     from pathlib import Path
