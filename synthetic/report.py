@@ -97,8 +97,9 @@ def aggregate(runs: dict[int, list[dict[str, Any]]]) -> list[TableRow]:
                 seeds=len(results),
                 train_seconds=float(np.mean([r["train_seconds"] for r in results])),
                 run_dirs=[Path(r["run_dir"]) for r in results],
-                by_seed={int(r["seed"]): {m: float(r["metrics"][m]) for m in METRICS}
-                         for r in results},  # fmt: skip
+                by_seed={
+                    int(r["seed"]): {m: float(r["metrics"][m]) for m in METRICS} for r in results
+                },
             )
         )
     return rows
