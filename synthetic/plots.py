@@ -16,6 +16,7 @@ __all__ = [
     "plot_distribution",
     "plot_error_vs_distance",
     "plot_training_curves",
+    "plot_vs_paper",
 ]
 
 SPLIT_COLORS = {"train": "tab:blue", "val": "tab:green", "test": "tab:red"}
@@ -280,4 +281,71 @@ def plot_error_vs_distance(
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, title="least-squares line")
     ax.set_title(title or f"test error against distance to the training set ({top} best)")
+    return _save(fig, path)
+
+
+def plot_vs_paper(rows: Sequence[Any], dataset: str, path: str | Path) -> Path | None:
+    """Our mean test error per configuration against the paper's, log-log.
+
+    Each configuration the paper reports is a numbered point at (paper's mean, our mean
+    over the seeds); with several seeds a vertical bar spans our seeds' lowest to highest
+    mean and small dots mark each seed. A ranking that agreed with the paper's would rise
+    monotonically from left to right; the dotted line is the paper's error times the
+    median ratio of ours to the paper's (a constant factor, as a smaller protocol gives).
+
+    Args:
+        rows: ``synthetic.report.TableRow`` items (``mean``, ``by_seed`` in degrees).
+        dataset: dataset name (a key of ``synthetic.paper_results.PAPER_RESULTS``).
+        path: PNG to write.
+
+    Returns:
+        ``path``, or None (nothing written) when the paper has none of these rows.
+    """
+    from synthetic.paper_results import PAPER_RESULTS
+    from synthetic.report import spearman
+
+    paper = PAPER_RESULTS.get(dataset, {})
+    common = [r for r in rows if r.id in paper]
+    if not common:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 6.0))
+    reps = list(dict.fromkeys(r.representation for r in common))
+    colors = dict(zip(reps, _colors(max(len(reps), 10)), strict=False))
+    xs = np.array([paper[r.id][0] for r in common])
+    ys = np.array([r.mean["mean"] for r in common])
+    for row, x, y in zip(common, xs, ys, strict=True):
+        color = colors[row.representation]
+        seeds = [m["mean"] for m in row.by_seed.values()]
+        if len(seeds) > 1:
+            ax.plot([x, x], [min(seeds), max(seeds)], color=color, linewidth=1.2, alpha=0.7)
+            ax.scatter([x] * len(seeds), seeds, s=8, color=color, alpha=0.7)
+        ax.scatter([x], [y], s=40, color=color, edgecolor="black", linewidth=0.5, zorder=3)
+        ax.annotate(str(row.id), (x, y), xytext=(4, 3), textcoords="offset points", fontsize=8)
+    for rep in reps:  # one legend entry per representation
+        ax.scatter([], [], s=40, color=colors[rep], edgecolor="black", linewidth=0.5, label=rep)
+    ratio = float(np.median(ys / xs))
+    line = np.array([xs.min() * 0.8, xs.max() * 1.25])
+    ax.plot(line, ratio * line, ":", color="grey", label=f"paper × {ratio:.1f} (median ratio)")
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    ticks = FixedLocator([1, 2, 3, 5, 10, 20, 30, 50, 100, 180])
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(ticks)
+        axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        axis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("paper: mean test e_RE (°, log scale)")
+    ax.set_ylabel("ours: mean test e_RE (°, log scale)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    lo, hi = min(r.seeds for r in common), max(r.seeds for r in common)
+    over = f", bars: our {lo}–{hi} seeds' range" if lo < hi else f", bars: our {hi} seeds' range"
+    over = over if hi > 1 else ""
+    ax.set_title(
+        f"{dataset}: ours against the paper, Spearman {spearman(ys, xs):.2f} "
+        f"over {len(common)}{over}",
+        fontsize=10,
+    )
     return _save(fig, path)

@@ -133,12 +133,15 @@ def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> li
             plot_accuracy_curves,
             plot_error_vs_distance,
             plot_training_curves,
+            plot_vs_paper,
         )
 
         label = f" ({dataset})" if dataset else ""
         plot_accuracy_curves(rows, out / "accuracy_curves.png", f"accuracy curves{label}")
         plot_training_curves(rows, out / "training_curves.png", f"mean e_RE per epoch{label}")
         plot_error_vs_distance(rows, out / "error_vs_distance.png", top=min(6, len(rows)))
+        if dataset:
+            plot_vs_paper(rows, dataset, out / "vs_paper.png")
     return rows
 
 

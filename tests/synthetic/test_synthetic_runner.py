@@ -78,7 +78,8 @@ def test_two_configurations_end_to_end_via_the_cli(dataset, tmp_path, capsys):
     late = f"| 18 | GS 6D | e_RE | {val[-1]:.2f} | {min(val):.2f} | {max(val):.2f} |"
     assert late in "\n".join(lines[end:])
     assert not (out / "runs/18-gs6d-ere/seed0/last.pt").exists()
-    for png in ("accuracy_curves.png", "training_curves.png", "error_vs_distance.png"):
+    for png in ("accuracy_curves.png", "training_curves.png", "error_vs_distance.png",
+                "vs_paper.png"):  # fmt: skip
         assert (out / png).stat().st_size > 5000
     assert "Mean (paper)" in (out / "table_vs_paper.md").read_text()
 
@@ -401,3 +402,29 @@ def test_emulated_bf16_is_reported_only_where_the_cpu_lacks_it(capsys):
     for protocol, device in ((TINY, "cpu"), (replace(TINY, bf16=True), "cuda")):
         _warn_emulated_bf16(protocol, device)
         assert capsys.readouterr().err == ""
+
+
+def test_plot_against_the_paper_draws_every_seed_and_skips_datasets_it_lacks(tmp_path):
+    from PIL import Image
+
+    from synthetic.plots import plot_vs_paper
+    from synthetic.report import TableRow
+
+    def row(i: int, seeds: list[float]) -> TableRow:
+        by_seed = {s: dict.fromkeys(("mean", "median", "maa5", "maa10", "maa20"), v)
+                   for s, v in enumerate(seeds)}  # fmt: skip
+        mean = dict.fromkeys(by_seed[0], float(np.mean(seeds)))
+        return TableRow(i, f"c{i}", f"R{i}", "L", mean, dict.fromkeys(mean, 0.0), len(seeds),
+                        1.0, [], by_seed)  # fmt: skip
+
+    rows = [row(3, [20.0, 30.0, 25.0]), row(19, [5.0, 7.0, 6.0]), row(23, [4.0, 4.0, 4.0])]
+    one = plot_vs_paper(rows[:2], "random", tmp_path / "vs.png")
+    assert one == tmp_path / "vs.png"
+    with Image.open(one) as image:
+        assert image.size[0] > 400 and image.size[1] > 300
+        drawn = np.asarray(image.convert("L"))
+    assert drawn.min() < 100  # points, text and axes, not a blank canvas
+    # the paper has no row 23 and no dataset "elsewhere": nothing to draw there
+    assert plot_vs_paper(rows[2:], "random", tmp_path / "none.png") is None
+    assert plot_vs_paper(rows, "elsewhere", tmp_path / "none.png") is None
+    assert not (tmp_path / "none.png").exists()
