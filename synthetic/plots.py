@@ -301,19 +301,17 @@ def plot_vs_paper(rows: Sequence[Any], dataset: str, path: str | Path) -> Path |
     Returns:
         ``path``, or None (nothing written) when the paper has none of these rows.
     """
-    from synthetic.paper_results import PAPER_RESULTS
-    from synthetic.report import spearman
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
 
-    paper = PAPER_RESULTS.get(dataset, {})
-    common = [r for r in rows if r.id in paper]
+    from synthetic.report import paper_pairs, seed_range, seeds_label, spearman
+
+    common, ys, xs = paper_pairs(list(rows), dataset)
     if not common:
         return None
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7.5, 6.0))
     reps = list(dict.fromkeys(r.representation for r in common))
     colors = dict(zip(reps, _colors(max(len(reps), 10)), strict=False))
-    xs = np.array([paper[r.id][0] for r in common])
-    ys = np.array([r.mean["mean"] for r in common])
     for row, x, y in zip(common, xs, ys, strict=True):
         color = colors[row.representation]
         seeds = [m["mean"] for m in row.by_seed.values()]
@@ -327,8 +325,6 @@ def plot_vs_paper(rows: Sequence[Any], dataset: str, path: str | Path) -> Path |
     ratio = float(np.median(ys / xs))
     line = np.array([xs.min() * 0.8, xs.max() * 1.25])
     ax.plot(line, ratio * line, ":", color="grey", label=f"paper × {ratio:.1f} (median ratio)")
-    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
-
     ticks = FixedLocator([1, 2, 3, 5, 10, 20, 30, 50, 100, 180])
     ax.set_xscale("log")
     ax.set_yscale("log")
@@ -340,9 +336,8 @@ def plot_vs_paper(rows: Sequence[Any], dataset: str, path: str | Path) -> Path |
     ax.set_ylabel("ours: mean test e_RE (°, log scale)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
-    lo, hi = min(r.seeds for r in common), max(r.seeds for r in common)
-    over = f", bars: our {lo}–{hi} seeds' range" if lo < hi else f", bars: our {hi} seeds' range"
-    over = over if hi > 1 else ""
+    lo, hi = seed_range(common)
+    over = f", bars: our {seeds_label(lo, hi)} seeds' range" if hi > 1 else ""
     ax.set_title(
         f"{dataset}: ours against the paper, Spearman {spearman(ys, xs):.2f} "
         f"over {len(common)}{over}",

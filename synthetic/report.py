@@ -27,7 +27,9 @@ __all__ = [
     "late_epoch_markdown",
     "markdown_table",
     "paper_comparison_markdown",
+    "paper_pairs",
     "seed_range",
+    "seeds_label",
     "spearman",
     "write_tables",
 ]
@@ -118,13 +120,30 @@ def _cell(row: TableRow, metric: str, best: float | None) -> str:
     return f"**{text}**" if best is not None and round(row.mean[metric], 6) == best else text
 
 
+def paper_pairs(
+    rows: list[TableRow], dataset: str
+) -> tuple[list[TableRow], np.ndarray, np.ndarray]:
+    """The rows the paper also reports for ``dataset``, with both mean errors.
+
+    Returns:
+        (rows, ours, theirs): the rows whose id the paper has, in order, and (N,) arrays
+        of our seed-averaged mean e_RE and the paper's, in degrees; empty when the paper
+        has no such rows or no such dataset.
+    """
+    paper = PAPER_RESULTS.get(dataset, {})
+    common = [r for r in rows if r.id in paper]
+    ours = np.array([r.mean["mean"] for r in common])
+    theirs = np.array([paper[r.id][0] for r in common])
+    return common, ours, theirs
+
+
 def seed_range(rows: list[TableRow]) -> tuple[int, int]:
     """The fewest and most finished seeds of the (non-empty) rows: unequal while a run is
     in progress."""
     return min(r.seeds for r in rows), max(r.seeds for r in rows)
 
 
-def _seeds_label(lo: int, hi: int) -> str:
+def seeds_label(lo: int, hi: int) -> str:
     """``"3"``, or ``"1–2"`` for rows of unequal seed counts."""
     return str(lo) if lo == hi else f"{lo}–{hi}"
 
@@ -217,18 +236,15 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
         with each other), and our rows for configurations the paper lacks (21..23); an
         explanatory line when there is nothing to compare.
     """
-    paper = PAPER_RESULTS.get(dataset)
-    common = [r for r in rows if paper is not None and r.id in paper]
+    common, ours, theirs = paper_pairs(rows, dataset)
     if not common:
         return f"(no paper results to compare for dataset {dataset!r})\n"
-    assert paper is not None
-    ours = np.array([r.mean["mean"] for r in common])
-    theirs = np.array([paper[r.id][0] for r in common])
+    paper = PAPER_RESULTS[dataset]
     rank_ours = np.argsort(np.argsort(ours, kind="stable"), kind="stable") + 1
     rank_theirs = np.argsort(np.argsort(theirs, kind="stable"), kind="stable") + 1
     head = " | ".join(f"{h} | {h} (paper)" for h in HEADERS)
     lo, hi = seed_range(rows)
-    seeds = _seeds_label(lo, hi)
+    seeds = seeds_label(lo, hi)
     of_seeds = f" (ours: the mean over {seeds} seeds)" if hi > 1 else ""
     lines = [f"Dataset `{dataset}`: ours beside the paper's{of_seeds}; e_RE in degrees.", ""]
     if lo != hi:
@@ -255,7 +271,7 @@ def paper_comparison_markdown(rows: list[TableRow], dataset: str) -> str:
         f"configurations: {rho:.2f}",
     ]
     lines += _seed_correlations(common, theirs)
-    extra = [r for r in rows if paper is None or r.id not in paper]
+    extra = [r for r in rows if r.id not in paper]
     if extra:
         lines += [
             "",
@@ -330,7 +346,7 @@ def write_tables(results_dir: str | Path, dataset: str | None = None) -> list[Ta
     note = ""
     if lo != hi:  # a run in progress
         note = (
-            f" (mean ± std over the seeds finished so far, {_seeds_label(lo, hi)} per row: "
+            f" (mean ± std over the seeds finished so far, {seeds_label(lo, hi)} per row: "
             "its Seeds)"
         )
     elif hi > 1:

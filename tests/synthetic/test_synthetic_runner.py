@@ -164,6 +164,16 @@ def test_paper_comparison_puts_every_metric_beside_the_papers():
     assert "Not every row has all its seeds yet (1–3" in text
 
 
+def _seed_row(i: int, seeds: list[float], representation: str = "R"):
+    """A ``TableRow`` for configuration ``i`` whose every metric is ``seeds[s]`` on seed s."""
+    from synthetic.report import METRICS, TableRow
+
+    by_seed = {s: dict.fromkeys(METRICS, v) for s, v in enumerate(seeds)}
+    mean = dict.fromkeys(METRICS, float(np.mean(seeds)))
+    return TableRow(i, f"c{i}", representation, "L", mean, dict.fromkeys(METRICS, 0.0),
+                    len(seeds), 1.0, [], by_seed)  # fmt: skip
+
+
 def test_paper_comparison_says_how_much_of_the_correlation_is_seed_noise():
     from synthetic.paper_results import PAPER_RESULTS
     from synthetic.report import TableRow, paper_comparison_markdown
@@ -172,14 +182,7 @@ def test_paper_comparison_says_how_much_of_the_correlation_is_seed_noise():
     ids = [3, 19, 11]  # the paper's order by mean: 19, 11, 3
 
     def rows(per_seed: dict[int, list[float]]) -> list[TableRow]:
-        out = []
-        for k, i in enumerate(ids):
-            by_seed = {s: dict.fromkeys(("mean", "median", "maa5", "maa10", "maa20"), v[k])
-                       for s, v in per_seed.items()}  # fmt: skip
-            mean = {m: float(np.mean([b[m] for b in by_seed.values()])) for m in by_seed[0]}
-            out.append(TableRow(i, f"c{i}", "R", "L", mean, dict.fromkeys(mean, 0.0),
-                                len(by_seed), 1.0, [], by_seed))  # fmt: skip
-        return out
+        return [_seed_row(i, [v[k] for v in per_seed.values()]) for k, i in enumerate(ids)]
 
     # seed 0 ranks as the paper (19, 11, 3); seed 1 reverses 19 and 11
     text = paper_comparison_markdown(rows({0: [30.0, 2.0, 5.0], 1: [30.0, 6.0, 4.0]}), "random")
@@ -408,16 +411,9 @@ def test_plot_against_the_paper_draws_every_seed_and_skips_datasets_it_lacks(tmp
     from PIL import Image
 
     from synthetic.plots import plot_vs_paper
-    from synthetic.report import TableRow
 
-    def row(i: int, seeds: list[float]) -> TableRow:
-        by_seed = {s: dict.fromkeys(("mean", "median", "maa5", "maa10", "maa20"), v)
-                   for s, v in enumerate(seeds)}  # fmt: skip
-        mean = dict.fromkeys(by_seed[0], float(np.mean(seeds)))
-        return TableRow(i, f"c{i}", f"R{i}", "L", mean, dict.fromkeys(mean, 0.0), len(seeds),
-                        1.0, [], by_seed)  # fmt: skip
-
-    rows = [row(3, [20.0, 30.0, 25.0]), row(19, [5.0, 7.0, 6.0]), row(23, [4.0, 4.0, 4.0])]
+    rows = [_seed_row(3, [20.0, 30.0, 25.0], "R3"), _seed_row(19, [5.0, 7.0, 6.0], "R19"),
+            _seed_row(23, [4.0, 4.0, 4.0], "R23")]  # fmt: skip
     one = plot_vs_paper(rows[:2], "random", tmp_path / "vs.png")
     assert one == tmp_path / "vs.png"
     with Image.open(one) as image:
