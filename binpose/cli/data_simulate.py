@@ -50,7 +50,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
     """The root, its size (scenes x scans, pixels) and the seed."""
     p.add_argument("--out", type=Path, required=True, help="the dataset root to create")
-    p.add_argument("--scenes", type=int, default=6, metavar="N", help="scene folders (default: 6)")
+    p.add_argument(
+        "--scenes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="scene folders (default: 6; with --at-real-poses, at most N of the real scenes)",
+    )
     p.add_argument(
         "--scans-per-scene",
         type=int,
@@ -77,14 +83,18 @@ def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
 
 def _add_share_arguments(p: argparse.ArgumentParser) -> None:
     """The preset, and the shares of synthetic scenes, left-handed and _bad annotations."""
+    from data_tools.simulator.presets import PRESETS
+
     p.add_argument(
         "--preset",
-        choices=("recipe-train", "held-out"),
+        choices=tuple(PRESETS),
         default=None,
-        help="generator settings of the training recipe: recipe-train (what the pretrained "
-        "model was trained on: five bin classes, real-like scans) or held-out (its test of "
-        "generalisation: the golden_bin class absent from training, noise x1.5, a narrower "
-        "distance range 900..1700 mm); explicit options override the preset's",
+        help="named generator settings (data_tools/simulator/presets.py): real-train and "
+        "real-train-dr (the real cells' recipe: the real pose prior, bins partly out of "
+        "view, full, drafted and flanged bins, sizes beyond the classes, -dr: other "
+        "scanners and noise), cond-* (one held-out condition each: partial, near, far, "
+        "steep, full, tapered, flanged, dark, scanner, sizes), recipe-train and held-out "
+        "(the first model's legacy data); explicit options override the preset's",
     )
     p.add_argument(
         "--synthetic-share",
@@ -133,6 +143,35 @@ def _add_scene_arguments(p: argparse.ArgumentParser) -> None:
         default=40.0,
         metavar="DEG",
         help="largest angle between the bin's z axis and the view ray, < 60 (default: 40)",
+    )
+    p.add_argument(
+        "--pose-prior",
+        choices=("legacy", "real", "wide"),
+        default=None,
+        help="where the scanner stands: legacy (800..1800 mm around 1200, tilt <= --max-tilt, "
+        "the whole bin in view; the default without a preset), real (resampled from the real "
+        "dataset's train/val poses in ../shared/real-annotations or $BINPOSE_REAL_ANNOTATIONS; "
+        "bins partly out of view down to half), wide (590..2000 mm, tilt <= 60 deg)",
+    )
+    p.add_argument(
+        "--at-real-poses",
+        choices=("test", "train_val"),
+        default=None,
+        metavar="SPLIT",
+        help="one scene per real PhoXi scene of the real annotations' SPLIT (test or "
+        "train_val), its bin class exactly, one scan at each annotated pose (the held-out "
+        "root 'at the real test poses'; measurement only, never train on it); --scenes "
+        "then caps the scenes, and --scans-per-scene, the shares and the pose options do "
+        "not apply",
+    )
+    p.add_argument(
+        "--focal-scale-range",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="other scanners: each scene scales the focal length by a factor in [LO, HI], "
+        "e.g. 0.6 1.7 (default: the PhoXi's)",
     )
     p.add_argument(
         "--distance",
@@ -189,9 +228,13 @@ def _add_switches(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args.scenes_given = args.scenes is not None
+    if args.scenes is None:
+        args.scenes = 6
     from binpose.errors import BinposeError
     from data_tools.simulator import ScannerModel, simulate_dataset
     from data_tools.simulator.presets import PRESETS
+    from data_tools.simulator.prior import CameraPrior
 
     preset = PRESETS[args.preset] if args.preset else {}
 
@@ -203,6 +246,8 @@ def run(args: argparse.Namespace) -> int:
         raise BinposeError("--noise-scale and --no-noise contradict each other")
     if args.no_noise and args.noise_scale_range is not None:
         raise BinposeError("--noise-scale-range and --no-noise contradict each other")
+    if args.at_real_poses is not None:
+        return _run_at_real_poses(args)
     # --no-noise (explicit) wins over a preset's noise scale
     noise_scale = 1.0 if args.no_noise else float(pick(args.noise_scale, "noise_scale", 1.0))
     scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()
@@ -227,10 +272,62 @@ def run(args: argparse.Namespace) -> int:
         max_tilt_deg=args.max_tilt,
         distance_mm=tuple(pick(args.distance, "distance_mm", (800.0, 1800.0))),
         scanner=scanner,
-        noise_scale_range=None if args.noise_scale_range is None else tuple(args.noise_scale_range),
+        noise_scale_range=pick(
+            None if args.noise_scale_range is None else tuple(args.noise_scale_range),
+            "noise_scale_range",
+            None,
+        ),
+        pose_prior=(
+            CameraPrior(kind=args.pose_prior)
+            if args.pose_prior is not None
+            else preset.get("pose_prior")
+        ),
+        variety=preset.get("variety"),
+        random_size_share=preset.get("random_size_share", 0.0),
+        random_length_mm=preset.get("random_length_mm", (300.0, 760.0)),
+        draft_share=preset.get("draft_share", 0.0),
+        draft_deg=preset.get("draft_deg", (0.0, 8.0)),
+        flange_share=preset.get("flange_share", 0.0),
+        focal_scale_range=pick(
+            None if args.focal_scale_range is None else tuple(args.focal_scale_range),
+            "focal_scale_range",
+            None,
+        ),
         overwrite=args.overwrite,
         progress=not (args.quiet or args.json),
     )
+    return _report(args, summary)
+
+
+def _run_at_real_poses(args: argparse.Namespace) -> int:
+    """``--at-real-poses SPLIT``: the root at the real annotated poses."""
+    from binpose.errors import BinposeError
+    from data_tools.simulator import ScannerModel
+    from data_tools.simulator.replay import simulate_at_real_poses
+
+    if args.preset is not None:
+        raise BinposeError(
+            "--at-real-poses takes no --preset (the poses and bins are the real ones)"
+        )
+    scanner = ScannerModel.ideal() if args.no_noise else ScannerModel()
+    if args.noise_scale not in (None, 1.0):
+        scanner = scanner.with_noise_scale(float(args.noise_scale))
+    summary = simulate_at_real_poses(
+        args.out,
+        split=args.at_real_poses,
+        width=args.width,
+        height=args.height,
+        seed=args.seed,
+        scanner=scanner,
+        max_scenes=args.scenes if args.scenes_given else None,
+        overwrite=args.overwrite,
+        progress=not (args.quiet or args.json),
+    )
+    return _report(args, summary)
+
+
+def _report(args: argparse.Namespace, summary: Any) -> int:
+    """Print what was written (one JSON object with --json)."""
     if args.json:
         print(json.dumps(summary.to_dict(), indent=2))
         return 0

@@ -26,10 +26,12 @@ from .meshes import TriMesh, box_mesh
 
 __all__ = [
     "BIN_CLASSES",
+    "RANDOM_SIZE_CLASS",
     "BinSpec",
     "bin_corners",
     "make_bin_mesh",
     "sample_bin_spec",
+    "sample_random_bin_spec",
     "write_bin_stl",
 ]
 
@@ -50,6 +52,9 @@ class BinSpec:
         handle_width: width (along y) of the handle cut-outs in the short walls (0: none).
         handle_height: height of the cut-outs.
         albedo: diffuse reflectance in [0, 1] used by the scanner's intensity model.
+        draft_deg: the walls' draft angle (0..10 deg): the outside tapers inwards towards
+            the bottom by ``tan(draft)`` mm per mm of height, as moulded bins do; the
+            opening keeps the outer extents (0: straight walls).
     """
 
     name: str
@@ -65,6 +70,7 @@ class BinSpec:
     handle_width: float = 0.0
     handle_height: float = 0.0
     albedo: float = 0.5
+    draft_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.x_max > self.x_min and self.y_half > 0 and self.z_max > self.z_min):
@@ -80,6 +86,17 @@ class BinSpec:
             raise ValueError(f"bin {self.name!r}: handle cut-out larger than its wall: {self}")
         if not 0.0 <= self.albedo <= 1.0:
             raise ValueError(f"bin {self.name!r}: albedo must be in [0, 1], got {self.albedo}")
+        if not 0.0 <= self.draft_deg <= 10.0:
+            raise ValueError(
+                f"bin {self.name!r}: draft must be in [0, 10] deg, got {self.draft_deg}"
+            )
+        if self.taper_mm >= inner_y:
+            raise ValueError(f"bin {self.name!r}: the draft closes the cavity: {self}")
+
+    @property
+    def taper_mm(self) -> float:
+        """How much narrower (per side) the bin is at its bottom than at its opening, mm."""
+        return float((self.z_max - self.z_min) * np.tan(np.radians(self.draft_deg)))
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -149,6 +166,73 @@ def sample_bin_spec(
     )
 
 
+RANDOM_SIZE_CLASS = "random"
+"""The name of a bin whose size is drawn outside the table (:func:`sample_random_bin_spec`)."""
+
+
+def sample_random_bin_spec(
+    rng: np.random.Generator,
+    length_mm: tuple[float, float] = (300.0, 760.0),
+    draft_deg: tuple[float, float] = (0.0, 0.0),
+) -> BinSpec:
+    """A bin whose size is drawn beyond the dataset's six classes.
+
+    Outer length uniform in ``length_mm``, width 0.5..0.9 of it, height 100..330 mm
+    (at most 0.8 of the width), the origin 35..65 % of the height above the bottom (as the
+    classes' frames vary), walls and floor 8..18 mm, a rim or flange 0..30 mm wide in 70 %
+    of the bins, handle cut-outs in half, albedo 0.1..0.9, draft uniform in ``draft_deg``.
+
+    Returns:
+        A :class:`BinSpec` named :data:`RANDOM_SIZE_CLASS`, extents rounded to 1 mm.
+    """
+    for _ in range(100):  # a draw whose handle, rim or draft leave no wall is drawn again
+        try:
+            return _random_bin_spec(rng, length_mm, draft_deg)
+        except ValueError:
+            continue
+    raise BinposeError(f"no usable random bin within length {length_mm} after 100 draws")
+
+
+def _random_bin_spec(
+    rng: np.random.Generator, length_mm: tuple[float, float], draft_deg: tuple[float, float]
+) -> BinSpec:
+    """One draw of :func:`sample_random_bin_spec` (ValueError when it leaves no cavity)."""
+    length = float(rng.uniform(*length_mm))
+    width = length * float(rng.uniform(0.5, 0.9))
+    height = min(float(rng.uniform(100.0, 330.0)), 0.8 * width)
+    below = height * float(rng.uniform(0.35, 0.65))
+    wall = round(float(rng.uniform(8.0, 18.0)), 1)
+    floor = round(float(rng.uniform(8.0, 18.0)), 1)
+    rim_w, rim_h = 0.0, 0.0
+    if rng.random() < 0.7:
+        rim_w, rim_h = (
+            round(float(rng.uniform(4.0, 30.0)), 1),
+            round(float(rng.uniform(10.0, 25.0)), 1),
+        )
+    handle_w = handle_h = 0.0
+    if rng.random() < 0.5:
+        handle_w = round(float(rng.uniform(0.2, 0.45)) * width, 1)
+        handle_h = round(float(rng.uniform(20.0, 40.0)), 1)
+        if handle_h >= height - floor - rim_h - 40.0:
+            handle_w = handle_h = 0.0
+    return BinSpec(
+        RANDOM_SIZE_CLASS,
+        x_min=-float(np.round(length / 2)),
+        x_max=float(np.round(length / 2)),
+        y_half=float(np.round(width / 2)),
+        z_min=-float(np.round(below)),
+        z_max=float(np.round(height - below)),
+        wall=wall,
+        floor=floor,
+        rim_width=rim_w,
+        rim_height=rim_h,
+        handle_width=handle_w,
+        handle_height=handle_h,
+        albedo=round(float(rng.uniform(0.1, 0.9)), 3),
+        draft_deg=round(float(rng.uniform(*draft_deg)), 2),
+    )
+
+
 def _wall_with_hole(
     lo: np.ndarray, hi: np.ndarray, hole_y: float, hole_z: tuple[float, float]
 ) -> list[TriMesh]:
@@ -199,7 +283,26 @@ def make_bin_mesh(spec: BinSpec) -> TriMesh:
             box_mesh((xi1, -yi, zw), (X1, yi, Z1)),
             box_mesh((X0, -yi, zw), (xi0, yi, Z1)),
         ]
-    return TriMesh.merge(parts)
+    mesh = TriMesh.merge(parts)
+    if spec.draft_deg > 0:
+        mesh = _taper(mesh, spec)
+    return mesh
+
+
+def _taper(mesh: TriMesh, spec: BinSpec) -> TriMesh:
+    """The walls drafted: x and y scaled about the bin's axis by a factor that falls
+    linearly from 1 at the opening to ``1 - taper / half extent`` at the bottom.
+
+    The map is linear along every axis-aligned edge and keeps each axis-aligned plane a
+    plane, so the boxes' faces stay flat and touching faces keep touching.
+    """
+    xc = (spec.x_min + spec.x_max) / 2
+    hx, hy = (spec.x_max - spec.x_min) / 2, spec.y_half
+    depth = (spec.z_max - mesh.vertices[:, 2]) / (spec.z_max - spec.z_min)  # 0 top, 1 bottom
+    v = mesh.vertices.copy()
+    v[:, 0] = xc + (v[:, 0] - xc) * (1.0 - depth * spec.taper_mm / hx)
+    v[:, 1] = v[:, 1] * (1.0 - depth * spec.taper_mm / hy)
+    return TriMesh(v, mesh.triangles)
 
 
 def bin_corners(spec: BinSpec) -> np.ndarray:

@@ -24,6 +24,7 @@ are synthetic, which scans are left-handed or bad), child ``1 + i`` everything o
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import shutil
 import time
@@ -36,10 +37,18 @@ import numpy as np
 
 from binpose.errors import BinposeError, DataRootError
 
-from .bins import BIN_CLASSES, BinSpec, bin_corners, sample_bin_spec, write_bin_stl
+from .bins import (
+    BIN_CLASSES,
+    BinSpec,
+    bin_corners,
+    sample_bin_spec,
+    sample_random_bin_spec,
+    write_bin_stl,
+)
 from .meshes import make_transform
+from .prior import CameraPrior, sample_prior_pose
 from .scanner import REFERENCE_CAMERA, PinholeCamera, RayScene, ScannerModel, simulate_scan
-from .scene import BinScene, build_scene, sample_camera_pose
+from .scene import BinScene, SceneVariety, build_scene, sample_camera_pose
 
 if TYPE_CHECKING:
     from tqdm import tqdm
@@ -73,6 +82,9 @@ class SceneSummary:
         valid_fraction: mean share of valid pixels over the scene's scans.
         noise_scale: the factor on the scanner's random errors drawn for this scene
             (``noise_scale_range``), 1.0 without domain randomisation.
+        focal_scale: the factor on the reference camera's focal length for this scene
+            (``focal_scale_range``), 1.0 for the PhoXi.
+        full: whether the bin is full (:attr:`SceneVariety.full_prob`).
     """
 
     dir: Path
@@ -82,6 +94,8 @@ class SceneSummary:
     poses: list[np.ndarray] = field(default_factory=list)
     valid_fraction: float = 0.0
     noise_scale: float = 1.0
+    focal_scale: float = 1.0
+    full: bool = False
 
 
 @dataclass
@@ -147,6 +161,8 @@ class SimulationSummary:
                     "scans": len(s.scans),
                     "valid_fraction": round(s.valid_fraction, 4),
                     "noise_scale": round(s.noise_scale, 4),
+                    "focal_scale": round(s.focal_scale, 4),
+                    "full": s.full,
                 }
                 for s in self.scenes
             ],
@@ -237,6 +253,22 @@ class SimulationOptions:
             uniform in ``(lo, hi)`` for the scanner's random errors
             (:meth:`ScannerModel.with_noise_scale`); None (default): every scene uses
             ``scanner`` as given (and the random streams are those of earlier versions).
+        pose_prior: where the scanner stands (:class:`~data_tools.simulator.prior.CameraPrior`);
+            the default ``legacy`` prior is the draw of ``distance_mm`` and ``max_tilt_deg``.
+        variety: full bins, pads, walls, dark bins (:class:`SceneVariety`; default none).
+        random_size_share: share of scenes whose bin size is drawn beyond the six classes
+            (:func:`~data_tools.simulator.bins.sample_random_bin_spec`, outer length in
+            ``random_length_mm``), drawn per scene.
+        random_length_mm: (lo, hi) outer length of those bins, mm.
+        draft_share: share of scenes whose bin has drafted (tapered) walls, drawn per scene.
+        draft_deg: (lo, hi) the draft angle of those bins, degrees (<= 10).
+        flange_share: share of the class bins given a wider rim or flange (12..30 mm).
+        focal_scale_range: other scanners: each scene scales the camera's focal length by
+            a factor uniform in (lo, hi) (0.6..1.7 spans common structured-light and
+            depth cameras); None: the PhoXi's intrinsics scaled to the image size.
+
+    Any of the last nine left at its default draws nothing extra from the generator, so
+    roots simulated before they existed reproduce exactly.
 
     The values are normalised when built: ints as ints, shares and ranges as floats.
 
@@ -259,6 +291,19 @@ class SimulationOptions:
     distance_mm: tuple[float, float] = (800.0, 1800.0)
     scanner: ScannerModel = field(default_factory=ScannerModel)
     noise_scale_range: tuple[float, float] | None = None
+    pose_prior: CameraPrior = field(default_factory=CameraPrior)
+    variety: SceneVariety = field(default_factory=SceneVariety)
+    random_size_share: float = 0.0
+    random_length_mm: tuple[float, float] = (300.0, 760.0)
+    draft_share: float = 0.0
+    draft_deg: tuple[float, float] = (0.0, 8.0)
+    flange_share: float = 0.0
+    focal_scale_range: tuple[float, float] | None = None
+
+    @property
+    def shapes_vary(self) -> bool:
+        """Whether a scene draws its bin's shape beyond the class table (sizes, draft, flange)."""
+        return bool(self.random_size_share or self.draft_share or self.flange_share)
 
     def __post_init__(self) -> None:
         def put(name: str, value: object) -> None:
@@ -305,6 +350,24 @@ class SimulationOptions:
             put("noise_scale_range", (lo_n, hi_n))
         put("bin_classes", classes)
         put("distance_mm", (lo_d, hi_d))
+        for name in ("random_size_share", "draft_share", "flange_share"):
+            put(name, _check_share(name, getattr(self, name)))
+        for name in ("random_length_mm", "draft_deg", "focal_scale_range"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            lo, hi = (float(v) for v in value)
+            if not (0.0 <= lo <= hi and np.isfinite(hi)):
+                raise BinposeError(f"{name} must be (lo, hi) with 0 <= lo <= hi, got {value}")
+            put(name, (lo, hi))
+        if self.draft_deg[1] > 10.0:
+            raise BinposeError(f"draft_deg must be at most 10 degrees, got {self.draft_deg}")
+        if self.random_length_mm[0] < 150.0:
+            raise BinposeError(
+                f"random_length_mm must start at >= 150 mm, got {self.random_length_mm}"
+            )
+        if self.focal_scale_range is not None and self.focal_scale_range[0] <= 0.0:
+            raise BinposeError(f"focal_scale_range must be > 0, got {self.focal_scale_range}")
 
     @property
     def camera(self) -> PinholeCamera:
@@ -356,14 +419,45 @@ class _SceneSetup:
     tints: np.ndarray
     scanner: ScannerModel
     noise_scale: float
+    camera: PinholeCamera
+    focal_scale: float = 1.0
+    full: bool = False
+
+
+def _scene_bin(opts: SimulationOptions, rng: np.random.Generator, i: int) -> BinSpec:
+    """Scene ``i``'s bin: its class jittered; with shape variety (drawn from a generator
+    spawned from the scene's only then) a size beyond the table, a flange, a draft."""
+    spec = sample_bin_spec(rng, opts.bin_classes[i % len(opts.bin_classes)], opts.size_jitter)
+    if not opts.shapes_vary:
+        return spec
+    srng = np.random.default_rng(rng.integers(2**63))
+    if srng.random() < opts.random_size_share:
+        spec = sample_random_bin_spec(srng, opts.random_length_mm)
+    elif srng.random() < opts.flange_share:
+        try:
+            spec = dataclasses.replace(
+                spec,
+                rim_width=round(float(srng.uniform(12.0, 30.0)), 1),
+                rim_height=round(float(srng.uniform(12.0, 25.0)), 1),
+            )
+        except ValueError:
+            pass  # too small a bin for that flange: keep its own rim
+    if srng.random() < opts.draft_share:
+        try:
+            spec = dataclasses.replace(
+                spec, draft_deg=round(float(srng.uniform(*opts.draft_deg)), 2)
+            )
+        except ValueError:
+            pass  # the draft would close this bin's cavity: straight walls
+    return spec
 
 
 def _set_up_scene(opts: SimulationOptions, plan: _Plan, i: int) -> _SceneSetup:
     """Scene ``i``'s bin, clutter, tints and noise factor, drawn in this order from its
     own generator (the scanner poses and noise follow from the same generator)."""
     rng = np.random.default_rng(plan.children[1 + i])
-    spec = sample_bin_spec(rng, opts.bin_classes[i % len(opts.bin_classes)], opts.size_jitter)
-    scene = build_scene(rng, spec, clutter=opts.clutter)
+    spec = _scene_bin(opts, rng, i)
+    scene = build_scene(rng, spec, clutter=opts.clutter, variety=opts.variety)
     tints = rng.uniform(0.55, 1.0, size=(len(scene.objects) + 1, 3)).astype(np.float32)
     tints[-1] = 0.0  # label -1: nothing hit
     ray_scene = RayScene(scene.objects)
@@ -371,7 +465,13 @@ def _set_up_scene(opts: SimulationOptions, plan: _Plan, i: int) -> _SceneSetup:
     if opts.noise_scale_range is not None:
         noise = float(rng.uniform(*opts.noise_scale_range))
         scanner = scanner.with_noise_scale(noise)
-    return _SceneSetup(rng, spec, scene, ray_scene, tints, scanner, noise)
+    camera, focal = opts.camera, 1.0
+    if opts.focal_scale_range is not None:
+        focal = float(rng.uniform(*opts.focal_scale_range))
+        camera = dataclasses.replace(camera, fx=camera.fx * focal, fy=camera.fy * focal)
+    return _SceneSetup(
+        rng, spec, scene, ray_scene, tints, scanner, noise, camera, focal, scene.full
+    )
 
 
 def _annotation_of(
@@ -386,12 +486,25 @@ def _annotation_of(
     return T_cam_bin, ""
 
 
+def _scanner_pose(opts: SimulationOptions, setup: _SceneSetup) -> np.ndarray:
+    """A scanner pose ``T_cam_world`` (4, 4) for one scan, from the options' prior."""
+    if opts.pose_prior.kind == "legacy":
+        return sample_camera_pose(
+            setup.rng,
+            setup.scene,
+            setup.camera,
+            distance_mm=opts.distance_mm,
+            max_tilt_deg=opts.max_tilt_deg,
+        )
+    T_cam_bin = sample_prior_pose(setup.rng, opts.pose_prior, setup.spec, setup.camera)
+    return T_cam_bin @ np.linalg.inv(setup.scene.T_world_bin)
+
+
 def _simulate_scene(
     opts: SimulationOptions,
     plan: _Plan,
     i: int,
     out: Path,
-    camera: PinholeCamera,
     bar: tqdm,
 ) -> tuple[SceneSummary, list[Path], list[Path]]:
     """Write scene ``i``: its folder, ``bin.stl``, the flag file and every scan.
@@ -410,16 +523,20 @@ def _simulate_scene(
     if is_syn:
         mark_synthetic(scene_dir)
     summary = SceneSummary(
-        dir=scene_dir, bin=setup.spec, synthetic=is_syn, noise_scale=setup.noise_scale
+        dir=scene_dir,
+        bin=setup.spec,
+        synthetic=is_syn,
+        noise_scale=setup.noise_scale,
+        focal_scale=setup.focal_scale,
+        full=setup.full,
     )
+    camera = setup.camera
     corners_bin = bin_corners(setup.spec)
     left_paths: list[Path] = []
     bad_paths: list[Path] = []
     valid_sum = 0.0
     for j in range(opts.scans_per_scene):
-        T_cam_world = sample_camera_pose(
-            rng, scene, camera, distance_mm=opts.distance_mm, max_tilt_deg=opts.max_tilt_deg
-        )
+        T_cam_world = _scanner_pose(opts, setup)
         sim = simulate_scan(setup.ray_scene, T_cam_world, camera, setup.scanner, rng)
         T_cam_bin = T_cam_world @ scene.T_world_bin
         valid_sum += float(sim.valid.mean())
@@ -467,6 +584,14 @@ def simulate_dataset(
     distance_mm: tuple[float, float] = _DEFAULTS.distance_mm,
     scanner: ScannerModel | None = None,
     noise_scale_range: tuple[float, float] | None = None,
+    pose_prior: CameraPrior | None = None,
+    variety: SceneVariety | None = None,
+    random_size_share: float = _DEFAULTS.random_size_share,
+    random_length_mm: tuple[float, float] = _DEFAULTS.random_length_mm,
+    draft_share: float = _DEFAULTS.draft_share,
+    draft_deg: tuple[float, float] = _DEFAULTS.draft_deg,
+    flange_share: float = _DEFAULTS.flange_share,
+    focal_scale_range: tuple[float, float] | None = None,
     overwrite: bool = False,
     progress: bool = True,
 ) -> SimulationSummary:
@@ -480,7 +605,9 @@ def simulate_dataset(
         out: the dataset root to create (must be empty or new unless ``overwrite``).
         scenes, scans_per_scene, width, height, seed, synthetic_share, left_handed_share,
             bad_share, clutter, bin_classes, size_jitter, max_tilt_deg, distance_mm,
-            scanner, noise_scale_range: the generator settings, documented (and checked)
+            scanner, noise_scale_range, pose_prior, variety, random_size_share,
+            random_length_mm, draft_share, draft_deg, flange_share, focal_scale_range:
+            the generator settings, documented (and checked)
             as the attributes of :class:`SimulationOptions`; ``bin_classes`` None and
             ``scanner`` None are the defaults (all six classes, ``ScannerModel()``).
         overwrite: replace the simulator's scene folders in a non-empty ``out``.
@@ -512,11 +639,18 @@ def simulate_dataset(
         distance_mm=distance_mm,
         scanner=scanner or ScannerModel(),
         noise_scale_range=noise_scale_range,
+        pose_prior=pose_prior or CameraPrior(),
+        variety=variety or SceneVariety(),
+        random_size_share=random_size_share,
+        random_length_mm=random_length_mm,
+        draft_share=draft_share,
+        draft_deg=draft_deg,
+        flange_share=flange_share,
+        focal_scale_range=focal_scale_range,
     )
     out = Path(out)
     _prepare_root(out, overwrite)
     plan = _draw_plan(opts)
-    camera = opts.camera
     summaries: list[SceneSummary] = []
     left_paths: list[Path] = []
     bad_paths: list[Path] = []
@@ -528,7 +662,7 @@ def simulate_dataset(
         leave=False,
     ) as bar:
         for i in range(opts.scenes):
-            summary, left, bad = _simulate_scene(opts, plan, i, out, camera, bar)
+            summary, left, bad = _simulate_scene(opts, plan, i, out, bar)
             summaries.append(summary)
             left_paths += left
             bad_paths += bad

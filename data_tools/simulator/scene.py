@@ -24,7 +24,14 @@ from .bins import BinSpec, bin_corners, make_bin_mesh, sample_bin_spec
 from .meshes import TriMesh, box_mesh, look_at, make_transform, prism_mesh, rot_z
 from .scanner import PinholeCamera, SceneObject
 
-__all__ = ["BinScene", "build_scene", "floor_mesh", "pallet_mesh", "sample_camera_pose"]
+__all__ = [
+    "BinScene",
+    "SceneVariety",
+    "build_scene",
+    "floor_mesh",
+    "pallet_mesh",
+    "sample_camera_pose",
+]
 
 PALLET_HEIGHT_MM = 144.0
 
@@ -38,12 +45,14 @@ class BinScene:
         bin_mesh: its mesh in the bin frame (what ``bin.stl`` holds), mm.
         T_world_bin: (4, 4) float64 bin -> world.
         objects: every part of the scene in the world frame, the bin first.
+        full: whether the bin is full (:attr:`SceneVariety.full_prob`).
     """
 
     spec: BinSpec
     bin_mesh: TriMesh
     T_world_bin: np.ndarray
     objects: list[SceneObject]
+    full: bool = False
 
 
 def floor_mesh(half_size_mm: float = 4000.0, z_mm: float = 0.0) -> TriMesh:
@@ -69,6 +78,39 @@ def pallet_mesh() -> TriMesh:
     for y, w in ((-327.5, 145.0), (-163.75, 100.0), (0.0, 145.0), (163.75, 100.0), (327.5, 145.0)):
         parts.append(box_mesh((-600, y - w / 2, 122), (600, y + w / 2, 144)))
     return TriMesh.merge(parts)
+
+
+@dataclass(frozen=True)
+class SceneVariety:
+    """What real cells show beyond the legacy scenes, each as a probability per scene.
+
+    All zero (the default) draws nothing extra from the generator, so scenes simulated
+    before it existed reproduce exactly.
+
+    Attributes:
+        full_prob: the bin is full: a layer of items covering most of its floor up to
+            50..115 % of the inner depth (some above the rim), instead of a few items.
+        pad_prob: the bin stands on a pad (a slab 15..60 mm thick) instead of the floor.
+        wall_prob: a wall stands 0..150 mm beside one of the bin's sides.
+        dark_bin_prob: the bin is dark or shiny black (albedo 0.03..0.10: weak returns,
+            many dropouts on its walls).
+    """
+
+    full_prob: float = 0.0
+    pad_prob: float = 0.0
+    wall_prob: float = 0.0
+    dark_bin_prob: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("full_prob", "pad_prob", "wall_prob", "dark_bin_prob"):
+            value = float(getattr(self, name))
+            if not 0.0 <= value <= 1.0:
+                raise BinposeError(f"{name} must be a probability in [0, 1], got {value}")
+            object.__setattr__(self, name, value)
+
+    @property
+    def active(self) -> bool:
+        return any((self.full_prob, self.pad_prob, self.wall_prob, self.dark_bin_prob))
 
 
 def _footprint_radius(spec: BinSpec) -> float:
@@ -128,6 +170,62 @@ def _items_in_bin(
     return out
 
 
+def _fill_bin(
+    rng: np.random.Generator, spec: BinSpec, T_world_bin: np.ndarray
+) -> list[SceneObject]:
+    """A full bin: a grid of boxes covering the inner floor, their tops at 50..115 % of
+    the inner depth (world frame). Each cell's box is smaller than its cell by a random
+    gap, turned a little, and its height varies around the bin's fill level."""
+    taper = spec.taper_mm
+    inner_x0 = spec.x_min + spec.rim_width + spec.wall + taper
+    inner_x1 = spec.x_max - spec.rim_width - spec.wall - taper
+    inner_y = spec.y_half - spec.rim_width - spec.wall - taper
+    z_floor = spec.z_min + spec.floor
+    depth = spec.z_max - z_floor
+    level = float(rng.uniform(0.5, 1.15))
+    nx, ny = int(rng.integers(2, 6)), int(rng.integers(2, 5))
+    cx, cy = (inner_x1 - inner_x0) / nx, 2 * inner_y / ny
+    out: list[SceneObject] = []
+    for i in range(nx):
+        for j in range(ny):
+            if rng.random() < 0.12:  # a gap where the floor shows
+                continue
+            sx = cx * float(rng.uniform(0.7, 0.95)) / 2
+            sy = cy * float(rng.uniform(0.7, 0.95)) / 2
+            h = max(10.0, depth * level * float(rng.uniform(0.8, 1.1)))
+            c = (inner_x0 + (i + 0.5) * cx, -inner_y + (j + 0.5) * cy, z_floor)
+            T = T_world_bin @ make_transform(rot_z(rng.uniform(-0.12, 0.12)), c)
+            box = box_mesh((-sx, -sy, 0.0), (sx, sy, h)).transformed(T)
+            out.append(SceneObject(box, float(rng.uniform(0.15, 0.9)), "item"))
+    return out
+
+
+def _pad_under(rng: np.random.Generator, spec: BinSpec, yaw: float, pad: float) -> SceneObject:
+    """A slab ``pad`` mm thick under the bin, 20..120 mm wider than it on every side."""
+    margin = float(rng.uniform(20.0, 120.0))
+    lo, hi = spec.bounds
+    slab = box_mesh((lo[0] - margin, lo[1] - margin, 0.0), (hi[0] + margin, hi[1] + margin, pad))
+    return SceneObject(
+        slab.transformed(make_transform(rot_z(yaw))), float(rng.uniform(0.2, 0.6)), "pad"
+    )
+
+
+def _wall_beside(rng: np.random.Generator, spec: BinSpec, T_world_bin: np.ndarray) -> SceneObject:
+    """A wall (3 m wide, 1.2..2 m high, 100 mm thick) 0..150 mm beside one bin side."""
+    side = int(rng.integers(4))
+    gap = float(rng.uniform(0.0, 150.0))
+    height = float(rng.uniform(1200.0, 2000.0))
+    z0 = -float(T_world_bin[2, 3])  # the floor, in the bin frame
+    if side < 2:  # beyond a long side (y)
+        y = spec.y_half + gap if side == 0 else -spec.y_half - gap - 100.0
+        lo, hi = (-1500.0, y, z0), (1500.0, y + 100.0, z0 + height)
+    else:  # beyond a short side (x)
+        x = spec.x_max + gap if side == 2 else spec.x_min - gap - 100.0
+        lo, hi = (x, -1500.0, z0), (x + 100.0, 1500.0, z0 + height)
+    mesh = box_mesh(lo, hi).transformed(T_world_bin)
+    return SceneObject(mesh, float(rng.uniform(0.2, 0.7)), "wall")
+
+
 def build_scene(
     rng: np.random.Generator,
     spec: BinSpec,
@@ -138,6 +236,7 @@ def build_scene(
     items_prob: float = 0.6,
     max_boxes: int = 4,
     dark_floor_prob: float = 0.4,
+    variety: SceneVariety | None = None,
 ) -> BinScene:
     """A floor, the bin (on the floor or on a pallet) and, with ``clutter``, other things.
 
@@ -151,6 +250,8 @@ def build_scene(
         max_boxes: at most this many boxes stand around it (0..max_boxes, uniform).
         dark_floor_prob: probability of a dark floor (albedo 0.02..0.08) that returns too
             little light to be measured in most pixels.
+        variety: full bins, pads, walls, dark bins (:class:`SceneVariety`); None or all
+            zero: the legacy scenes, drawn exactly as before.
 
     Returns:
         A :class:`BinScene` in the world frame (z up, floor at z = 0, mm).
@@ -162,10 +263,22 @@ def build_scene(
     on_pallet = clutter and rng.random() < pallet_prob
     base = PALLET_HEIGHT_MM if on_pallet else 0.0
     yaw = rng.uniform(0.0, 2.0 * np.pi)
-    T_world_bin = make_transform(rot_z(yaw), (0.0, 0.0, base - spec.z_min))
+    extra = variety if variety is not None and variety.active else None
+    # the variety's draws come from a generator of their own (spawned only when there is
+    # variety), so the legacy draws below stay the same
+    vrng = np.random.default_rng(rng.integers(2**63)) if extra is not None else None
+    pad, albedo = 0.0, spec.albedo
+    if extra is not None and vrng is not None:
+        if clutter and not on_pallet and vrng.random() < extra.pad_prob:
+            pad = float(vrng.uniform(15.0, 60.0))
+        if vrng.random() < extra.dark_bin_prob:
+            albedo = float(vrng.uniform(0.03, 0.10))
+    T_world_bin = make_transform(rot_z(yaw), (0.0, 0.0, base + pad - spec.z_min))
     mesh = make_bin_mesh(spec)
-    objects.append(SceneObject(mesh.transformed(T_world_bin), spec.albedo, "bin"))
+    objects.append(SceneObject(mesh.transformed(T_world_bin), albedo, "bin"))
     objects.append(SceneObject(floor_mesh(), floor_albedo, "floor"))
+    if pad > 0 and vrng is not None:
+        objects.append(_pad_under(vrng, spec, yaw, pad))
     if not clutter:
         return BinScene(spec, mesh, T_world_bin, objects)
 
@@ -180,8 +293,13 @@ def build_scene(
     else:
         placed.append((np.zeros(2), bin_r))
     inner = placed[0][1]
-    if rng.random() < items_prob:
+    full = extra is not None and vrng is not None and vrng.random() < extra.full_prob
+    if rng.random() < items_prob and not full:
         objects += _items_in_bin(rng, spec, T_world_bin)
+    if full and vrng is not None:
+        objects += _fill_bin(vrng, spec, T_world_bin)
+    if extra is not None and vrng is not None and vrng.random() < extra.wall_prob:
+        objects.append(_wall_beside(vrng, spec, T_world_bin))
     if rng.random() < second_bin_prob:
         other = sample_bin_spec(rng, None, jitter=0.1)
         r = _footprint_radius(other)
@@ -201,7 +319,7 @@ def build_scene(
         T = make_transform(rot_z(rng.uniform(0, np.pi)), (c[0], c[1], 0.0))
         box = box_mesh((-sx / 2, -sy / 2, 0.0), (sx / 2, sy / 2, h)).transformed(T)
         objects.append(SceneObject(box, float(rng.uniform(0.15, 0.85)), "box"))
-    return BinScene(spec, mesh, T_world_bin, objects)
+    return BinScene(spec, mesh, T_world_bin, objects, full=full)
 
 
 def sample_camera_pose(

@@ -26,6 +26,9 @@ def test_simulate_dataset_defaults_are_the_options_defaults():
             assert given is None and defaults.bin_classes == DEFAULT_BIN_CLASSES
         elif f.name == "scanner":
             assert given is None and defaults.scanner == ScannerModel()
+        elif f.name in ("pose_prior", "variety"):  # None: the default (legacy, none)
+            value = getattr(defaults, f.name)
+            assert given is None and value == type(value)()
         else:
             assert given == getattr(defaults, f.name), f.name
     assert set(params) == {f.name for f in dataclasses.fields(SimulationOptions)} | {
