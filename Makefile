@@ -10,7 +10,7 @@ BIN    := $(VENV)/bin
 HASH   := $(shell sha256sum pyproject.toml | cut -c1-16)
 STAMP  := $(VENV)/.installed-$(HASH)
 
-.PHONY: setup demo test lint format bench clean-venv pretrained
+.PHONY: setup demo test lint format bench clean-venv pretrained pretrained-legacy
 
 setup: $(STAMP)
 
@@ -41,11 +41,39 @@ format: setup
 	$(BIN)/ruff check --fix .
 
 # The shipped pretrained model (binpose/models/pretrained.md says how it was made): simulate
+# the real cells' training roots (the real pose prior from ../shared/real-annotations, all
+# six bin classes and sizes beyond them, full/drafted/flanged/dark bins, other scanners) and
+# the calibration root (each skipped once complete: the .simulated marker), fine-tune the
+# first model (its file from git history, commit b2e0be3; make pretrained-legacy trains
+# it again) on them, calibrate (best.calibration.json), and
+# measure the held-out conditions (bench/bench_conditions.py, docs/bench/conditions.md).
+# About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
+PRETRAINED_RUN ?= runs/real
+pretrained: setup
+	test -f data/real/train/.simulated || { $(BIN)/binpose data simulate --preset real-train \
+		--out data/real/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 \
+		--seed 11 --overwrite --quiet && touch data/real/train/.simulated; }
+	test -f data/real/train_dr/.simulated || { $(BIN)/binpose data simulate \
+		--preset real-train-dr --out data/real/train_dr --scenes 150 --scans-per-scene 20 \
+		--width 258 --height 193 --seed 12 --overwrite --quiet && touch data/real/train_dr/.simulated; }
+	test -f data/real/calib/.simulated || { $(BIN)/binpose data simulate --preset real-train \
+		--out data/real/calib --scenes 80 --scans-per-scene 10 --width 258 --height 193 \
+		--seed 9200 --overwrite --quiet && touch data/real/calib/.simulated; }
+	test -f runs/pretrained-v1.pt || { mkdir -p runs && git show \
+		b2e0be3:binpose/models/pretrained.pt > runs/pretrained-v1.pt.tmp \
+		&& mv runs/pretrained-v1.pt.tmp runs/pretrained-v1.pt; }
+	$(BIN)/binpose train data/real/train data/real/train_dr --out $(PRETRAINED_RUN) \
+		--head 24 --channels xyzin --epochs 16 --seed 0 --init runs/pretrained-v1.pt --resume
+	$(BIN)/binpose calibrate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/real/calib
+	$(BIN)/python bench/bench_conditions.py --checkpoint $(PRETRAINED_RUN)/binsym9d-l2/best.pt
+	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
+
+# The first shipped model (binpose 0.1.0's, the init of make pretrained): simulate
 # the recipe's training roots, its held-out root and the calibration root (each skipped once
 # complete: the .simulated marker), train, evaluate, calibrate (best.calibration.json).
 # About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
-PRETRAINED_RUN ?= runs/pretrained
-pretrained: setup
+LEGACY_RUN ?= runs/pretrained
+pretrained-legacy: setup
 	test -f data/recipe/train/.simulated || { $(BIN)/binpose data simulate --preset recipe-train \
 		--out data/recipe/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 \
 		--seed 1 --overwrite && touch data/recipe/train/.simulated; }
@@ -59,12 +87,12 @@ pretrained: setup
 	test -f data/recipe/calib/.simulated || { $(BIN)/binpose data simulate --preset held-out \
 		--out data/recipe/calib --scenes 60 --scans-per-scene 10 --width 258 --height 193 \
 		--seed 9100 --overwrite && touch data/recipe/calib/.simulated; }
-	$(BIN)/binpose train data/recipe/train data/recipe/train_dr --out $(PRETRAINED_RUN) \
+	$(BIN)/binpose train data/recipe/train data/recipe/train_dr --out $(LEGACY_RUN) \
 		--head 24 --channels xyzin --epochs 45 --seed 0 --resume
-	$(BIN)/binpose evaluate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/test \
-		--refine icp --out $(PRETRAINED_RUN)/evaluation
-	$(BIN)/binpose calibrate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/recipe/calib
-	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
+	$(BIN)/binpose evaluate $(LEGACY_RUN)/binsym9d-l2/best.pt --data data/recipe/test \
+		--refine icp --out $(LEGACY_RUN)/evaluation
+	$(BIN)/binpose calibrate $(LEGACY_RUN)/binsym9d-l2/best.pt --data data/recipe/calib
+	sha256sum $(LEGACY_RUN)/binsym9d-l2/best.pt
 
 clean-venv:
 	rm -rf $(VENV)

@@ -182,6 +182,46 @@ class Pose:
         return self.R_cam_bin @ S
 
     @property
+    def ambiguous(self) -> bool | None:
+        """Whether the scan leaves a direction of this pose free (never verified then);
+        None when the pose was not verified against its scan."""
+        if self.verification is None or self.verification.get("free") is None:
+            return None
+        return bool(self.verification["free"])
+
+    @property
+    def free_directions(self) -> list[str]:
+        """The directions the scan does not pin down: ``x``, ``y``, ``z`` (slides along
+        the bin's axes) and ``yaw90`` (a turn by 90 degrees about its z); [] when pinned
+        or not verified."""
+        if self.verification is None:
+            return []
+        return list(self.verification.get("free") or [])
+
+    @property
+    def unverified_reason(self) -> str | None:
+        """Why this pose is not verified, in a few words; None when it is (or was never
+        judged)."""
+        if self.verified is not False:
+            return None
+        v = self.verification
+        if v is None:
+            return "not verified against the scan"
+        if v.get("pinhole") is False:
+            return "the scan's pixel grid is not a pinhole camera's: its check is unreliable"
+        free = self.free_directions
+        if free:
+            names = {"x": "slid along x", "y": "slid along y", "z": "slid along z"}
+            said = ", ".join(names.get(f, "turned by 90 deg") for f in free)
+            return f"ambiguous: the scan fits the pose as well {said}"
+        conf = self.confidence
+        if conf is None or conf != conf:
+            return "no calibration: no confidence"
+        thr = (self.calibration or {}).get("threshold")
+        below = "" if thr is None else f" below the threshold {thr:.2f}"
+        return f"confidence {conf:.2f}{below}"
+
+    @property
     def network_pose(self) -> Pose:
         """The network's pose before refinement: :attr:`network`, else this pose."""
         return self if self.network is None else self.network
@@ -242,6 +282,9 @@ class Pose:
             "symmetric_equivalent": self.symmetric_equivalent.tolist(),
             "confidence": self.confidence,
             "verified": self.verified,
+            "ambiguous": self.ambiguous,
+            "free_directions": self.free_directions,
+            "unverified_reason": self.unverified_reason,
             "verification": self.verification,
             "head_confidence": self.head_confidence,
             "valid_pixel_fraction": self.valid_pixel_fraction,

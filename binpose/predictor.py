@@ -59,8 +59,9 @@ if TYPE_CHECKING:
     from binpose.checkpoint import Checkpoint
     from binpose.refine.bin_model import BinModel
     from binpose.refine.confidence import Calibration
+    from binpose.refine.context import RefineContext
     from binpose.refine.icp import IcpConfig
-    from binpose.refine.select import RefineConfig, Selection
+    from binpose.refine.select import RefineConfig
     from binpose.refine.verify import Verification
 
 __all__ = [
@@ -151,6 +152,7 @@ class Predictor:
         fitted_on = None if self.calibration is None else self.calibration.info
         self.calibration_info = {
             "source": None if self.calibration is None else self.calibration.source,
+            "threshold": None if self.calibration is None else self.calibration.threshold,
             # a calibration is fitted for one model's poses; another model's is only a default
             "fitted_for_this_model": bool(
                 fitted_on
@@ -233,24 +235,34 @@ class Predictor:
         return predictor
 
     # -- public API ------------------------------------------------------------------------
-    def predict(self, scan: Scan, refine: RefineMode | None = None) -> Pose:
+    def predict(
+        self, scan: Scan, refine: RefineMode | None = None, bin_model: BinModel | None = None
+    ) -> Pose:
         """Estimate the bin pose in one scan.
 
         Args:
             scan: the scan (``xyz`` (H, W, 3) camera frame mm, ``valid`` (H, W)).
             refine: ``"none"`` / ``"icp"``; None uses the Predictor's default.
+            bin_model: the bin to align and verify (bin frame, mm); None:
+                :meth:`bin_model_for` the scan.
 
         Raises:
             ScanFormatError: fewer than 100 valid points or 1 % valid pixels.
         """
-        return self.predict_batch([scan], refine=refine)[0]
+        return self.predict_batch([scan], refine=refine, bin_model=bin_model)[0]
 
-    def predict_batch(self, scans: Sequence[Scan], refine: RefineMode | None = None) -> list[Pose]:
+    def predict_batch(
+        self,
+        scans: Sequence[Scan],
+        refine: RefineMode | None = None,
+        bin_model: BinModel | None = None,
+    ) -> list[Pose]:
         """Estimate the poses of several scans with one forward pass.
 
         Args:
             scans: the scans; each is checked and preprocessed on its own.
             refine: as in :meth:`predict`.
+            bin_model: as in :meth:`predict`, for every scan.
 
         Returns:
             One :class:`Pose` per scan, in order.
@@ -298,6 +310,7 @@ class Predictor:
                     mode,
                     prep_ms[i],
                     infer_ms,
+                    bin_model,
                 )
             )
         return poses
@@ -313,6 +326,14 @@ class Predictor:
         bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
         return _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
 
+    def context_for(self, scan: Scan, bin_model: BinModel | None = None) -> RefineContext:
+        """The refinement context of one scan: its bin model chosen once (``bin_model``,
+        else :meth:`bin_model_for`) with this Predictor's settings and symmetry."""
+        from binpose.refine.context import RefineContext
+
+        model = bin_model if bin_model is not None else self.bin_model_for(scan)
+        return RefineContext(scan.xyz, scan.valid, model, self.refine_config, self.symmetry)
+
     def _finish(
         self,
         scan: Scan,
@@ -322,6 +343,7 @@ class Predictor:
         mode: RefineMode,
         prep_ms: float,
         infer_ms: float,
+        bin_model: BinModel | None = None,
     ) -> Pose:
         """The final :class:`Pose` of one scan from the network's rotation and translation:
         refined (``mode == "icp"``) or not, verified, with its confidence."""
@@ -340,13 +362,14 @@ class Predictor:
             translation_source=translation_source,
         )
         t0 = time.perf_counter()
+        context = self.context_for(scan, bin_model)
         if mode == "icp":
-            sel = self._refine(scan, network.T_cam_bin)
+            sel = context.refine(network.T_cam_bin)
             source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
             verification, refinement = sel.verification, sel.to_dict()
         else:
             source, T, refined = network.source, network.T_cam_bin, False
-            verification, refinement = self._verify(scan, T), None
+            verification, refinement = context.verify(T), None
         refine_ms = (time.perf_counter() - t0) * 1e3
         confidence, verified = self._judge(verification)
         return Pose(
@@ -375,28 +398,12 @@ class Predictor:
             translation_source=translation_source,
         )
 
-    def _refine(self, scan: Scan, T_net: np.ndarray) -> Selection:
-        """The network's pose and its hypotheses refined by ICP; the best-verified kept."""
-        from binpose.refine.select import refine_and_select
-
-        model = self.bin_model_for(scan)
-        return refine_and_select(
-            scan.xyz, scan.valid, T_net, model, self.refine_config, self.symmetry
-        )
-
-    def _verify(self, scan: Scan, T_cam_bin: np.ndarray) -> Verification:
-        """The verification of one pose against its scan (no refinement)."""
-        from binpose.refine.select import verify_pose
-
-        model = self.bin_model_for(scan)
-        return verify_pose(
-            scan.xyz, scan.valid, T_cam_bin, model, self.refine_config.verify, self.symmetry
-        )
-
     def _judge(self, verification: Verification) -> tuple[float, bool]:
         """``(confidence, verified)`` of a verification (NaN, False without calibration)."""
         if self.calibration is None:
             return math.nan, False
         confidence = self.calibration.confidence(verification)
-        # rays from the origin that no pinhole explains: the verification is unreliable
-        return confidence, self.calibration.verified(confidence) and verification.pinhole
+        # rays from the origin that no pinhole explains: the verification is unreliable;
+        # a pose the scan does not pin down (a free direction) is never verified
+        ok = verification.pinhole and not verification.ambiguous
+        return confidence, self.calibration.verified(confidence) and ok

@@ -98,14 +98,22 @@ class NetworkPose(_Model):
 class Verification(_Model):
     """The final pose rendered into the scan's pixel grid and compared per pixel."""
 
-    score: float = Field(description="inlier_share - violation_share, in [-1, 1]")
-    model_pixels: int = Field(description="sampled pixels where the posed model is seen")
+    score: float = Field(description="inlier_share - violation_share - missing_share, in [-1, 1]")
+    model_pixels: int = Field(
+        description="sampled pixels of the posed model that can give evidence (not hidden by "
+        "the bin's contents, not unseeable)"
+    )
     inlier_share: float = Field(description="share of them measured on the model's surface")
     violation_share: float = Field(
         description="share where the scanner saw through where the model says material is"
     )
-    occluded_share: float = Field(description="share with something in front (neutral)")
-    missing_share: float = Field(description="share without a measurement (neutral)")
+    occluded_share: float = Field(
+        description="share with clutter in front, outside the bin's footprint (neutral)"
+    )
+    missing_share: float = Field(
+        description="share without a measurement where the scanner could have measured the "
+        "model (evidence against the pose)"
+    )
     inlier_rmse_mm: float = Field(description="RMS distance of the inliers along the ray, mm")
     symmetry_index: int = Field(description="the symmetric equivalent that scored best")
     stride: int = Field(description="pixel stride of the sampled rays")
@@ -115,6 +123,26 @@ class Verification(_Model):
     pinhole: bool = Field(
         description="the scan's pixel grid is explained by a pinhole at the camera's origin; "
         "when false the verification is unreliable and the pose is never verified"
+    )
+    slide_margins: list[float] | None = Field(
+        default=None,
+        description="score minus the best score of the pose slid 25 mm either way along the "
+        "bin's x, y and z axes",
+    )
+    free: list[str] | None = Field(
+        default=None,
+        description="directions the scan does not pin down (x, y, z slides, yaw90)",
+    )
+    ambiguous: bool = Field(
+        default=False, description="some direction is free: the pose is never verified"
+    )
+    contents_share: float = Field(
+        default=0.0, description="share of the model's pixels hidden by the bin's contents"
+    )
+    unseeable_share: float = Field(
+        default=0.0,
+        description="share of the model's pixels the scanner could not have measured "
+        "(grazing incidence, projector shadow)",
     )
 
 
@@ -172,7 +200,23 @@ class PredictResponse(_Model):
     )
     verified: bool = Field(
         description="confidence reached the calibration's threshold (chosen for 99.5 % "
-        "precision on held-out scans): act on this pose; false: have it looked at"
+        "precision on held-out scans) and the scan pins the pose down (not ambiguous): act "
+        "on this pose; false: have it looked at"
+    )
+    ambiguous: bool | None = Field(
+        default=None,
+        description="the scan does not pin the pose down: it fits as well slid along a "
+        "bin axis or turned by 90 deg (free_directions say which); never verified. null "
+        "without verification",
+    )
+    free_directions: list[str] = Field(
+        default_factory=list,
+        description="the free directions: x, y, z (slides along the bin's axes), yaw90",
+    )
+    unverified_reason: str | None = Field(
+        default=None,
+        description="why the pose is not verified (ambiguous and its free directions, a "
+        "confidence below the threshold, ...); null when verified",
     )
     verification: Verification = Field(description="the final pose checked against the scan")
     calibration: dict[str, Any] = Field(

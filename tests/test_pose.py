@@ -21,6 +21,7 @@ TO_DICT_KEYS = {
     "symmetric_equivalent", "confidence", "verified", "verification", "head_confidence",
     "valid_pixel_fraction", "dropped_pixels", "calibration", "refined", "network",
     "refinement", "translation_source", "timing_ms",
+    "ambiguous", "free_directions", "unverified_reason",  # issue 23: why not verified
 }  # fmt: skip
 
 
@@ -204,3 +205,28 @@ def test_annotation_pose_is_the_det_fixed_transform():
     R = ann.pose().R_cam_bin
     assert np.linalg.det(R) > 0
     np.testing.assert_array_equal(R, ann.T_cam_bin[:3, :3])
+
+
+def test_the_reason_a_pose_is_not_verified():
+    import numpy as np
+
+    from binpose.pose import Pose
+
+    ver = {"pinhole": True, "free": ["x", "yaw90"]}
+    p = Pose("network+icp", np.eye(3), [0, 0, 1000], verified=False, confidence=0.9,
+             verification=ver)  # fmt: skip
+    assert p.ambiguous is True and p.free_directions == ["x", "yaw90"]
+    assert p.unverified_reason == (
+        "ambiguous: the scan fits the pose as well slid along x, turned by 90 deg"
+    )
+    pinned = {"pinhole": True, "free": []}
+    low = Pose("network", np.eye(3), [0, 0, 1000], verified=False, confidence=0.3,
+               verification=pinned, calibration={"threshold": 0.7})  # fmt: skip
+    assert (
+        low.ambiguous is False
+        and low.unverified_reason == "confidence 0.30 below the threshold 0.70"
+    )
+    ok = Pose("network", np.eye(3), [0, 0, 1000], verified=True, confidence=0.99,
+              verification={"pinhole": True, "free": []})  # fmt: skip
+    assert ok.unverified_reason is None and ok.to_dict()["unverified_reason"] is None
+    assert Pose("network", np.eye(3), [0, 0, 1]).ambiguous is None  # never checked

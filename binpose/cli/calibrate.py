@@ -93,6 +93,7 @@ def run(args: argparse.Namespace) -> int:
         samples.features,
         samples.correct,
         target_precision=args.precision,
+        eligible=~samples.ambiguous,
         info={
             "data": str(args.data),
             "scans": samples.scans,
@@ -104,13 +105,13 @@ def run(args: argparse.Namespace) -> int:
     info = cal.info
     conf = cal.confidence_from_features(samples.features[samples.final])
     ok_final = samples.correct[samples.final]
-    kept = conf >= cal.threshold
+    kept = (conf >= cal.threshold) & ~samples.ambiguous[samples.final]
     precision = float(ok_final[kept].mean()) if kept.any() else float("nan")
     print(
         f"calibrated on {samples.scans} scans, {info['poses']} candidate poses "
         f"({info['correct']} correct): threshold {cal.threshold:.3f} keeps "
         f"{info['coverage_at_threshold']:.1%} of the candidates at precision "
-        f"{info['precision_at_threshold']:.2%}"
+        f"{info['precision_at_threshold']:.2%} ({info['ambiguous']} ambiguous, never verified)"
     )
     print(
         f"final poses on these scans: {kept.mean():.1%} verified, {precision:.2%} of them correct"

@@ -21,14 +21,21 @@ jittered), rims and handle cut-outs, on a floor or a pallet, with boxes, a secon
 items inside as clutter. The scanner: 2064x1544 pinhole (f = 2362 px) scaled to
 --width x --height, a projector 350 mm beside the camera (its shadows are invalid pixels),
 noise growing with distance and incidence, dropouts on steep or dark surfaces, working
-range 458..2118 mm. Bins face the scanner (tilt <= 40 deg) 800..1800 mm away.
+range 458..2118 mm. Scanner poses: by default (--pose-prior legacy) bins face the scanner
+(tilt <= 40 deg) 800..1800 mm away, wholly in view; --pose-prior real resamples the real
+dataset's train/val poses (../shared/real-annotations; bins partly out of view down to
+half), --pose-prior wide draws 590..2000 mm and tilts up to 60 deg. The real-train and
+cond-* presets add full, drafted, flanged, dark and odd-sized bins, pads, walls and other
+scanners; --at-real-poses test renders the real test poses (measurement only).
 
 To exercise the whole loader, a share of the real-like annotations is left-handed
 (det = -1, fixed by the reader) and a share is written as failed annotations
 scan_NNN_bad.txt (deliberately wrong; discovery skips them).
 
-The same arguments and --seed give identical arrays. Example:
+The same arguments and --seed give identical arrays. Examples:
   binpose data simulate --out data/sim --scenes 6 --scans-per-scene 12
+  binpose data simulate --out data/real --preset real-train --scenes 50 --width 258 --height 193
+  binpose data simulate --out data/real-test --at-real-poses test --width 258 --height 193
   binpose data check data/sim"""
 
 

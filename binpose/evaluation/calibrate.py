@@ -38,6 +38,8 @@ class CalibrationSamples:
         features: (N, F) verification features (order of ``FEATURE_NAMES``).
         correct: (N,) bool.
         final: (N,) bool, True for the candidate the selection chose (the final pose).
+        ambiguous: (N,) bool, True where the scan leaves a direction of the pose free (such
+            a pose is never verified, so the threshold is chosen on the others).
         rot_err_deg: (N,) rotation errors, degrees (symmetry-aware).
         t_err_mm: (N,) translation errors, mm.
         scans: scans used.
@@ -47,6 +49,7 @@ class CalibrationSamples:
     features: np.ndarray
     correct: np.ndarray
     final: np.ndarray
+    ambiguous: np.ndarray
     rot_err_deg: np.ndarray
     t_err_mm: np.ndarray
     scans: int
@@ -76,10 +79,10 @@ def collect_calibration_samples(
     from binpose.errors import ScanFormatError
     from binpose.evaluation.evaluate import entry_path
     from binpose.pose import Pose
-    from binpose.refine.select import refine_and_select
     from binpose.scans import read_scan
 
     feats, correct, final, rot, trans = [], [], [], [], []
+    ambiguous: list[bool] = []
     skipped: list[tuple[str, str]] = []
     n_scans = 0
     for entry in tqdm(entries, desc="calibrate", unit="scan", disable=not progress):
@@ -93,15 +96,7 @@ def collect_calibration_samples(
             skipped.append((str(path), exc.message))
             continue
         truth = Pose.from_transform(scan.T_cam_bin, "annotation", symmetry=predictor.symmetry)
-        sel = refine_and_select(
-            scan.xyz,
-            scan.valid,
-            pose.T_network,
-            predictor.bin_model_for(scan),
-            predictor.refine_config,
-            predictor.symmetry,
-            all_margins=True,
-        )
+        sel = predictor.context_for(scan).refine(pose.T_network, all_margins=True)
         n_scans += 1
         for c in sel.candidates:
             candidate = Pose.from_transform(c.T_cam_bin, c.source, symmetry=predictor.symmetry)
@@ -109,6 +104,7 @@ def collect_calibration_samples(
             feats.append(c.verification.features())
             correct.append(e.rotation_deg < CORRECT_ROT_DEG and e.translation_mm < CORRECT_T_MM)
             final.append(c.source == sel.chosen.source)
+            ambiguous.append(c.verification.ambiguous)
             rot.append(e.rotation_deg)
             trans.append(e.translation_mm)
     from binpose.refine.verify import FEATURE_NAMES
@@ -118,6 +114,7 @@ def collect_calibration_samples(
         features=np.asarray(feats, dtype=np.float64).reshape(-1, width),
         correct=np.asarray(correct, dtype=bool),
         final=np.asarray(final, dtype=bool),
+        ambiguous=np.asarray(ambiguous, dtype=bool),
         rot_err_deg=np.asarray(rot, dtype=np.float64),
         t_err_mm=np.asarray(trans, dtype=np.float64),
         scans=n_scans,

@@ -111,6 +111,10 @@ class ScanResult:
         confidence: the final pose's calibrated confidence in [0, 1] (after ICP when ICP
             ran, else the network's pose).
         verified: whether the final pose is marked verified.
+        ambiguous: whether the scan left a direction of the final pose free (None: not
+            verified against the scan).
+        free_directions: those directions (``x``, ``y``, ``z``, ``yaw90``).
+        unverified_reason: why the final pose is not verified ("" when it is).
         timing_ms: the Pose's timing (preprocess, inference, refine, total), ms.
         icp_rot_err_deg / icp_t_err_mm: the errors after ICP (None without ICP).
         icp_accepted / icp_fitness / icp_rmse_mm: ICP's decision and fit (None without).
@@ -129,6 +133,9 @@ class ScanResult:
     t_err_mm: float
     confidence: float = math.nan
     verified: bool = False
+    ambiguous: bool | None = None
+    free_directions: tuple[str, ...] = ()
+    unverified_reason: str = ""
     timing_ms: dict[str, float] = field(default_factory=dict)
     icp_rot_err_deg: float | None = None
     icp_t_err_mm: float | None = None
@@ -463,6 +470,9 @@ def _score_pose(
         t_err_mm=err.translation_mm,
         confidence=float(pose.confidence if pose.confidence is not None else math.nan),
         verified=bool(pose.verified),
+        ambiguous=pose.ambiguous,
+        free_directions=tuple(pose.free_directions),
+        unverified_reason=pose.unverified_reason or "",
         timing_ms=dict(pose.timing_ms),
     )
     bin_model = p.bin_model_for(scan)
@@ -627,6 +637,9 @@ PER_SCAN_FIELDS = (
     "icp_rmse_mm",
     "confidence",
     "verified",
+    "ambiguous",
+    "free_directions",
+    "unverified_reason",
     "diameter_mm",
     "add_s_mm",
     "mssd_mm",
@@ -660,6 +673,9 @@ def per_scan_csv(evals: Sequence[CheckpointEvaluation]) -> str:
                     "icp_rmse_mm": "" if r.icp_rmse_mm is None else repr(r.icp_rmse_mm),
                     "confidence": repr(float(r.confidence)),
                     "verified": int(bool(r.verified)),
+                    "ambiguous": "" if r.ambiguous is None else int(r.ambiguous),
+                    "free_directions": " ".join(r.free_directions),
+                    "unverified_reason": r.unverified_reason,
                     "diameter_mm": repr(float(r.diameter_mm)),
                     "add_s_mm": repr(float(r.add_s_mm)),
                     "mssd_mm": repr(float(r.mssd_mm)),

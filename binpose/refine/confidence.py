@@ -3,7 +3,8 @@
 The confidence is the probability that a pose is *correct* (rotation error < 5 degrees,
 symmetry-aware, and translation error < 10 mm), predicted from the pose's verification
 features (:data:`binpose.refine.verify.FEATURE_NAMES`: inlier, violation, occluded and
-missing shares, inlier RMSE, log of the model's pixel count, turn margin) by a logistic
+missing shares, inlier RMSE, log of the model's pixel count, turn and slide margins,
+contents and unseeable shares) by a logistic
 regression on standardised features:
 
     confidence = 1 / (1 + exp(-(b + sum_i w_i (f_i - mean_i) / scale_i)))
@@ -12,8 +13,9 @@ It is fitted by ``binpose calibrate`` on annotated scans the model was not train
 (scikit-learn's ``LogisticRegression``; the fitted numbers are stored as JSON, and applying
 them needs numpy only). A pose is **verified** when its confidence reaches the stored
 threshold, chosen on the calibration scans as the lowest at which the poses kept are
-correct at the asked precision (99.5 % by default); the calibration file records the
-precision and coverage measured there.
+correct at the asked precision (99.5 % by default), and the scan pins it down (no free
+direction, :attr:`binpose.refine.verify.Verification.ambiguous`); the calibration file
+records the precision and coverage measured there.
 
 Where a calibration is looked up (:func:`calibration_for`): ``<checkpoint stem>.calibration.json``
 beside the checkpoint, else the one shipped with binpose (``binpose/models/
@@ -61,7 +63,9 @@ DEFAULT_CALIBRATION_PATH = (
 )
 """The calibration shipped with binpose (fitted for the pretrained model)."""
 
-FORMAT = "binpose-calibration/1"
+FORMAT = "binpose-calibration/2"
+"""/2: the verification features of the pinned-down test (slide margin, contents and
+unseeable shares; missing measurements as evidence). A /1 file's weights mean other things."""
 
 
 class CalibrationError(BinposeError):
@@ -116,8 +120,11 @@ class Calibration:
 
     def confidence(self, verification: Verification) -> float:
         """The confidence in [0, 1] of one pose's verification."""
-        if verification.turn_margin is None:
-            raise ValueError("the verification lacks its turn_margin (verify with turn_margin)")
+        if verification.turn_margin is None or verification.slide_margins is None:
+            raise ValueError(
+                "the verification lacks its turn_margin and slide margins "
+                "(PoseVerifier.with_margins)"
+            )
         return float(self.confidence_from_features(verification.features())[0])
 
     def verified(self, confidence: float) -> bool:
@@ -150,6 +157,11 @@ def load_calibration(path: str | Path) -> Calibration:
         raise CalibrationError(f"{path}: calibration file not found") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CalibrationError(f"{path}: not a readable calibration JSON ({exc})") from None
+    if isinstance(d, dict) and d.get("format") == "binpose-calibration/1":
+        raise CalibrationError(
+            f"{path}: a calibration of an earlier binpose (binpose-calibration/1, before "
+            "the verification learnt what it cannot see); fit it again with binpose calibrate"
+        )
     if not isinstance(d, dict) or d.get("format") != FORMAT:
         raise CalibrationError(f"{path}: not a binpose calibration (format {FORMAT!r} expected)")
     try:
@@ -225,6 +237,7 @@ def fit_calibration(
     correct: np.ndarray,
     target_precision: float = 0.995,
     info: dict[str, Any] | None = None,
+    eligible: np.ndarray | None = None,
 ) -> Calibration:
     """Fit the logistic confidence and choose the verified threshold.
 
@@ -233,6 +246,8 @@ def fit_calibration(
         correct: (N,) bool, whether each pose was correct (see :data:`CORRECT_ROT_DEG`).
         target_precision: precision of the verified poses to aim for.
         info: provenance to store (data root, command, ...).
+        eligible: (N,) bool, the poses that can be verified at all (not ambiguous); the
+            threshold is chosen among them, the logistic fit sees every pose. None: all.
 
     Raises:
         CalibrationError: too few poses, or only correct / only wrong ones.
@@ -266,7 +281,14 @@ def fit_calibration(
         threshold=1.0,
     )
     conf = cal.confidence_from_features(f)
-    threshold, precision, coverage = choose_threshold(conf, y, target_precision)
+    ok = np.ones(len(y), dtype=bool) if eligible is None else np.asarray(eligible, dtype=bool)
+    if ok.shape != y.shape:
+        raise ValueError(f"eligible must be ({len(y)},), got {ok.shape}")
+    if ok.any():
+        threshold, precision, coverage = choose_threshold(conf[ok], y[ok], target_precision)
+        coverage *= float(ok.mean())  # of all the candidates
+    else:
+        threshold, precision, coverage = 1.0, math.nan, 0.0
     meta = {
         **(info or {}),
         "poses": len(y),
@@ -276,5 +298,6 @@ def fit_calibration(
         "target_precision": float(target_precision),
         "precision_at_threshold": precision,
         "coverage_at_threshold": coverage,
+        "ambiguous": int((~ok).sum()),
     }
     return dataclasses.replace(cal, threshold=threshold, info=meta)

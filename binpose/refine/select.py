@@ -16,9 +16,11 @@ posed model:
 3. the candidates, the unrefined network pose among them, are verified and the highest
    score wins (ties go to the earlier candidate, the network's pose first), so a
    refinement that makes a good pose worse is not taken;
-4. the winner's verification is completed with its ``turn_margin`` (its score minus that
-   of the same pose turned by 90 degrees), a feature of the confidence
-   (:mod:`binpose.refine.confidence`).
+4. the winner's verification is completed with its margins (its score minus that of the
+   same pose turned by 90 degrees, and of the pose slid along each bin axis) and the
+   directions they leave free (:meth:`binpose.refine.verify.PoseVerifier.with_margins`):
+   features of the confidence (:mod:`binpose.refine.confidence`), and a free direction
+   makes the pose ambiguous, never verified.
 
 Frames and units: points and poses in the camera frame, mm; ``T_cam_bin`` bin -> camera.
 """
@@ -172,7 +174,7 @@ def verify_pose(
     config: VerifyConfig | None = None,
     symmetry: SymmetryGroup = BIN_SYMMETRY,
 ) -> Verification:
-    """Verify one pose against its organised scan (with ``turn_margin``), no refinement.
+    """Verify one pose against its organised scan (with its margins), no refinement.
 
     Args:
         xyz: (H, W, 3) the scan's points, camera frame, mm.
@@ -183,7 +185,8 @@ def verify_pose(
         symmetry: the bin's symmetry group.
     """
     xyz, valid = _check_scan(xyz, valid)
-    return PoseVerifier(xyz, valid, model, config, symmetry).verify(T_cam_bin, turn_margin=True)
+    verifier = PoseVerifier(xyz, valid, model, config, symmetry)
+    return verifier.with_margins(verifier.verify(T_cam_bin), T_cam_bin)
 
 
 ICP_THREADS = min(4, os.cpu_count() or 1)
@@ -209,6 +212,7 @@ def refine_and_select(
     config: RefineConfig | None = None,
     symmetry: SymmetryGroup = BIN_SYMMETRY,
     all_margins: bool = False,
+    verifier: PoseVerifier | None = None,
 ) -> Selection:
     """Refine the hypotheses around ``T_init`` and keep the best-verified pose.
 
@@ -219,8 +223,10 @@ def refine_and_select(
         model: the bin mesh (bin frame, mm).
         config: hypotheses, ICP and verification parameters.
         symmetry: the bin's symmetry group (bin frame).
-        all_margins: fill ``turn_margin`` in every candidate's verification, not only the
+        all_margins: fill the margins in every candidate's verification, not only the
             winner's (``binpose calibrate`` learns from all candidates).
+        verifier: the :class:`PoseVerifier` of this scan and model when the caller has
+            one (a :class:`~binpose.refine.context.RefineContext`); None builds it.
 
     Returns:
         The :class:`Selection` (the network's own pose when no ICP result verifies better).
@@ -231,7 +237,8 @@ def refine_and_select(
     T_init = np.asarray(T_init, dtype=np.float64)
     if T_init.shape != (4, 4) or not np.all(np.isfinite(T_init)):
         raise ValueError(f"T_init must be a finite (4, 4) transform, got {T_init.shape}")
-    verifier = PoseVerifier(xyz, valid, model, cfg.verify, symmetry)
+    if verifier is None:
+        verifier = PoseVerifier(xyz, valid, model, cfg.verify, symmetry)
 
     hypotheses = [("network", T_init)]
     for angle in cfg.yaw_turns_deg:
@@ -264,13 +271,13 @@ def refine_and_select(
     for c in candidates[1:]:
         if c.verification.score > best.verification.score:
             best = c
-    final = verifier.with_turn_margin(best.verification, best.T_cam_bin)
+    final = verifier.with_margins(best.verification, best.T_cam_bin)
     if all_margins:
         candidates = [
             Candidate(
                 c.source,
                 c.T_cam_bin,
-                final if c is best else verifier.with_turn_margin(c.verification, c.T_cam_bin),
+                final if c is best else verifier.with_margins(c.verification, c.T_cam_bin),
                 c.fit,
             )
             for c in candidates

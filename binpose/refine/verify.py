@@ -17,12 +17,33 @@ and the tolerance ``tau`` (:attr:`VerifyConfig.inlier_mm`):
 - **inlier**: ``|r| <= tau``, the model's surface was measured where it should be;
 - **violation** (free space): ``r > tau``, the scanner saw *through* where the model
   says there is material, so the model cannot be there;
-- **occluded**: ``r < -tau``, something in front of the model (clutter, the bin's
-  content): neutral, neither for nor against the pose;
-- **missing**: no measurement at that pixel (dropout, projector shadow): neutral.
+- **contents**: ``r < -tau`` and the observed point lies inside the posed bin's
+  footprint, below 1.5 x its height: the bin's contents (a full bin hides its floor and
+  inner walls). Expected, not evidence either way: neutral, counted apart from the
+  occluded pixels so that the confidence can tell a full bin from a hidden one; the
+  pixel stays in the denominator (hidden is not confirmed, and a pose sunk behind the
+  scene cannot score on a handful of pixels);
+- **occluded**: ``r < -tau`` elsewhere, something in front of the model (clutter): neutral;
+- **unseeable**: no measurement where the scanner could not have measured the model
+  under this pose: at grazing incidence (camera or projector, :attr:`VerifyConfig.
+  grazing_deg`), or in the projector's shadow (:attr:`VerifyConfig.projector_mm`), cast
+  by the posed model itself or by a measured surface in front of the segment to the
+  projector. Neutral and out of the denominator; model pixels outside the image are
+  never cast at all;
+- **missing**: no measurement anywhere else: the scanner should have seen the model's
+  surface there and saw nothing, **evidence against** the pose (as a violation is).
 
-The score is ``inlier_share - violation_share`` in [-1, 1], both shares over the model's
-pixels (the covered share of the model's visible surface, minus the share it contradicts).
+The score is ``inlier_share - violation_share - missing_share`` in [-1, 1], the shares
+over the model's pixels the scanner could have measured (all but the unseeable ones).
+
+**Is the pose pinned down?** A pose can fit what is visible and still be free to move: a
+bin slid along a wall whose far end is out of view, a near-square bin turned by 90 deg.
+:meth:`PoseVerifier.with_margins` scores the pose slid by :attr:`VerifyConfig.slide_mm`
+both ways along each of the bin's axes, and turned by 90 deg about its z; each margin is
+the pose's score minus the best of the moved poses'. A margin below
+:attr:`VerifyConfig.min_margin` names a **free** direction (``x``, ``y``, ``z``, ``yaw90``):
+the scan does not tell the pose from the moved one, and the pose is **ambiguous**, never
+verified however well it fits.
 A bin turned by 90 degrees can fit its rim well by point-to-plane distance, but its long
 walls then hang over the floor: they are violations. The pose is scored for every element
 of the bin's symmetry group (``R @ S``) and the best is kept, so the score is a property of
@@ -37,11 +58,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
 from binpose.refine.bin_model import BinModel
-from binpose.scans.pinhole import fit_pinhole
+from binpose.scans.pinhole import Pinhole, fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rot_z, with_rotation
 
@@ -62,6 +84,9 @@ FEATURE_NAMES = (
     "inlier_rmse_mm",
     "log_model_pixels",
     "turn_margin",
+    "slide_margin",
+    "contents_share",
+    "unseeable_share",
 )
 """The verification features a calibration sees (:meth:`Verification.features`)."""
 
@@ -75,13 +100,28 @@ class VerifyConfig:
             surface still matches the model's.
         max_rays: at most this many pixel rays are cast (the pixel stride grows with the
             scan's size: stride 1 at 258x193, 2 at 516x386, 8 at 2064x1544).
-        min_model_pixels: fewer pixels of the model in view and the score is -1 (the pose
-            puts the bin out of the picture, or too small to judge).
+        min_model_pixels: fewer pixels of the model that can give evidence and the score
+            is -1 (the pose puts the bin out of the picture, or too small to judge).
+        grazing_deg: a model pixel seen (by the camera or the projector) at an incidence
+            beyond this many degrees is unseeable when unmeasured.
+        projector_mm: the projector's centre in the camera frame, mm (a PhoXi-class
+            scanner: beside the camera along +x; the simulator's 350 mm); None: shadows
+            are not modelled (only grazing incidence explains a missing measurement).
+        contents_height: contents reach up to this multiple of the bin's height above
+            its bottom (items above the rim of a full bin).
+        slide_mm: how far the pose is slid along each bin axis to test if it is pinned.
+        min_margin: the least score margin over the slid and turned poses for a direction
+            to count as pinned down.
     """
 
     inlier_mm: float = 8.0
     max_rays: int = 60_000
     min_model_pixels: int = 30
+    grazing_deg: float = 75.0
+    projector_mm: tuple[float, float, float] | None = (350.0, 0.0, 0.0)
+    contents_height: float = 1.5
+    slide_mm: float = 25.0
+    min_margin: float = 0.02
 
     def __post_init__(self) -> None:
         if not (self.inlier_mm > 0 and math.isfinite(self.inlier_mm)):
@@ -90,6 +130,10 @@ class VerifyConfig:
             raise ValueError(f"max_rays must be >= 100, got {self.max_rays}")
         if self.min_model_pixels < 1:
             raise ValueError(f"min_model_pixels must be >= 1, got {self.min_model_pixels}")
+        if not 0.0 < self.grazing_deg <= 90.0:
+            raise ValueError(f"grazing_deg must be in (0, 90], got {self.grazing_deg}")
+        if not (self.slide_mm > 0 and self.contents_height >= 1.0):
+            raise ValueError("slide_mm must be > 0 and contents_height >= 1")
 
 
 @dataclass(frozen=True)
@@ -97,12 +141,15 @@ class Verification:
     """How a pose agrees with its scan, per pixel (see the module docstring).
 
     Attributes:
-        score: ``inlier_share - violation_share``, in [-1, 1] (-1 with too few pixels).
-        model_pixels: sampled pixels where the posed model is seen.
+        score: ``inlier_share - violation_share - missing_share``, in [-1, 1] (-1 with
+            too few pixels).
+        model_pixels: sampled pixels of the posed model the scanner could have measured
+            (all but the unseeable ones).
         inlier_share: share of them measured on the model's surface (within ``tau``).
         violation_share: share seen through (observed farther than the model by > ``tau``).
-        occluded_share: share with something in front (observed nearer by > ``tau``).
-        missing_share: share without a measurement.
+        occluded_share: share with clutter in front (observed nearer by > ``tau``, outside
+            the bin's footprint; the bin's contents are :attr:`contents_share`).
+        missing_share: share without a measurement where the scanner could have measured.
         inlier_rmse_mm: RMS of ``r`` over the inliers, mm (0 when there are none).
         symmetry_index: the element of the symmetry group that scored best.
         stride: the pixel stride the rays were sampled at.
@@ -113,6 +160,14 @@ class Verification:
         turn_margin: ``score`` minus the score of the same pose turned by 90 degrees about
             the bin's z axis (how clearly the scan tells the bin's orientation); None
             until :meth:`PoseVerifier.verify` is asked for it.
+        slide_margins: ``score`` minus the best score of the pose slid by
+            ``slide_mm`` either way along the bin's x, y and z axes, (3,); None until
+            asked for (:meth:`PoseVerifier.with_margins`).
+        free: the directions the scan does not pin down (``x``, ``y``, ``z``, ``yaw90``:
+            margins below ``min_margin``); None until the margins are computed.
+        contents_share: share of them hidden by the bin's contents.
+        unseeable_share: share of all the posed model's pixels the scanner could not have
+            measured (grazing incidence, projector shadow).
     """
 
     score: float
@@ -126,6 +181,20 @@ class Verification:
     stride: int = 1
     turn_margin: float | None = None
     pinhole: bool = True
+    slide_margins: tuple[float, float, float] | None = None
+    free: tuple[str, ...] | None = None
+    contents_share: float = 0.0
+    unseeable_share: float = 0.0
+
+    @property
+    def slide_margin(self) -> float:
+        """The smallest of :attr:`slide_margins` (0 until they are computed)."""
+        return 0.0 if self.slide_margins is None else float(min(self.slide_margins))
+
+    @property
+    def ambiguous(self) -> bool:
+        """Whether some direction is free (the margins computed and one below the least)."""
+        return bool(self.free)
 
     def features(self) -> np.ndarray:
         """(len(FEATURE_NAMES),) float64 in the order of :data:`FEATURE_NAMES`."""
@@ -138,13 +207,20 @@ class Verification:
                 self.inlier_rmse_mm,
                 math.log1p(self.model_pixels),
                 0.0 if self.turn_margin is None else self.turn_margin,
+                self.slide_margin,
+                self.contents_share,
+                self.unseeable_share,
             ],
             dtype=np.float64,
         )
 
-    def to_dict(self) -> dict[str, float | int | None]:
-        """JSON-able fields."""
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able fields (with ``ambiguous``)."""
+        d: dict[str, Any] = asdict(self)
+        d["slide_margins"] = None if self.slide_margins is None else list(self.slide_margins)
+        d["free"] = None if self.free is None else list(self.free)
+        d["ambiguous"] = self.ambiguous
+        return d
 
 
 @dataclass(frozen=True)
@@ -158,6 +234,8 @@ class ScanRays:
         pinhole: whether the rays of invalid pixels came from a fitted pinhole (else the
             sample holds only valid pixels and ``missing_share`` is always 0).
         shape: (H, W) of the scan.
+        depth_mm: (H, W) float32 the observed depth Z per pixel, mm; NaN = none.
+        intrinsics: the fitted pinhole (None when :attr:`pinhole` is False).
     """
 
     directions: np.ndarray
@@ -165,6 +243,8 @@ class ScanRays:
     stride: int
     pinhole: bool
     shape: tuple[int, int]
+    depth_mm: np.ndarray | None = None
+    intrinsics: Pinhole | None = None
 
 
 def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> ScanRays:
@@ -207,6 +287,8 @@ def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> Sca
         stride=stride,
         pinhole=pin is not None,
         shape=(H, W),
+        depth_mm=np.where(valid & (xyz[..., 2] > 0), xyz[..., 2], np.nan).astype(np.float32),
+        intrinsics=pin,
     )
 
 
@@ -243,6 +325,7 @@ class PoseVerifier:
             o3d.core.Tensor(model.vertices.astype(np.float32)),
             o3d.core.Tensor(model.triangles.astype(np.uint32)),
         )
+        self._bounds = model.bounds
 
     def model_distances(self, T_cam_bin: np.ndarray) -> np.ndarray:
         """(M,) distance along each sampled ray to the posed model, mm (inf: no hit).
@@ -250,6 +333,11 @@ class PoseVerifier:
         Args:
             T_cam_bin: (4, 4) the pose, bin -> camera, mm.
         """
+        return self._cast(T_cam_bin)[0]
+
+    def _cast(self, T_cam_bin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The sampled rays cast at the posed model: (M,) float64 distance (mm, inf: no
+        hit) and (M, 3) float32 the hit triangle's normal, bin frame."""
         T = np.asarray(T_cam_bin, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise ValueError(f"T_cam_bin must be a finite (4, 4) transform, got {T.shape}")
@@ -258,36 +346,119 @@ class PoseVerifier:
         rays = np.empty((len(self.rays.directions), 6), dtype=np.float32)
         rays[:, :3] = -R.T @ t
         rays[:, 3:] = self.rays.directions @ R  # row form of R^T d
-        hit = self._scene.cast_rays(self._o3d.core.Tensor(rays))["t_hit"].numpy()
-        return hit.astype(np.float64)
+        out = self._scene.cast_rays(self._o3d.core.Tensor(rays))
+        return out["t_hit"].numpy().astype(np.float64), out["primitive_normals"].numpy()
+
+    def _unseeable(
+        self, T: np.ndarray, d_model: np.ndarray, normals: np.ndarray, rays: np.ndarray
+    ) -> np.ndarray:
+        """(K,) bool: which of K unmeasured model pixels the scanner could not have measured
+        under the pose ``T`` (4, 4): grazing incidence, or the projector's shadow.
+
+        Args:
+            d_model: (K,) distance to the model along each pixel's ray, mm.
+            normals: (K, 3) the model's normal there, bin frame.
+            rays: (K, 3) unit ray directions, camera frame.
+        """
+        cfg = self.config
+        R, t = T[:3, :3], T[:3, 3]
+        n_cam = normals.astype(np.float64) @ R.T
+        p_cam = rays.astype(np.float64) * d_model[:, None]
+        n_cam *= np.where(np.sum(n_cam * rays, axis=1) > 0, -1.0, 1.0)[:, None]  # face the camera
+        cos_graze = math.cos(math.radians(cfg.grazing_deg))
+        out = np.abs(np.sum(n_cam * rays, axis=1)) < cos_graze
+        if cfg.projector_mm is None:
+            return out
+        proj = np.asarray(cfg.projector_mm, dtype=np.float64)
+        to_proj = proj - p_cam
+        r_proj = np.linalg.norm(to_proj, axis=1)
+        cos_p = np.sum(n_cam * to_proj, axis=1) / np.maximum(r_proj, 1e-9)
+        out |= cos_p < cos_graze  # grazing or facing away from the projector
+        # shadow by the posed model itself: the segment from the surface to the projector
+        start = p_cam + 0.5 * n_cam
+        seg = np.empty((len(start), 6), dtype=np.float32)
+        seg[:, :3] = (start - t) @ R  # bin frame
+        seg[:, 3:] = (proj - start) @ R
+        hit = self._scene.test_occlusions(self._o3d.core.Tensor(seg), tnear=1e-3, tfar=1.0)
+        out |= hit.numpy().astype(bool)
+        # shadow by a measured surface: a point of the segment hidden behind the scan
+        pin, depth = self.rays.intrinsics, self.rays.depth_mm
+        if pin is not None and depth is not None:
+            Hh, Ww = depth.shape
+            for f in np.linspace(0.05, 0.6, 12):  # up to 60 % of the way to the projector
+                q = start + f * (proj - start)
+                z = q[:, 2]
+                ok = z > 1.0
+                u = np.round(pin.fx * q[:, 0] / np.where(ok, z, 1.0) + pin.cx).astype(np.int64)
+                v = np.round(pin.fy * q[:, 1] / np.where(ok, z, 1.0) + pin.cy).astype(np.int64)
+                ok &= (u >= 0) & (u < Ww) & (v >= 0) & (v < Hh)
+                obs = np.full(len(q), np.nan)
+                obs[ok] = depth[v[ok], u[ok]]
+                with np.errstate(invalid="ignore"):
+                    out |= obs < z - cfg.inlier_mm
+        return out
+
+    def _in_footprint(self, T: np.ndarray, points_cam: np.ndarray) -> np.ndarray:
+        """(K,) bool: which camera-frame points (K, 3) lie inside the posed bin's footprint
+        (5 mm inside its outer box in x and y), from its bottom up to ``contents_height``
+        times its height: where the bin's contents are."""
+        p = (points_cam - T[:3, 3]) @ T[:3, :3]  # bin frame
+        lo, hi = self._bounds
+        height = hi[2] - lo[2]
+        return (
+            (p[:, 0] > lo[0] + 5.0)
+            & (p[:, 0] < hi[0] - 5.0)
+            & (p[:, 1] > lo[1] + 5.0)
+            & (p[:, 1] < hi[1] - 5.0)
+            & (p[:, 2] > lo[2] + 5.0)
+            & (p[:, 2] < lo[2] + self.config.contents_height * height)
+        )
 
     def _verify_one(self, T: np.ndarray, k: int) -> Verification:
         cfg = self.config
-        d_model = self.model_distances(T)
-        seen = np.isfinite(d_model)
-        n = int(seen.sum())
+        d_all, n_all = self._cast(T)
+        seen = np.isfinite(d_all)
+        n_seen = int(seen.sum())
+        d_model = d_all[seen]
+        d_obs = self.rays.observed_mm[seen].astype(np.float64)
+        dirs = self.rays.directions[seen]
+        measured = np.isfinite(d_obs)
+        r = np.where(measured, d_obs - d_model, 0.0)
+        inl = measured & (np.abs(r) <= cfg.inlier_mm)
+        viol = measured & (r > cfg.inlier_mm)
+        front = measured & (r < -cfg.inlier_mm)
+        contents = np.zeros_like(front)
+        if front.any():
+            idx = np.flatnonzero(front)
+            contents[idx] = self._in_footprint(T, dirs[idx] * d_obs[idx, None])
+        unseeable = np.zeros_like(measured)
+        if (~measured).any():
+            idx = np.flatnonzero(~measured)
+            unseeable[idx] = self._unseeable(T, d_model[idx], n_all[seen][idx], dirs[idx])
+        missing = ~measured & ~unseeable
+        n = n_seen - int(unseeable.sum())
+        base = max(n_seen, 1)
         if n < cfg.min_model_pixels:
             return Verification(
-                -1.0, n, 0.0, 0.0, 0.0, 0.0, 0.0, k, self.rays.stride, pinhole=self.rays.pinhole
-            )
-        d_obs = self.rays.observed_mm[seen].astype(np.float64)
-        measured = np.isfinite(d_obs)
-        r = d_obs[measured] - d_model[seen][measured]
-        inl = np.abs(r) <= cfg.inlier_mm
-        n_in, n_viol = int(inl.sum()), int((r > cfg.inlier_mm).sum())
-        n_occ = int((r < -cfg.inlier_mm).sum())
+                -1.0, n, 0.0, 0.0, 0.0, 0.0, 0.0, k, self.rays.stride,
+                pinhole=self.rays.pinhole,
+                unseeable_share=float(unseeable.sum()) / base,
+            )  # fmt: skip
+        n_in, n_viol, n_miss = int(inl.sum()), int(viol.sum()), int(missing.sum())
         rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else 0.0
         return Verification(
-            score=(n_in - n_viol) / n,
+            score=(n_in - n_viol - n_miss) / n,
             model_pixels=n,
             inlier_share=n_in / n,
             violation_share=n_viol / n,
-            occluded_share=n_occ / n,
-            missing_share=float((~measured).sum()) / n,
+            occluded_share=float((front & ~contents).sum()) / n,
+            missing_share=n_miss / n,
             inlier_rmse_mm=rmse,
             symmetry_index=k,
             stride=self.rays.stride,
             pinhole=self.rays.pinhole,
+            contents_share=float(contents.sum()) / n,
+            unseeable_share=float(unseeable.sum()) / base,
         )
 
     def verify(self, T_cam_bin: np.ndarray, turn_margin: bool = False) -> Verification:
@@ -321,3 +492,30 @@ class PoseVerifier:
         T = np.asarray(T_cam_bin, dtype=np.float64)
         turned = self.verify(with_rotation(T, T[:3, :3] @ rot_z(math.pi / 2)))
         return dataclasses.replace(verification, turn_margin=verification.score - turned.score)
+
+    def with_margins(self, verification: Verification, T_cam_bin: np.ndarray) -> Verification:
+        """``verification`` (of ``T_cam_bin``) with its turn and slide margins and the free
+        directions filled in (module docstring: is the pose pinned down?).
+
+        Args:
+            verification: :meth:`verify` of ``T_cam_bin`` in this scan.
+            T_cam_bin: (4, 4) the pose, bin -> camera, mm.
+        """
+        T = np.asarray(T_cam_bin, dtype=np.float64)
+        v = self.with_turn_margin(verification, T)
+        margins = []
+        for axis in range(3):
+            step = T[:3, axis] * self.config.slide_mm  # the bin's axis, camera frame
+            moved = []
+            for sign in (1.0, -1.0):
+                S = T.copy()
+                S[:3, 3] += sign * step
+                moved.append(self.verify(S).score)
+            margins.append(float(verification.score - max(moved)))
+        least = self.config.min_margin
+        free = [name for name, m in zip("xyz", margins, strict=True) if m < least]
+        assert v.turn_margin is not None
+        if v.turn_margin < least:
+            free.append("yaw90")
+        mx, my, mz = margins
+        return dataclasses.replace(v, slide_margins=(mx, my, mz), free=tuple(free))

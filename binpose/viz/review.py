@@ -140,7 +140,7 @@ class ScanReview:
             flags.append(f"prediction-failed {source} ({message})")
         for est in self.estimates:
             if est.verified is False:
-                flags.append(f"unverified {est.source} (confidence {est.confidence:.2f})")
+                flags.append(f"unverified {est.source} ({est.unverified_reason})")
         self.flags = flags
         return flags
 

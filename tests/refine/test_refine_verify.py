@@ -211,3 +211,91 @@ def test_selection_work_is_bounded(bin_scan):
     assert [c.source for c in sel.candidates] == ["network", "network+icp"]
     none = refine_and_select(xyz, valid, T, MODEL, RefineConfig(yaw_turns_deg=(), max_icp_runs=0))
     assert [c.source for c in none.candidates] == ["network"] and not none.refined
+
+
+# -- what the scan cannot show: free directions, contents, the projector's shadow -----------
+
+
+def test_a_fully_seen_bin_is_pinned_down(bin_scan):
+    T, xyz, valid = bin_scan
+    v = verify_pose(xyz, valid, T, MODEL)
+    assert v.free == () and not v.ambiguous, v
+    assert v.slide_margins is not None and min(v.slide_margins) > 0.05
+
+
+def test_a_bin_whose_short_walls_are_out_of_view_is_free_along_its_long_side():
+    # 450 mm away the image spans +-207 mm at the floor's depth: the short walls (inner faces
+    # at x = +-285) lie far beyond it (a 25 mm slide does not bring them in), a long wall
+    # (y = -200, shifted 120 mm into view) and the floor are seen: nothing tells x
+    T = _pose(yaw_deg=0.0, tilt_deg=0.0, t=(0.0, 120.0, 450.0))
+    xyz, valid = _render(T)
+    v = verify_pose(xyz, valid, T, MODEL)
+    assert v.score > 0.9  # what is seen fits perfectly...
+    assert "x" in v.free and "y" not in v.free and v.ambiguous, v  # ...but x is free
+    slid = T.copy()
+    slid[:3, 3] += T[:3, 0] * 100.0  # the failure: slid along the long side
+    s = verify_pose(xyz, valid, slid, MODEL)
+    assert s.score > 0.9 and "x" in s.free, s  # fits as well, and is flagged, not verified
+
+
+def test_contents_inside_the_bin_are_told_apart_from_clutter():
+    T = _pose()
+    # a slab filling the cavity 60 mm above the inner floor, in the bin frame
+    lo, hi = np.array([-270.0, -170.0, -27.0]), np.array([270.0, 170.0, 33.0])
+    k = np.arange(8)
+    corners = lo + np.stack([k & 1, (k >> 1) & 1, (k >> 2) & 1], 1) * (hi - lo)
+    faces = np.array(
+        [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+         [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
+    )  # fmt: skip
+    slab = (corners @ T[:3, :3].T + T[:3, 3], faces)
+    xyz, valid = _render(T, extra=[slab])
+    v = PoseVerifier(xyz, valid, MODEL).verify(T)
+    assert v.contents_share > 0.3 and v.occluded_share < 0.02, v
+    assert v.violation_share < 0.01
+
+
+def test_projector_shadows_are_unseeable_not_missing():
+    from binpose.refine.bin_model import BinModel
+    from binpose.refine.verify import VerifyConfig
+    from data_tools.simulator import (
+        BIN_CLASSES,
+        REFERENCE_CAMERA,
+        RayScene,
+        ScannerModel,
+        build_scene,
+        sample_camera_pose,
+        simulate_scan,
+    )
+
+    rng = np.random.default_rng(3)
+    scene = build_scene(rng, BIN_CLASSES["large_wooden_box"], clutter=False)
+    camera = REFERENCE_CAMERA.scaled(258, 193)
+    T_cam_world = sample_camera_pose(rng, scene, camera)
+    sim = simulate_scan(RayScene(scene.objects), T_cam_world, camera, ScannerModel.ideal(), rng)
+    T = T_cam_world @ scene.T_world_bin
+    model = BinModel(scene.bin_mesh.vertices, scene.bin_mesh.triangles)
+    xyz = np.where(sim.valid[..., None], sim.xyz, 0.0)
+    blind = PoseVerifier(xyz, sim.valid, model, VerifyConfig(projector_mm=None)).verify(T)
+    seeing = PoseVerifier(xyz, sim.valid, model).verify(T)  # the projector 350 mm along +x
+    assert blind.missing_share > 0.03, blind  # the deep box's walls shadow its floor
+    assert seeing.missing_share < 0.2 * blind.missing_share, seeing
+    assert seeing.unseeable_share > 0.03 and seeing.score > blind.score
+
+
+def test_a_context_verifies_and_refines_with_one_verifier(bin_scan):
+    from binpose.metrics import rotation_error_deg
+    from binpose.refine.context import RefineContext
+
+    T, xyz, valid = bin_scan
+    ctx = RefineContext(xyz, valid, MODEL)
+    v = ctx.verify(T)
+    verifier = ctx.verifier
+    sel = ctx.refine(_turned(T, 90.0))
+    assert ctx.verifier is verifier  # one verifier for every pose of this scan
+    assert v.free == () and v.slide_margins is not None
+    assert sel.verification.free == () and not sel.verification.ambiguous
+    err = rotation_error_deg(sel.T_cam_bin[:3, :3], T[:3, :3], symmetries=BIN_SYMMETRY)
+    assert float(err) < 1.0
+    with pytest.raises(ValueError, match="need xyz"):
+        RefineContext(xyz[..., :2], valid, MODEL)
