@@ -47,7 +47,8 @@ format: setup
 # first model (its file from git history, commit b2e0be3; make pretrained-legacy trains
 # it again) on them, calibrate (best.calibration.json), and
 # measure the held-out conditions (bench/bench_conditions.py, docs/bench/conditions.md).
-# About 75 minutes on 2 CPU cores; run it again to continue an interrupted run (--resume).
+# About 100 minutes on 2 CPU cores (simulation 12, training 35, calibration 30, the
+# conditions 25); run it again to continue an interrupted run (--resume).
 PRETRAINED_RUN ?= runs/real
 pretrained: setup
 	test -f data/real/train/.simulated || { $(BIN)/binpose data simulate --preset real-train \

@@ -145,7 +145,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--roots", nargs="+", default=list(ROOTS), choices=ROOTS)
     ap.add_argument("--scenes", type=int, default=24, help="scenes per cond-* root")
     ap.add_argument("--scans", type=int, default=5, help="scans per scene of a cond-* root")
-    ap.add_argument("--limit", type=int, default=None, help="at most this many scans per root")
+    ap.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="at most this many scans per cond-* root (real-test-poses and held-out: all)",
+    )
     ap.add_argument("--out", type=Path, default=Path("docs/bench/conditions.md"))
     args = ap.parse_args(argv)
 
@@ -154,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.roots:
         root = args.data / name
         simulate(name, root, args.scenes, args.scans)
-        rows[name] = evaluate(predictor, root, args.limit)
+        rows[name] = evaluate(predictor, root, args.limit if name.startswith("cond-") else None)
         r = rows[name]
         print(
             f"{name:16s} n={r['scans']:4d} net {r['net_mean']:6.2f}/{r['net_median']:5.2f} deg "
@@ -172,6 +177,8 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
     pooled_v = sum(r["n_verified"] for r in rows.values())
     pooled_w = sum(r["wrong_verified"] for r in rows.values())
     cmd = "    .venv/bin/python bench/bench_conditions.py --checkpoint " + str(args.checkpoint)
+    if args.limit is not None:
+        cmd += f" --limit {args.limit}"
     lines = [
         "# Held-out conditions (`bench/bench_conditions.py`)",
         "",

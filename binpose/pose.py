@@ -204,9 +204,7 @@ class Pose:
         judged)."""
         if self.verified is not False:
             return None
-        v = self.verification
-        if v is None:
-            return "not verified against the scan"
+        v = self.verification or {}
         if v.get("pinhole") is False:
             return "the scan's pixel grid is not a pinhole camera's: its check is unreliable"
         free = self.free_directions
@@ -216,7 +214,7 @@ class Pose:
             return f"ambiguous: the scan fits the pose as well {said}"
         conf = self.confidence
         if conf is None or conf != conf:
-            return "no calibration: no confidence"
+            return "no calibration: no confidence" if v else "not verified against the scan"
         thr = (self.calibration or {}).get("threshold")
         below = "" if thr is None else f" below the threshold {thr:.2f}"
         return f"confidence {conf:.2f}{below}"

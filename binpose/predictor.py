@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from binpose.errors import ScanFormatError
+from binpose.errors import CheckpointError, ScanFormatError
 from binpose.pose import REFINE_MODES, Pose, RefineMode, check_refine_mode
 from binpose.scans.types import Scan
 from binpose.symmetry import SymmetryGroup
@@ -99,6 +99,16 @@ def check_enough_points(scan: Scan) -> None:
             f"{MIN_VALID_POINTS} points and {MIN_VALID_FRACTION:.0%} of the pixels are "
             "needed to estimate a pose",
         )
+
+
+def _without_companion(predictor: Predictor) -> Predictor:
+    """A shallow copy of ``predictor`` without its companion (so a batch of scans that all
+    have intensity runs on the model itself)."""
+    import copy
+
+    clone = copy.copy(predictor)
+    clone.companion = None
+    return clone
 
 
 @functools.lru_cache(maxsize=16)
@@ -161,6 +171,8 @@ class Predictor:
                 and self.config.bin_decode == checkpoint.config.bin_decode
             ),
         }
+        # the model that answers scans without an intensity image (from_checkpoint sets it)
+        self.companion: Predictor | None = None
         if bin_box_mm is None:
             bin_box_mm = (checkpoint.meta or {}).get("bin_box_mm")
         self.bin_box_mm = None if bin_box_mm is None else np.asarray(bin_box_mm, float)
@@ -181,6 +193,7 @@ class Predictor:
         warmup: bool = True,
         calibration: Calibration | str | Path | Literal[False] | None = None,
         bin_decode: str | None = None,
+        companion: str | Path | Literal[False] | None = None,
     ) -> Predictor:
         """Load a checkpoint once and build its network in eval mode.
 
@@ -203,6 +216,10 @@ class Predictor:
                 False: none (every confidence NaN, nothing verified; ``binpose calibrate``).
             bin_decode: ``"soft"`` or ``"argmax"``: how a binned head (ids 3, 4, 13, 14)
                 decodes its class logits; None: as it was trained (the checkpoint's).
+            companion: a checkpoint without the intensity channel that answers the scans
+                without an intensity image when this model needs one (:attr:`companion`);
+                None: the shipped positions-only model for the shipped model (when
+                installed), else none; False: none (such scans are refused).
 
         Raises:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
@@ -232,7 +249,38 @@ class Predictor:
 
             with torch.inference_mode():
                 model(torch.zeros((1, *predictor.input_spec.shape), device=device))
+        comp = cls._companion_path(path, predictor, companion)
+        if comp is not None:
+            predictor.companion = cls.from_checkpoint(
+                comp,
+                device,
+                refine,
+                icp_config=icp_config,
+                bin_box_mm=bin_box_mm,
+                warmup=warmup,
+                calibration=False if calibration is False else None,
+                companion=False,
+            )
+            if predictor.companion.input_spec.uses_intensity:
+                raise CheckpointError(
+                    f"{comp}: a companion must not need the intensity image "
+                    f"(its channels are {predictor.companion.input_spec.channels})"
+                )
         return predictor
+
+    @staticmethod
+    def _companion_path(
+        path: str | Path, predictor: Predictor, companion: str | Path | Literal[False] | None
+    ) -> Path | None:
+        """The companion checkpoint to load for ``path``, if any (:meth:`from_checkpoint`)."""
+        from binpose.pretrained import companion_path, is_shipped_model, resolve_checkpoint
+
+        if companion is False or not predictor.input_spec.uses_intensity:
+            return None
+        if companion is not None:
+            return resolve_checkpoint(companion)
+        shipped = companion_path()
+        return shipped if is_shipped_model(path) and shipped.is_file() else None
 
     # -- public API ------------------------------------------------------------------------
     def predict(
@@ -277,6 +325,8 @@ class Predictor:
         mode = self.refine if refine is None else check_refine_mode(refine)
         if len(scans) == 0:
             return []
+        if self.companion is not None and any(s.intensity is None for s in scans):
+            return self._with_companion(scans, mode, bin_model)
         prep_ms: list[float] = []
         inputs = []
         for scan in scans:
@@ -315,7 +365,29 @@ class Predictor:
             )
         return poses
 
+    def answering(self, scan: Scan) -> Predictor:
+        """The predictor that answers ``scan``: the :attr:`companion` for a scan without an
+        intensity image when this model needs one, else this one."""
+        if self.companion is not None and scan.intensity is None:
+            return self.companion
+        return self
+
     # -- internals -------------------------------------------------------------------------
+    def _with_companion(
+        self, scans: Sequence[Scan], mode: RefineMode, bin_model: BinModel | None
+    ) -> list[Pose]:
+        """:meth:`predict_batch` with the scans without intensity sent to the companion."""
+        assert self.companion is not None
+        out: list[Pose | None] = [None] * len(scans)
+        own = [i for i, s in enumerate(scans) if s.intensity is not None]
+        rest = [i for i, s in enumerate(scans) if s.intensity is None]
+        for idx, who in ((own, _without_companion(self)), (rest, self.companion)):
+            if idx:
+                poses = who.predict_batch([scans[i] for i in idx], mode, bin_model)
+                for i, p in zip(idx, poses, strict=True):
+                    out[i] = p
+        return [p for p in out if p is not None]
+
     def bin_model_for(self, scan: Scan) -> BinModel:
         """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""
         from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, load_bin_model_cached

@@ -15,6 +15,8 @@ from binpose.errors import CheckpointError
 
 __all__ = [
     "PRETRAINED",
+    "PRETRAINED_XYZN",
+    "companion_path",
     "is_pretrained",
     "is_shipped_model",
     "pretrained_card",
@@ -31,6 +33,17 @@ _MODELS = Path(__file__).resolve().parent / "models"
 def pretrained_path() -> Path:
     """Where the shipped model lies (``binpose/models/pretrained.pt``), present or not."""
     return _MODELS / "pretrained.pt"
+
+
+PRETRAINED_XYZN = "pretrained-xyzn"
+"""The name of the shipped positions-only companion (XYZ + normals, no intensity): the
+model ``pretrained`` hands a scan without an intensity image to (PCD, PLY, ``.npy`` of XYZ,
+as depth cameras write)."""
+
+
+def companion_path() -> Path:
+    """Where the positions-only companion lies (``binpose/models/pretrained-xyzn.pt``)."""
+    return _MODELS / "pretrained-xyzn.pt"
 
 
 def pretrained_card() -> Path:
@@ -60,6 +73,11 @@ def resolve_checkpoint(ref: str | Path) -> Path:
     Raises:
         CheckpointError: ``pretrained`` and the shipped file is missing (naming the path).
     """
+    if ref is not None and str(ref) == PRETRAINED_XYZN:
+        path = companion_path()
+        if not path.is_file():
+            raise CheckpointError(f"{path}: the shipped positions-only model is missing")
+        return path
     if is_pretrained(ref):
         path = pretrained_path()
         if not path.is_file():

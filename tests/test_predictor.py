@@ -159,6 +159,9 @@ def test_predict_cli_writes_files_the_reader_parses_back(root, ckpt_path, capsys
     assert main(["predict", str(ckpt_path), str(exr), "--no-write"]) == 0
     text = capsys.readouterr().out
     assert "quaternion (x y z w)" in text and "translation (mm)" in text
+    assert ("NOT VERIFIED" in text) == ("not verified: " in text)  # with its reason
+    for r in res:
+        assert (r["unverified_reason"] is None) == bool(r["verified"])
     assert not list(root.glob("*/prediction_*"))
 
 
@@ -273,3 +276,40 @@ def test_inference_does_not_import_training(root):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_a_scan_without_intensity_goes_to_the_companion(root, ckpt_path, tmp_path):
+    import dataclasses
+
+    comp = save_tiny_checkpoint(
+        tmp_path / "xyzn.pt",
+        24,
+        channels="xyzn",
+        seed=3,
+        mean=(0.0, 0.0, 1200.0, 0.0, 0.0, 0.0),
+        std=(250.0, 200.0, 300.0, 1.0, 1.0, 1.0),
+    )
+    p = Predictor.from_checkpoint(ckpt_path, companion=comp)
+    assert p.companion is not None and p.companion.input_spec.channels == "xyzn"
+    with_i = _scans(root)[0]
+    without = dataclasses.replace(with_i, intensity=None)
+    both = p.predict_batch([with_i, without])
+    assert both[0].config == p.config.name and both[1].config == p.companion.config.name
+    assert p.answering(without) is p.companion and p.answering(with_i) is p
+    alone = Predictor.from_checkpoint(ckpt_path, companion=False)
+    with pytest.raises(ScanFormatError, match="intensity"):
+        alone.predict(without)  # without a companion such a scan is refused, as before
+    with pytest.raises(CheckpointError, match="must not need the intensity"):
+        Predictor.from_checkpoint(ckpt_path, companion=ckpt_path)
+
+
+def test_a_bin_model_given_is_the_one_aligned(root, ckpt_path):
+    from binpose.refine.bin_model import box_bin_model
+
+    scan = _scans(root)[0]
+    p = Predictor.from_checkpoint(ckpt_path, calibration=False)
+    own = p.predict(scan, refine="none")
+    tiny = box_bin_model(np.array([[-50.0, 50.0], [-40.0, 40.0], [-10.0, 10.0]]))
+    other = p.predict(scan, refine="none", bin_model=tiny)
+    assert p.context_for(scan, tiny).model is tiny
+    assert own.verification["model_pixels"] != other.verification["model_pixels"]

@@ -106,12 +106,13 @@ def save_tiny_checkpoint(
 
     from binpose.checkpoint import save_checkpoint
     from binpose.data import InputSpec
+    from binpose.data.spec import CHANNEL_SETS
     from binpose.model import build_model
     from binpose.rotations import get_config
     from binpose.symmetry import BIN_SYMMETRY
 
     cfg = get_config(config_id)
-    n = len(channels)
+    n = len(CHANNEL_SETS[channels])  # "xyzn" is six channels
     spec = InputSpec(32, 24, channels, mean=tuple(mean[:n]), std=tuple(std[:n]))
     torch.manual_seed(seed)
     model = build_model(cfg, n, t_mean=[0.0, 0.0, 1200.0], t_std=list(t_std))

@@ -82,7 +82,9 @@ def run(args: argparse.Namespace) -> int:
             f"the installed package, {out})"
         )
     entries = select_entries(args.data)
-    predictor = Predictor.from_checkpoint(checkpoint, device=args.device, calibration=False)
+    predictor = Predictor.from_checkpoint(
+        checkpoint, device=args.device, calibration=False, companion=False
+    )
     samples = collect_calibration_samples(
         predictor, entries, progress=not args.no_progress, z_range_mm=z_range_from_args(args)
     )

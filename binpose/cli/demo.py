@@ -1,7 +1,7 @@
 """``binpose demo``: the README's first command, end to end on freshly simulated scans.
 
-simulate (a held-out root with settings the pretrained model never saw, a small training
-root) -> fine-tune the shipped pretrained model briefly -> evaluate both on the held-out
+simulate (a held-out root with settings the pretrained model was not trained on, a small
+training root) -> fine-tune the shipped pretrained model briefly -> evaluate both on the held-out
 root (network alone and with ICP) -> print the table -> write a rerun review recording.
 Every step runs the same code as the corresponding ``binpose`` subcommand (it calls them
 in-process), so the demo is also a smoke test of the whole tool.
@@ -30,9 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="evaluate the pretrained model on fresh held-out scans, fine-tune it briefly, review",
         description=(
             "End-to-end demo on a built-in default: simulates a held-out root in the bin "
-            "dataset's format with generator settings the pretrained model never saw (the "
-            "golden_bin class, a noisier scanner, a narrower distance range) and a small training "
-            "root; evaluates the pretrained model shipped with binpose on the held-out scans "
+            "dataset's format with generator settings the pretrained model was not trained on "
+            "(the first model's held-out root: the golden_bin class, a scanner 1.5x noisier, "
+            "another seed) and a small training root; evaluates the pretrained model shipped "
+            "with binpose on the held-out scans "
             "(network alone and with ICP refinement); fine-tunes it briefly on the training "
             "root (binpose train --init pretrained) and evaluates that too; writes a rerun "
             "review recording. About 5 minutes on 2 cores."

@@ -152,6 +152,8 @@ def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
         ]
     state = "VERIFIED" if pose.verified else "NOT VERIFIED (have it looked at)"
     lines.append(f"  confidence: {pose.confidence:.3f}  {state}")
+    if pose.unverified_reason:
+        lines.append(f"  not verified: {pose.unverified_reason}")
     if pose.calibration and not pose.calibration.get("fitted_for_this_model"):
         lines.append(
             "  (the confidence uses binpose's default calibration, fitted for the shipped "

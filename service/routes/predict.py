@@ -180,6 +180,7 @@ def _response(
     frame: OutputFrame | None = None,
 ) -> dict[str, Any]:
     """The :class:`~service.schemas.PredictResponse` fields of one final pose."""
+    predictor = predictor.answering(scan)  # the positions-only companion for XYZ-only scans
     ckpt = predictor.checkpoint
     tm = pose.timing_ms
     dropped = pose.dropped_pixels

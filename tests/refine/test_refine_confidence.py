@@ -77,7 +77,9 @@ def test_save_load_round_trip_and_use_on_a_verification(tmp_path):
     path = cal.save(tmp_path / "best.calibration.json")
     back = load_calibration(path)
     assert back.coef == cal.coef and back.threshold == cal.threshold and back.source == str(path)
-    v = Verification(0.8, 5000, 0.85, 0.05, 0.05, 0.05, 1.2, turn_margin=0.5)
+    v = Verification(
+        0.8, 5000, 0.85, 0.05, 0.05, 0.05, 1.2, turn_margin=0.5, slide_margins=(0.1, 0.2, 0.3)
+    )
     c = back.confidence(v)
     assert 0.0 <= c <= 1.0 and back.verified(c) == (c >= back.threshold)
     with pytest.raises(ValueError, match="turn_margin"):
@@ -90,7 +92,9 @@ def test_save_load_round_trip_and_use_on_a_verification(tmp_path):
         (None, "not found"),
         ("{not json", "not a readable"),
         ('{"format": "other"}', "not a binpose calibration"),
-        ('{"format": "binpose-calibration/1", "features": ["x"]}', "invalid calibration"),
+        ('{"format": "binpose-calibration/2", "features": ["x"]}', "invalid calibration"),
+        # an earlier binpose's file: its weights mean other features
+        ('{"format": "binpose-calibration/1", "features": ["x"]}', "fit it again"),
     ],
 )
 def test_bad_calibration_files_name_the_file(tmp_path, content, match):
