@@ -101,16 +101,6 @@ def check_enough_points(scan: Scan) -> None:
         )
 
 
-def _without_companion(predictor: Predictor) -> Predictor:
-    """A shallow copy of ``predictor`` without its companion (so a batch of scans that all
-    have intensity runs on the model itself)."""
-    import copy
-
-    clone = copy.copy(predictor)
-    clone.companion = None
-    return clone
-
-
 @functools.lru_cache(maxsize=16)
 def _box_model(bounds: tuple[tuple[float, ...], ...]) -> BinModel:
     """The (immutable, shared) box bin model of these outer bounds (mm, bin frame)."""
@@ -318,15 +308,38 @@ class Predictor:
         Raises:
             ScanFormatError: for the first scan with too few valid points.
         """
+        mode = self.refine if refine is None else check_refine_mode(refine)
+        if self.companion is None or all(s.intensity is not None for s in scans):
+            return self._predict_own(scans, mode, bin_model)
+        # scans without an intensity image go to the companion, the others to this model
+        out: list[Pose | None] = [None] * len(scans)
+        for who in (self, self.companion):
+            idx = [i for i, s in enumerate(scans) if self.answering(s) is who]
+            if idx:
+                batch = [scans[i] for i in idx]
+                poses = who._predict_own(batch, mode, bin_model)
+                for i, p in zip(idx, poses, strict=True):
+                    out[i] = p
+        return [p for p in out if p is not None]
+
+    def answering(self, scan: Scan) -> Predictor:
+        """The predictor that answers ``scan``: the :attr:`companion` for a scan without an
+        intensity image when this model needs one, else this one."""
+        if self.companion is not None and scan.intensity is None:
+            return self.companion
+        return self
+
+    # -- internals -------------------------------------------------------------------------
+    def _predict_own(
+        self, scans: Sequence[Scan], mode: RefineMode, bin_model: BinModel | None
+    ) -> list[Pose]:
+        """:meth:`predict_batch` with this model alone, ``mode`` checked."""
         import torch
 
         from binpose.data import prepare_input
 
-        mode = self.refine if refine is None else check_refine_mode(refine)
         if len(scans) == 0:
             return []
-        if self.companion is not None and any(s.intensity is None for s in scans):
-            return self._with_companion(scans, mode, bin_model)
         prep_ms: list[float] = []
         inputs = []
         for scan in scans:
@@ -364,29 +377,6 @@ class Predictor:
                 )
             )
         return poses
-
-    def answering(self, scan: Scan) -> Predictor:
-        """The predictor that answers ``scan``: the :attr:`companion` for a scan without an
-        intensity image when this model needs one, else this one."""
-        if self.companion is not None and scan.intensity is None:
-            return self.companion
-        return self
-
-    # -- internals -------------------------------------------------------------------------
-    def _with_companion(
-        self, scans: Sequence[Scan], mode: RefineMode, bin_model: BinModel | None
-    ) -> list[Pose]:
-        """:meth:`predict_batch` with the scans without intensity sent to the companion."""
-        assert self.companion is not None
-        out: list[Pose | None] = [None] * len(scans)
-        own = [i for i, s in enumerate(scans) if s.intensity is not None]
-        rest = [i for i, s in enumerate(scans) if s.intensity is None]
-        for idx, who in ((own, _without_companion(self)), (rest, self.companion)):
-            if idx:
-                poses = who.predict_batch([scans[i] for i in idx], mode, bin_model)
-                for i, p in zip(idx, poses, strict=True):
-                    out[i] = p
-        return [p for p in out if p is not None]
 
     def bin_model_for(self, scan: Scan) -> BinModel:
         """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""

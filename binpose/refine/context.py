@@ -64,8 +64,7 @@ class RefineContext:
     def verify(self, T_cam_bin: np.ndarray) -> Verification:
         """One pose (4, 4) checked against the scan, with its margins and free directions
         (no refinement)."""
-        v = self.verifier.verify(T_cam_bin)
-        return self.verifier.with_margins(v, T_cam_bin)
+        return self.verifier.verify(T_cam_bin, margins=True)
 
     def refine(self, T_init: np.ndarray, all_margins: bool = False) -> Selection:
         """The hypotheses around ``T_init`` (4, 4) refined and the best-verified kept

@@ -185,8 +185,7 @@ def verify_pose(
         symmetry: the bin's symmetry group.
     """
     xyz, valid = _check_scan(xyz, valid)
-    verifier = PoseVerifier(xyz, valid, model, config, symmetry)
-    return verifier.with_margins(verifier.verify(T_cam_bin), T_cam_bin)
+    return PoseVerifier(xyz, valid, model, config, symmetry).verify(T_cam_bin, margins=True)
 
 
 ICP_THREADS = min(4, os.cpu_count() or 1)

@@ -461,13 +461,13 @@ class PoseVerifier:
             unseeable_share=float(unseeable.sum()) / base,
         )
 
-    def verify(self, T_cam_bin: np.ndarray, turn_margin: bool = False) -> Verification:
+    def verify(self, T_cam_bin: np.ndarray, margins: bool = False) -> Verification:
         """Verify one pose: the best over its symmetric equivalents.
 
         Args:
             T_cam_bin: (4, 4) the pose, bin -> camera, mm.
-            turn_margin: also verify the pose turned by 90 degrees about the bin's z axis
-                and fill :attr:`Verification.turn_margin` (one more ray cast per element).
+            margins: also score the pose turned and slid and fill the margins and the free
+                directions (:meth:`with_margins`: seven more verifications).
 
         Returns:
             The :class:`Verification` of the best-scoring symmetric equivalent.
@@ -479,7 +479,7 @@ class PoseVerifier:
             if best is None or v.score > best.score:
                 best = v
         assert best is not None
-        return self.with_turn_margin(best, T) if turn_margin else best
+        return self.with_margins(best, T) if margins else best
 
     def with_turn_margin(self, verification: Verification, T_cam_bin: np.ndarray) -> Verification:
         """``verification`` (of the pose ``T_cam_bin``) with its :attr:`~Verification.

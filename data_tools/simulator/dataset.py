@@ -421,7 +421,6 @@ class _SceneSetup:
     noise_scale: float
     camera: PinholeCamera
     focal_scale: float = 1.0
-    full: bool = False
 
 
 def _scene_bin(opts: SimulationOptions, rng: np.random.Generator, i: int) -> BinSpec:
@@ -469,9 +468,7 @@ def _set_up_scene(opts: SimulationOptions, plan: _Plan, i: int) -> _SceneSetup:
     if opts.focal_scale_range is not None:
         focal = float(rng.uniform(*opts.focal_scale_range))
         camera = dataclasses.replace(camera, fx=camera.fx * focal, fy=camera.fy * focal)
-    return _SceneSetup(
-        rng, spec, scene, ray_scene, tints, scanner, noise, camera, focal, scene.full
-    )
+    return _SceneSetup(rng, spec, scene, ray_scene, tints, scanner, noise, camera, focal)
 
 
 def _annotation_of(
@@ -528,7 +525,7 @@ def _simulate_scene(
         synthetic=is_syn,
         noise_scale=setup.noise_scale,
         focal_scale=setup.focal_scale,
-        full=setup.full,
+        full=scene.full,
     )
     camera = setup.camera
     corners_bin = bin_corners(setup.spec)

@@ -43,6 +43,7 @@ import numpy as np
 from binpose.errors import BinposeError
 
 from .bins import BIN_CLASSES, BinSpec
+from .meshes import look_at, rot_z
 from .scanner import REFERENCE_CAMERA, PinholeCamera
 
 __all__ = [
@@ -309,8 +310,6 @@ def _place_centre(R: np.ndarray, centre_cam: np.ndarray, spec: BinSpec) -> np.nd
 
 def _draw_real(rng: np.random.Generator, poses: RealPoses, spec: BinSpec) -> np.ndarray:
     """One kernel-density resample of the real poses for ``spec`` (4, 4)."""
-    from .meshes import rot_z
-
     i = int(rng.integers(len(poses)))
     # the symmetry twin looks the same; drawing both keeps the yaw distribution symmetric
     R = _small_rotation(rng, _ROT_JITTER_DEG) @ poses.R_cam_bin[i] @ rot_z(np.pi * rng.integers(2))
@@ -325,8 +324,6 @@ def _draw_real(rng: np.random.Generator, poses: RealPoses, spec: BinSpec) -> np.
 def _draw_wide(rng: np.random.Generator, spec: BinSpec) -> np.ndarray:
     """A draw of the wide prior (4, 4): distance 590..2000 mm, tilt 0..60 deg, the box
     centre in the central 80 % of the image."""
-    from .meshes import look_at
-
     tilt = np.radians(rng.uniform(0.0, 60.0))
     az, roll = rng.uniform(0.0, 2.0 * np.pi, size=2)
     dist = float(rng.uniform(590.0, 2000.0))
