@@ -46,7 +46,7 @@ from .bins import (
     write_bin_stl,
 )
 from .meshes import make_transform
-from .prior import CameraPrior, sample_prior_pose
+from .prior import CameraPrior, load_real_poses, sample_prior_pose
 from .scanner import REFERENCE_CAMERA, PinholeCamera, RayScene, ScannerModel, simulate_scan
 from .scene import BinScene, SceneVariety, build_scene, sample_camera_pose
 
@@ -645,6 +645,8 @@ def simulate_dataset(
         flange_share=flange_share,
         focal_scale_range=focal_scale_range,
     )
+    if opts.pose_prior.kind == "real":  # missing annotations fail before anything is written
+        load_real_poses(opts.pose_prior.annotations)
     out = Path(out)
     _prepare_root(out, overwrite)
     plan = _draw_plan(opts)

@@ -219,3 +219,13 @@ def test_a_root_at_the_real_test_poses_holds_those_poses(tmp_path: Path):
     assert [s.bin.name for s in summary.scenes] == [
         real.bin_class[real.scene.index(n)] for n in first
     ]
+
+
+def test_a_root_without_the_real_annotations_is_refused_before_anything_is_written(
+    tmp_path: Path,
+):
+    out = tmp_path / "root"
+    prior = CameraPrior(kind="real", annotations=str(tmp_path / "nowhere"))
+    with pytest.raises(BinposeError, match="train_val_small"):
+        simulate_dataset(out, scenes=1, scans_per_scene=1, pose_prior=prior, progress=False)
+    assert not out.exists()
