@@ -161,6 +161,43 @@ class InputSpec:
         n = self.num_channels
         return dataclasses.replace(self, mean=(0.0,) * n, std=(1.0,) * n)
 
+    def with_channels(self, channels: str) -> InputSpec:
+        """A copy that takes only ``channels``, a subset of this spec's, keeping each kept
+        channel's mean and std (``--init`` of an ``xyzin`` model for an ``xyzn`` run).
+
+        Example:
+            >>> spec = InputSpec(64, 48, "xyzi", mean=(0.0, 0.0, 1200.0, 90.0),
+            ...                  std=(200.0, 150.0, 300.0, 40.0))
+            >>> spec.with_channels("xyz").mean
+            (0.0, 0.0, 1200.0)
+
+        Raises:
+            ValueError: ``channels`` is unknown or names a channel this spec lacks.
+        """
+        keep = self.channel_indices(channels)
+        return dataclasses.replace(
+            self,
+            channels=channels,
+            mean=tuple(self.mean[k] for k in keep),
+            std=tuple(self.std[k] for k in keep),
+        )
+
+    def channel_indices(self, channels: str) -> tuple[int, ...]:
+        """Where each channel of the set ``channels`` sits in this spec's channels.
+
+        Raises:
+            ValueError: ``channels`` is unknown or names a channel this spec lacks.
+        """
+        if channels not in CHANNEL_SETS:
+            raise ValueError(f"channels must be one of {sorted(CHANNEL_SETS)}, got {channels!r}")
+        own = self.channel_names
+        lacking = [c for c in CHANNEL_SETS[channels] if c not in own]
+        if lacking:
+            raise ValueError(
+                f"{channels} needs {', '.join(lacking)}, which {self.channels} does not have"
+            )
+        return tuple(own.index(c) for c in CHANNEL_SETS[channels])
+
     def with_resize_rule(self, rule: ResizeRule) -> InputSpec:
         """A copy of this spec that resizes by ``rule``."""
         return dataclasses.replace(

@@ -14,7 +14,7 @@ from typing import Any
 
 from binpose.errors import BinposeError, CheckpointError
 
-__all__ = ["check_init_compatible", "load_init_checkpoint"]
+__all__ = ["check_init_compatible", "init_state_dict", "load_init_checkpoint"]
 
 
 def load_init_checkpoint(ref: str) -> Any:
@@ -64,9 +64,13 @@ def check_init_compatible(ckpt: Any, opts: Any, configs: Sequence[Any]) -> None:
             f"{opts.width}x{opts.height} (--width/--height)"
         )
     if opts.channels not in (None, "auto", spec.channels):
-        problems.append(
-            f"its channels are {spec.channels}, this run asks for {opts.channels} (--channels)"
-        )
+        try:
+            spec.channel_indices(opts.channels)  # a subset keeps its filters and statistics
+        except ValueError as exc:
+            problems.append(
+                f"its channels are {spec.channels}, this run asks for {opts.channels} "
+                f"(--channels): {exc}"
+            )
     kw = ckpt.model_kwargs
     run_kw = {"trunk": opts.trunk, "head": opts.head_type, "translation": opts.translation}
     for key, value in run_kw.items():
@@ -76,3 +80,29 @@ def check_init_compatible(ckpt: Any, opts: Any, configs: Sequence[Any]) -> None:
         problems.append("--weights and --init both give initial weights; choose one")
     if problems:
         raise BinposeError(f"{ref} does not fit this run: " + "; ".join(problems))
+
+
+def init_state_dict(ckpt: Any, channels: str) -> dict[str, Any]:
+    """The initial checkpoint's weights for a run on ``channels``.
+
+    With the checkpoint's own channels this is its state-dict; with a subset of them (an
+    ``xyzn`` run started from an ``xyzin`` model) the first convolution keeps the filters
+    of the kept channels, in the run's channel order, and drops the others. Every other
+    weight is taken unchanged.
+
+    Args:
+        ckpt: the loaded initial ``Checkpoint``.
+        channels: the run's channel set (a key of ``binpose.data.spec.CHANNEL_SETS``).
+
+    Returns:
+        A state-dict for ``build_model(..., in_channels=len(channels))``.
+    """
+    state = dict(ckpt.state_dict)
+    spec = ckpt.input_spec
+    if channels == spec.channels:
+        return state
+    keep = list(spec.channel_indices(channels))
+    for key in [k for k in state if k.endswith("conv1.weight") and state[k].ndim == 4]:
+        if state[key].shape[1] == spec.num_channels:
+            state[key] = state[key][:, keep].clone().contiguous()
+    return state

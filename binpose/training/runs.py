@@ -506,7 +506,9 @@ def _train_one(
         t_std=data.t_std,
     )
     if init_ckpt is not None:
-        model.load_state_dict(init_ckpt.state_dict)
+        from binpose.training.init import init_state_dict
+
+        model.load_state_dict(init_state_dict(init_ckpt, data.spec.channels))
     train_ds, val_ds = data.datasets(augment, seed)
     result = fit(
         model,
@@ -597,6 +599,9 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[d
         _say_protocol(say, opts)
         t0 = time.perf_counter()
         init_spec = None if init_ckpt is None else init_ckpt.input_spec
+        if init_spec is not None and opts.channels not in (None, "auto", init_spec.channels):
+            # a subset of the initial channels: their statistics (and filters) are kept
+            init_spec = init_spec.with_channels(str(opts.channels))
         data = prepare_training_data(
             opts.train_roots,
             width=opts.width,

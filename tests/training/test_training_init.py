@@ -40,7 +40,7 @@ def test_init_takes_weights_head_and_input_spec(tmp_path, tiny_root, first_run, 
     [
         (["--head", "11"], "its head is 18 gs6d-ere, this run trains 11 aa4d-l2"),
         (["--width", "64"], "its input is 32x24, this run asks for 64x24"),
-        (["--channels", "xyz"], "its channels are xyzi, this run asks for xyz"),
+        (["--channels", "xyzn"], "its channels are xyzi, this run asks for xyzn"),
         (["--no-translation"], "its translation is True, this run asks for False"),
     ],
 )
@@ -50,6 +50,22 @@ def test_init_refuses_another_head_or_input(tmp_path, tiny_root, first_run, caps
     err = capsys.readouterr().err
     assert err.startswith("error: --init ") and message in err and str(first_run) in err
     assert not (tmp_path / "x").exists()  # refused before anything is written
+
+
+def test_init_on_a_subset_of_channels_keeps_their_filters_and_statistics(
+    tmp_path, tiny_root, first_run, capsys
+):
+    # an xyz run from the xyzi model (a positions-only companion from an intensity model):
+    # the first convolution keeps the X, Y, Z filters, the spec their statistics
+    out = tmp_path / "xyz"
+    argv = ["train", str(tiny_root), "--out", str(out), "--init", str(first_run)]
+    assert main([*argv, "--channels", "xyz", "--lr", "1e-12", *TINY]) == 0
+    a, b = load_checkpoint(first_run), load_checkpoint(out / "gs6d-ere" / "best.pt")
+    assert b.input_spec.channels == "xyz" and b.input_spec.mean == a.input_spec.mean[:3]
+    assert b.input_spec.std == a.input_spec.std[:3]
+    key = next(k for k in a.state_dict if k.endswith("trunk.conv1.weight"))
+    assert tuple(b.state_dict[key].shape[:2]) == (a.state_dict[key].shape[0], 3)
+    torch.testing.assert_close(b.state_dict[key], a.state_dict[key][:, :3], rtol=0, atol=1e-6)
 
 
 def test_init_with_a_missing_or_corrupt_file_names_it(tmp_path, tiny_root, capsys):
