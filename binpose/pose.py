@@ -101,6 +101,10 @@ class Pose:
         config: the checkpoint's rotation config name (e.g. ``"gs6d-ere"``), or "".
         translation_source: ``"network"``, or ``"scan_median"`` (a model without a
             translation head: the median of the valid points, a rough placement).
+        bin: the bin the pose aligns (``name``, ``source``, ``size_mm``; with ``--bin
+            auto`` also ``auto``: each bin tried, its confidence and verified flag).
+        fill: the bin's fill level under this pose
+            (:meth:`binpose.bins.fill.FillLevel.to_dict`), for a refined pose.
 
     Raises:
         ValueError: ``R_cam_bin`` not (3, 3) or ``t_cam_bin_mm`` not 3 numbers.
@@ -134,6 +138,8 @@ class Pose:
     path: str | None = None
     config: str = ""
     translation_source: str = "network"
+    bin: dict[str, Any] | None = None
+    fill: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         R = np.array(self.R_cam_bin, dtype=np.float64)
@@ -295,5 +301,7 @@ class Pose:
             },
             "refinement": self.refinement,
             "translation_source": self.translation_source,
+            "bin": self.bin,
+            "fill": self.fill,
             "timing_ms": dict(self.timing_ms),
         }

@@ -43,7 +43,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeAlias
 
 import numpy as np
 
@@ -63,6 +63,7 @@ if TYPE_CHECKING:
     from binpose.refine.icp import IcpConfig
     from binpose.refine.select import RefineConfig
     from binpose.refine.verify import Verification
+    from binpose.scans.roi import Roi
 
 __all__ = [
     "MIN_VALID_FRACTION",
@@ -99,6 +100,23 @@ def check_enough_points(scan: Scan) -> None:
             f"{MIN_VALID_POINTS} points and {MIN_VALID_FRACTION:.0%} of the pixels are "
             "needed to estimate a pose",
         )
+
+
+BinChoice: TypeAlias = "BinModel | Sequence[BinModel] | None"
+"""A bin to align (a :class:`~binpose.refine.BinModel`), several to try (``--bin auto``),
+or None (the scene's ``bin.stl``, else the box)."""
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if x == x and math.isfinite(x) else None
+
+
+def _bin_rank(tried: tuple[Any, ...]) -> tuple[bool, bool, float, float]:
+    """The order ``--bin auto`` keeps the best of: verified, then unambiguous, then the
+    higher confidence, then the higher verification score."""
+    verification, confidence, verified = tried[3], tried[5], tried[6]
+    conf = confidence if confidence == confidence else -1.0
+    return (bool(verified), not verification.ambiguous, conf, float(verification.score))
 
 
 @functools.lru_cache(maxsize=16)
@@ -170,6 +188,15 @@ class Predictor:
             raise ValueError(
                 f"bin_box_mm must be ((x0, x1), (y0, y1), (z0, z1)), got {bin_box_mm!r}"
             )
+        # the bin(s) a scan is aligned to when a call names none (--bin, serve --bin):
+        # None: the scene's bin.stl, else the box; a sequence: try each (--bin auto)
+        self.default_bin: BinChoice = None
+        from binpose.bins.fill import DEFAULT_GRID
+
+        # rows x columns of the fill level's grid (--fill-grid)
+        self.fill_grid: tuple[int, int] = DEFAULT_GRID
+        # the region of interest of every scan (--roi); None: the whole scan
+        self.roi: Roi | None = None
 
     @classmethod
     def from_checkpoint(
@@ -272,28 +299,57 @@ class Predictor:
         shipped = companion_path()
         return shipped if is_shipped_model(path) and shipped.is_file() else None
 
+    def set_defaults(
+        self,
+        *,
+        bin_model: BinChoice = None,
+        fill_grid: tuple[int, int] | None = None,
+        roi: Roi | None = None,
+    ) -> Predictor:
+        """Set what every call uses unless it says otherwise, here and in the
+        :attr:`companion`: the bin(s) (``--bin``, ``serve --bin``), the fill grid
+        (``--fill-grid``) and the region of interest (``--roi``). Returns self."""
+        from binpose.bins.fill import check_grid
+
+        for who in (self, self.companion):
+            if who is None:
+                continue
+            who.default_bin = bin_model
+            if fill_grid is not None:
+                who.fill_grid = check_grid(fill_grid)
+            who.roi = roi
+        return self
+
     # -- public API ------------------------------------------------------------------------
     def predict(
-        self, scan: Scan, refine: RefineMode | None = None, bin_model: BinModel | None = None
+        self,
+        scan: Scan,
+        refine: RefineMode | None = None,
+        bin_model: BinChoice = None,
+        roi: Roi | None = None,
     ) -> Pose:
         """Estimate the bin pose in one scan.
 
         Args:
             scan: the scan (``xyz`` (H, W, 3) camera frame mm, ``valid`` (H, W)).
             refine: ``"none"`` / ``"icp"``; None uses the Predictor's default.
-            bin_model: the bin to align and verify (bin frame, mm); None:
-                :meth:`bin_model_for` the scan.
+            bin_model: the bin to align and verify (bin frame, mm), or several to try
+                (``--bin auto``: the best-verified one is kept); None: :attr:`default_bin`,
+                else :meth:`bin_model_for` the scan.
+            roi: the region of interest (:class:`binpose.scans.roi.Roi`): pixels outside
+                it are ignored by the network and the refinement; None: :attr:`roi`.
 
         Raises:
             ScanFormatError: fewer than 100 valid points or 1 % valid pixels.
         """
-        return self.predict_batch([scan], refine=refine, bin_model=bin_model)[0]
+        return self.predict_batch([scan], refine=refine, bin_model=bin_model, roi=roi)[0]
 
     def predict_batch(
         self,
         scans: Sequence[Scan],
         refine: RefineMode | None = None,
-        bin_model: BinModel | None = None,
+        bin_model: BinChoice = None,
+        roi: Roi | None = None,
     ) -> list[Pose]:
         """Estimate the poses of several scans with one forward pass.
 
@@ -301,6 +357,7 @@ class Predictor:
             scans: the scans; each is checked and preprocessed on its own.
             refine: as in :meth:`predict`.
             bin_model: as in :meth:`predict`, for every scan.
+            roi: as in :meth:`predict`, for every scan.
 
         Returns:
             One :class:`Pose` per scan, in order.
@@ -309,6 +366,9 @@ class Predictor:
             ScanFormatError: for the first scan with too few valid points.
         """
         mode = self.refine if refine is None else check_refine_mode(refine)
+        region = self.roi if roi is None else roi
+        if region is not None:
+            scans = [region.apply(s) for s in scans]
         if self.companion is None or all(s.intensity is not None for s in scans):
             return self._predict_own(scans, mode, bin_model)
         # scans without an intensity image go to the companion, the others to this model
@@ -331,7 +391,7 @@ class Predictor:
 
     # -- internals -------------------------------------------------------------------------
     def _predict_own(
-        self, scans: Sequence[Scan], mode: RefineMode, bin_model: BinModel | None
+        self, scans: Sequence[Scan], mode: RefineMode, bin_model: BinChoice
     ) -> list[Pose]:
         """:meth:`predict_batch` with this model alone, ``mode`` checked."""
         import torch
@@ -379,21 +439,28 @@ class Predictor:
         return poses
 
     def bin_model_for(self, scan: Scan) -> BinModel:
-        """The bin model ICP aligns: ``bin.stl`` beside the scan, else the box fallback."""
+        """The bin model ICP aligns when none is named: ``bin.stl`` beside the scan (named
+        ``scene``), else the box fallback (named ``default``)."""
         from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, load_bin_model_cached
 
         stl = Path(scan.path).parent / "bin.stl"
         if stl.is_file():
-            return load_bin_model_cached(stl)
+            return load_bin_model_cached(stl).named("scene")
         bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
-        return _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
+        box = _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
+        return box.named("default")
 
     def context_for(self, scan: Scan, bin_model: BinModel | None = None) -> RefineContext:
         """The refinement context of one scan: its bin model chosen once (``bin_model``,
-        else :meth:`bin_model_for`) with this Predictor's settings and symmetry."""
+        else a single :attr:`default_bin`, else :meth:`bin_model_for`) with this
+        Predictor's settings and symmetry."""
+        from binpose.refine.bin_model import BinModel
         from binpose.refine.context import RefineContext
 
-        model = bin_model if bin_model is not None else self.bin_model_for(scan)
+        model = bin_model
+        if model is None:
+            chosen = self.default_bin
+            model = chosen if isinstance(chosen, BinModel) else self.bin_model_for(scan)
         return RefineContext(scan.xyz, scan.valid, model, self.refine_config, self.symmetry)
 
     def _finish(
@@ -405,7 +472,7 @@ class Predictor:
         mode: RefineMode,
         prep_ms: float,
         infer_ms: float,
-        bin_model: BinModel | None = None,
+        bin_model: BinChoice = None,
     ) -> Pose:
         """The final :class:`Pose` of one scan from the network's rotation and translation:
         refined (``mode == "icp"``) or not, verified, with its confidence."""
@@ -424,16 +491,25 @@ class Predictor:
             translation_source=translation_source,
         )
         t0 = time.perf_counter()
-        context = self.context_for(scan, bin_model)
-        if mode == "icp":
-            sel = context.refine(network.T_cam_bin)
-            source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
-            verification, refinement = sel.verification, sel.to_dict()
-        else:
-            source, T, refined = network.source, network.T_cam_bin, False
-            verification, refinement = context.verify(T), None
+        candidates = self._bin_candidates(scan, bin_model)
+        tried = [self._align(scan, model, network, mode) for model in candidates]
+        best = max(range(len(tried)), key=lambda k: _bin_rank(tried[k]))
+        source, T, refined, verification, refinement, confidence, verified, model = tried[best]
+        bin_info = dict(model.info)
+        if len(candidates) > 1:  # --bin auto: say what was tried
+            bin_info["auto"] = [
+                {"name": c[7].name, "confidence": _finite_or_none(c[5]), "verified": c[6]}
+                for c in tried
+            ]
+        fill = None
+        if refined or mode == "icp":
+            from binpose.bins.fill import fill_level
+
+            try:
+                fill = fill_level(scan.xyz, scan.valid, T, model, self.fill_grid).to_dict()
+            except ValueError:  # a mesh with no floor seen from above (no open bin)
+                fill = None
         refine_ms = (time.perf_counter() - t0) * 1e3
-        confidence, verified = self._judge(verification)
         return Pose(
             source,
             T[:3, :3],
@@ -458,7 +534,41 @@ class Predictor:
             path=path,
             config=config,
             translation_source=translation_source,
+            bin=bin_info,
+            fill=fill,
         )
+
+    def _bin_candidates(self, scan: Scan, bin_model: BinChoice) -> list[BinModel]:
+        """The bin models to try on ``scan``: the one given, each of a sequence
+        (``--bin auto``), else :attr:`default_bin`, else :meth:`bin_model_for`."""
+        from binpose.refine.bin_model import BinModel
+
+        choice = self.default_bin if bin_model is None else bin_model
+        if choice is None:
+            return [self.bin_model_for(scan)]
+        if isinstance(choice, BinModel):
+            return [choice]
+        models = list(choice)
+        if not models:
+            raise ValueError("bin_model: an empty sequence of bins")
+        return models
+
+    def _align(
+        self, scan: Scan, model: BinModel, network: Pose, mode: RefineMode
+    ) -> tuple[str, np.ndarray, bool, Verification, dict[str, Any] | None, float, bool, BinModel]:
+        """Refine (``icp``) or only verify (``none``) the network's pose against one bin
+        model: ``(source, T_cam_bin (4, 4) mm, refined, verification, refinement dict,
+        confidence, verified, model)``."""
+        context = self.context_for(scan, model)
+        if mode == "icp":
+            sel = context.refine(network.T_cam_bin)
+            source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
+            verification, refinement = sel.verification, sel.to_dict()
+        else:
+            source, T, refined = network.source, network.T_cam_bin, False
+            verification, refinement = context.verify(T), None
+        confidence, verified = self._judge(verification)
+        return source, T, refined, verification, refinement, confidence, verified, model
 
     def _judge(self, verification: Verification) -> tuple[float, bool]:
         """``(confidence, verified)`` of a verification (NaN, False without calibration)."""

@@ -14,8 +14,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from binpose.pose import RefineMode
 
 __all__ = [
+    "BinInfo",
+    "BinList",
     "DroppedPixels",
     "ErrorResponse",
+    "FillInfo",
     "HealthResponse",
     "InputSize",
     "ModelInfo",
@@ -169,6 +172,48 @@ class OutputPose(_Model):
     translation: Row3 = Field(description="bin origin in the output frame, in units")
 
 
+class BinInfo(_Model):
+    """The bin the pose aligns."""
+
+    name: str = Field(
+        description="its catalogue name (GET /bins), or default (the grey box's dimensions)"
+    )
+    source: str = Field(description="built-in, catalogue, or the box's description")
+    size_mm: Row3 = Field(description="outer length, width, height of its mesh, mm")
+    auto: list[dict[str, Any]] | None = Field(
+        default=None,
+        description="with bin=auto: each catalogue bin tried, its confidence and verified flag",
+    )
+
+
+class FillInfo(_Model):
+    """How full the bin is under the refined pose (binpose.bins.fill)."""
+
+    level: float | None = Field(
+        description="median height of the points over the bin's floor region above its inner "
+        "floor, as a share of the inner depth (0 empty, 1 at the rim); null when too little "
+        "of the floor region is in view"
+    )
+    empty: bool | None = Field(description="(almost) no point stands above the floor")
+    overfilled: bool | None = Field(description="contents stand above the rim plane")
+    grid: list[list[float | None]] = Field(
+        description="rows (along the bin's y) x columns (along its x) of levels"
+    )
+    points: int = Field(description="measured points over the floor region")
+    depth_mm: float = Field(description="inner depth: rim plane minus inner floor, mm")
+    region_mm: dict[str, Any] = Field(
+        description="the floor region the grid covers, bin frame, mm: x, y ranges, floor_z, rim_z"
+    )
+
+
+class BinList(_Model):
+    """The bin catalogue (GET /bins)."""
+
+    folder: str = Field(description="where the user's bins live (BINPOSE_BINS)")
+    default: str | None = Field(description="the bin POST /predict uses without ?bin=")
+    bins: list[dict[str, Any]] = Field(description="name, source, size_mm (and file, params)")
+
+
 class PredictResponse(_Model):
     """The bin's pose in one scan."""
 
@@ -235,6 +280,10 @@ class PredictResponse(_Model):
         default=None, description="ICP diagnostics when refinement was asked for"
     )
     network: NetworkPose = Field(description="the network's pose before refinement")
+    bin: BinInfo | None = Field(default=None, description="the bin the pose aligns")
+    fill: FillInfo | None = Field(
+        default=None, description="the bin's fill level (refined poses only)"
+    )
     translation_source: str = Field(description="network, or scan_median without a head")
     valid_pixel_fraction: float = Field(description="share of the scan's pixels with a point")
     input_size: InputSize

@@ -40,6 +40,12 @@ class Settings(BaseSettings):
         description="default refinement of POST /predict (its ?refine= overrides): icp refines "
         "the network's pose and its hypotheses and keeps the best-verified one",
     )
+    bin: str | None = Field(
+        default=None,
+        description="the catalogue bin POST /predict aligns and verifies (its ?bin= "
+        "overrides; binpose bins list): a name, or auto (try every catalogue bin); None: "
+        "the grey box",
+    )
     extrinsic: Path | None = Field(
         default=None,
         description='camera -> robot-base transform file (JSON {"T_base_cam": 4x4, "units", '
@@ -97,6 +103,19 @@ class Settings(BaseSettings):
         if v is not None:
             try:
                 load_extrinsic(v)
+            except BinposeError as exc:
+                raise ValueError(str(exc)) from None
+        return v
+
+    @field_validator("bin")
+    @classmethod
+    def _check_bin(cls, v: str | None) -> str | None:
+        from binpose.bins.catalogue import AUTO, BinCatalogue
+        from binpose.errors import BinposeError
+
+        if v is not None and v.strip().lower() != AUTO:
+            try:
+                BinCatalogue().get(v)
             except BinposeError as exc:
                 raise ValueError(str(exc)) from None
         return v

@@ -22,6 +22,7 @@ TO_DICT_KEYS = {
     "valid_pixel_fraction", "dropped_pixels", "calibration", "refined", "network",
     "refinement", "translation_source", "timing_ms",
     "ambiguous", "free_directions", "unverified_reason",  # issue 23: why not verified
+    "bin", "fill",  # issue 24: the bin aligned and how full it is
 }  # fmt: skip
 
 

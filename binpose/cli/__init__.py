@@ -18,6 +18,7 @@ from binpose.errors import BinposeError
 COMMAND_MODULES = (
     "binpose.cli.demo",
     "binpose.cli.data",
+    "binpose.cli.bins",
     "binpose.cli.train",
     "binpose.cli.evaluate",
     "binpose.cli.calibrate",
@@ -38,7 +39,8 @@ Typical flow:
   binpose train data/sim --out runs/exp1
   binpose evaluate runs/exp1/*/best.pt --data data/sim --split val
   binpose calibrate runs/exp1/binsym9d-l2/best.pt --data data/calib
-  binpose predict runs/exp1/gs6d-ere/best.pt path/to/scan_000.txt
+  binpose bins add my_crate --size 600 400 300   # the bin in your cell
+  binpose predict runs/exp1/gs6d-ere/best.pt path/to/scan_000.txt --bin my_crate
   binpose serve --checkpoint runs/exp1/gs6d-ere/best.pt
 """
 

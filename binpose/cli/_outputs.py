@@ -102,3 +102,64 @@ def z_range_from_args(args: argparse.Namespace) -> tuple[float, float]:
         return check_working_range(args.z_range)
     except ValueError as exc:
         raise BinposeError(f"--z-range: {exc}") from None
+
+
+def add_bin_args(p: argparse.ArgumentParser, *, roi: bool = True, fill: bool = True) -> None:
+    """``--bin NAME|FILE.stl|auto``, (``fill``) ``--fill-grid RxC`` and (``roi``) ``--roi``."""
+    p.add_argument(
+        "--bin",
+        default=None,
+        metavar="NAME|FILE.stl|auto",
+        help="the bin to align and verify: a catalogue bin (binpose bins list), a mesh file "
+        "(bin frame, mm), or auto (try every catalogue bin, keep the best-verified); "
+        "overrides the scene's bin.stl (default: the scene's bin.stl, else the grey box)",
+    )
+    if fill:
+        p.add_argument(
+            "--fill-grid",
+            default=None,
+            metavar="RxC",
+            help="rows x columns of the fill-level grid, at most 10x10 (default 3x3)",
+        )
+    if roi:
+        p.add_argument(
+            "--roi",
+            default=None,
+            metavar="x0,y0,x1,y1|x0,y0,z0,x1,y1,z1",
+            help="a region of interest: an image rectangle (pixels) or a box in the output "
+            "frame (camera mm, or the --extrinsic frame in --units); points outside it are "
+            "ignored by the network and the refinement",
+        )
+
+
+def bin_choice(ref: str | None) -> Any:
+    """The :class:`~binpose.refine.BinModel` (or, for ``auto``, the list of every
+    catalogue bin's) that ``--bin REF`` names; None for None.
+
+    Raises:
+        BinposeError: an unknown name (listing the known ones) or an unusable file.
+    """
+    if ref is None:
+        return None
+    from binpose.bins.catalogue import AUTO, BinCatalogue, resolve_bin
+
+    if str(ref).strip().lower() == AUTO:
+        return [b.model() for b in BinCatalogue().bins()]
+    return resolve_bin(ref).model()
+
+
+def apply_bin_args(predictor: Any, args: argparse.Namespace, frame: Any = None) -> Any:
+    """Set ``--bin``, ``--fill-grid`` and ``--roi`` as the predictor's defaults."""
+    from binpose.bins.fill import parse_grid
+    from binpose.errors import BinposeError
+    from binpose.scans.roi import parse_roi
+
+    grid = None
+    if getattr(args, "fill_grid", None) is not None:
+        try:
+            grid = parse_grid(args.fill_grid)
+        except ValueError as exc:
+            raise BinposeError(f"--fill-grid: {exc}") from None
+    roi_text = getattr(args, "roi", None)
+    roi = None if roi_text is None else parse_roi(roi_text, frame)
+    return predictor.set_defaults(bin_model=bin_choice(args.bin), fill_grid=grid, roi=roi)

@@ -32,7 +32,7 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_checkpoint_arg, add_z_range_arg
+    from binpose.cli._outputs import add_bin_args, add_checkpoint_arg, add_z_range_arg
 
     p = sub.add_parser(
         "calibrate",
@@ -56,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="share of verified poses that must be correct on these scans (default: 0.995)",
     )
     add_z_range_arg(p)
+    add_bin_args(p, roi=False, fill=False)
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -63,7 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from binpose._deps import require
-    from binpose.cli._outputs import z_range_from_args
+    from binpose.bins.catalogue import AUTO
+    from binpose.cli._outputs import bin_choice, z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.calibrate import collect_calibration_samples
     from binpose.evaluation.evaluate import select_entries
@@ -73,7 +75,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0.5 <= args.precision <= 1.0:
         raise BinposeError(f"--precision must be in [0.5, 1], got {args.precision}")
+    if args.bin is not None and args.bin.strip().lower() == AUTO:
+        raise BinposeError("--bin auto: calibrate against one bin; name it (or leave --bin out)")
     require("sklearn", "binpose calibrate")  # before the predictions over --data
+    chosen_bin = bin_choice(args.bin)
     checkpoint = resolve_checkpoint(args.checkpoint)
     out = args.out or calibration_path_for(checkpoint)
     if args.out is None and is_shipped_model(checkpoint):
@@ -84,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     entries = select_entries(args.data)
     predictor = Predictor.from_checkpoint(
         checkpoint, device=args.device, calibration=False, companion=False
-    )
+    ).set_defaults(bin_model=chosen_bin)
     samples = collect_calibration_samples(
         predictor, entries, progress=not args.no_progress, z_range_mm=z_range_from_args(args)
     )

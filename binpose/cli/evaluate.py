@@ -50,6 +50,7 @@ examples:
 
 def register(sub: argparse._SubParsersAction) -> None:
     from binpose.cli._outputs import (
+        add_bin_args,
         add_bin_decode_arg,
         add_bop_arg,
         add_frame_args,
@@ -98,6 +99,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stop at the first bad scan instead of skipping and listing it",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_bin_args(p)
     add_frame_args(p)
     add_bop_arg(p)
     add_z_range_arg(p)
@@ -107,7 +109,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import frame_from_args, z_range_from_args
+    from binpose.cli._outputs import apply_bin_args, bin_choice, frame_from_args, z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.evaluate import (
         evaluate_checkpoints,
@@ -121,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
     frame = frame_from_args(args)
     entries = select_entries(args.data, args.split, args.real_only)
+    bin_choice(args.bin)  # an unknown --bin is refused before any model loads
     writers: dict[int, BinBopWriter] = {}
 
     def collect(predictor: Predictor, scan: Scan, pose: Pose) -> None:
@@ -148,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         on_pose=collect,
         z_range_mm=z_range_from_args(args),
         bin_decode=args.bin_decode,
+        configure=lambda predictor: apply_bin_args(predictor, args, frame),
     )
     for writer in writers.values():
         print(f"BOP results: {writer.write()[0]}", file=sys.stderr)

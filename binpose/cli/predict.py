@@ -58,6 +58,7 @@ examples:
 
 def register(sub: argparse._SubParsersAction) -> None:
     from binpose.cli._outputs import (
+        add_bin_args,
         add_bop_arg,
         add_checkpoint_arg,
         add_frame_args,
@@ -109,6 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-write", action="store_true", help="do not write prediction_scan_NNN.txt files"
     )
+    add_bin_args(p)
     add_frame_args(p)
     add_bop_arg(p)
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
@@ -161,6 +163,25 @@ def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
         )
     if pose.refinement is not None:
         lines.append(f"  refinement: {pose.refinement['reason']}")
+    if pose.bin is not None:
+        size = " x ".join(f"{v:g}" for v in pose.bin["size_mm"])
+        lines.append(f"  bin: {pose.bin['name']} ({size} mm, {pose.bin['source']})")
+        for tried in pose.bin.get("auto") or []:
+            conf = tried["confidence"]
+            lines.append(
+                f"    tried {tried['name']}: confidence "
+                f"{'n/a' if conf is None else f'{conf:.3f}'}, verified {tried['verified']}"
+            )
+    fill = pose.fill
+    if fill is not None:
+        if fill["level"] is None:
+            lines.append("  fill: unknown (too little of the bin's floor region in view)")
+        else:
+            flags = [n for n in ("empty", "overfilled") if fill[n]]
+            lines.append(
+                f"  fill: level {fill['level']:.2f} of the inner depth"
+                + (f" ({', '.join(flags)})" if flags else "")
+            )
     dropped = pose.dropped_pixels or {}
     if dropped.get("total"):
         lines.append(
@@ -182,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import frame_from_args, z_range_from_args
+    from binpose.cli._outputs import apply_bin_args, frame_from_args, z_range_from_args
     from binpose.errors import BinposeError, ScanFormatError
     from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
@@ -192,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
     frame = frame_from_args(args)
     paths = collect_scan_paths(args.scans)
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
+    apply_bin_args(predictor, args, frame)
     bop = None if args.bop_csv is None else BinBopWriter(args.bop_csv)
     results = []
     # a progress bar when a folder was given (on stderr, so --json stays clean)

@@ -46,6 +46,7 @@ _FIELDS = {
     "port": "port",
     "workers": "workers",
     "refine": "refine",
+    "bin": "bin",
     "z_range": "z_range_mm",
     "extrinsic": "extrinsic",
     "units": "units",
@@ -95,6 +96,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=REFINE_MODES,
         help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
         f"none: the network's pose); ?refine= overrides per request {_default('refine', 'icp')}",
+    )
+    p.add_argument(
+        "--bin",
+        metavar="NAME|auto",
+        help="the catalogue bin POST /predict aligns and verifies (binpose bins list); auto "
+        f"tries every catalogue bin; ?bin= overrides per request {_default('bin', 'grey box')}",
     )
     p.add_argument(
         "--extrinsic",

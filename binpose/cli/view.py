@@ -84,6 +84,9 @@ def _add_prediction_args(p: argparse.ArgumentParser) -> None:
         help="with --checkpoint: also show the ICP-refined pose (default: none)",
     )
     p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default: cpu)")
+    from binpose.cli._outputs import add_bin_args
+
+    add_bin_args(p)
 
 
 def _add_sink_args(p: argparse.ArgumentParser) -> None:
@@ -204,9 +207,13 @@ def build_sources(args: argparse.Namespace) -> list[PoseSource]:
         return [PredictionFileSource()]
     if not args.checkpoint:
         return []
+    from binpose.cli._outputs import apply_bin_args
     from binpose.predictor import Predictor
 
-    predictors = [Predictor.from_checkpoint(p, device=args.device) for p in args.checkpoint]
+    predictors = [
+        apply_bin_args(Predictor.from_checkpoint(p, device=args.device), args)
+        for p in args.checkpoint
+    ]
     labels = source_labels(args.checkpoint, [str(pr.config.name) for pr in predictors])
     return [
         CheckpointSource(pr, label, refine=args.refine)

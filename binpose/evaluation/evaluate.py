@@ -124,6 +124,10 @@ class ScanResult:
         icp_add_s_mm / icp_mssd_mm: the same after ICP (None without).
         pose_out: the final pose in the output frame (``frame units`` and 16 numbers of
             the 4x4 transform, row-major), or "" when no output frame was asked for.
+        bin: the name of the bin the final pose aligns (``--bin``; ``scene`` for the
+            scene's ``bin.stl``).
+        fill_level / fill_empty / fill_overfilled: the fill of the refined pose
+            (:mod:`binpose.bins.fill`; None without ICP or when unknown).
     """
 
     path: str
@@ -137,6 +141,10 @@ class ScanResult:
     free_directions: tuple[str, ...] = ()
     unverified_reason: str = ""
     timing_ms: dict[str, float] = field(default_factory=dict)
+    bin: str = ""
+    fill_level: float | None = None
+    fill_empty: bool | None = None
+    fill_overfilled: bool | None = None
     icp_rot_err_deg: float | None = None
     icp_t_err_mm: float | None = None
     icp_accepted: bool | None = None
@@ -474,8 +482,12 @@ def _score_pose(
         free_directions=tuple(pose.free_directions),
         unverified_reason=pose.unverified_reason or "",
         timing_ms=dict(pose.timing_ms),
+        bin=str((pose.bin or {}).get("name", "")),
     )
-    bin_model = p.bin_model_for(scan)
+    if pose.fill is not None:
+        res.fill_level = pose.fill["level"]
+        res.fill_empty, res.fill_overfilled = pose.fill["empty"], pose.fill["overfilled"]
+    bin_model = p.bin_model_for(scan)  # the scene's own mesh: the truth's, for the errors
     pts, verts, res.diameter_mm = model_points(bin_model)
     surface = (bin_model.vertices, bin_model.triangles)
     res.add_s_mm, res.mssd_mm = _bop_errors(network, truth, pts, verts, surface)
@@ -504,10 +516,12 @@ def evaluate_checkpoints(
     on_pose: Callable[[Predictor, Scan, Pose], None] | None = None,
     z_range_mm: tuple[float, float] | None = None,
     bin_decode: str | None = None,
+    configure: Callable[[Predictor], Any] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`, reading
     every scan with the working range ``z_range_mm`` (None: the PhoXi range); binned heads
-    decode ``bin_decode`` (``soft``/``argmax``; None: as each checkpoint trained).
+    decode ``bin_decode`` (``soft``/``argmax``; None: as each checkpoint trained);
+    ``configure`` is called on each Predictor before any scan (``--bin``, ``--roi``).
 
     Raises:
         CheckpointError: a missing or corrupt checkpoint (before any scan is read).
@@ -517,6 +531,9 @@ def evaluate_checkpoints(
     predictors = [
         Predictor.from_checkpoint(c, device=device, bin_decode=bin_decode) for c in checkpoints
     ]
+    for predictor in predictors:
+        if configure is not None:
+            configure(predictor)
     from binpose.scans import read_scan
 
     return evaluate_predictors(
@@ -647,6 +664,10 @@ PER_SCAN_FIELDS = (
     "icp_mssd_mm",
     "time_total_ms",
     "pose_out",
+    "bin",
+    "fill_level",
+    "fill_empty",
+    "fill_overfilled",
 )
 
 
@@ -683,6 +704,10 @@ def per_scan_csv(evals: Sequence[CheckpointEvaluation]) -> str:
                     "icp_mssd_mm": "" if r.icp_mssd_mm is None else repr(r.icp_mssd_mm),
                     "pose_out": r.pose_out,
                     "time_total_ms": repr(float(r.timing_ms.get("total", math.nan))),
+                    "bin": r.bin,
+                    "fill_level": "" if r.fill_level is None else repr(float(r.fill_level)),
+                    "fill_empty": "" if r.fill_empty is None else int(r.fill_empty),
+                    "fill_overfilled": "" if r.fill_overfilled is None else int(r.fill_overfilled),
                 }
             )
     return buf.getvalue()

@@ -47,11 +47,15 @@ class BinModel:
         vertices: (V, 3) float64 vertex positions, bin frame, mm.
         triangles: (F, 3) int64 vertex indices, counter-clockwise seen from outside.
         source: where it came from (``"box"`` or the STL path), for diagnostics.
+        name: the bin's name where it has one: a catalogue bin's (``grey_box``,
+            ``my_crate``), ``scene`` for a scene's ``bin.stl``, ``default`` for the box
+            fallback; empty when unnamed.
     """
 
     vertices: np.ndarray
     triangles: np.ndarray
     source: str = "box"
+    name: str = ""
 
     def __post_init__(self) -> None:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
@@ -71,6 +75,22 @@ class BinModel:
     def bounds(self) -> np.ndarray:
         """(2, 3) axis-aligned bounds ``[min, max]`` in the bin frame, mm."""
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    def named(self, name: str, source: str | None = None) -> BinModel:
+        """This mesh under another ``name`` (and ``source``); the arrays are shared."""
+        return BinModel(
+            self.vertices, self.triangles, self.source if source is None else source, name
+        )
+
+    @property
+    def info(self) -> dict[str, object]:
+        """What every output says of the bin it used: ``name``, ``source`` and
+        ``size_mm`` (outer length, width, height of the mesh's bounding box)."""
+        return {
+            "name": self.name or "unnamed",
+            "source": self.source,
+            "size_mm": [round(float(v), 1) for v in self.extent_mm],
+        }
 
     @property
     def extent_mm(self) -> np.ndarray:

@@ -281,6 +281,50 @@ def log_bin(
     return [entity, f"{entity}/box"]
 
 
+def fill_color(level: float | None) -> tuple[int, int, int]:
+    """RGB of a fill level: grey unknown, blue empty, green half, red at/above the rim."""
+    if level is None:
+        return (128, 128, 128)
+    a = float(np.clip(level, 0.0, 1.2)) / 1.2
+    stops = np.array([[40, 90, 220], [40, 200, 90], [230, 200, 40], [220, 40, 40]], float)
+    x = a * (len(stops) - 1)
+    k = min(int(x), len(stops) - 2)
+    c = stops[k] + (x - k) * (stops[k + 1] - stops[k])
+    return (int(c[0]), int(c[1]), int(c[2]))
+
+
+def log_fill(rec: rr.RecordingStream, entity: str, fill: dict[str, Any]) -> list[str]:
+    """The fill of a posed bin: the grid as a coloured patch of cells on the rim plane
+    (each cell's colour its level, :func:`fill_color`) and the level as a label.
+
+    Args:
+        rec: the stream (time already set).
+        entity: a child of the bin's frame entity, so the cells are in the bin frame (mm).
+        fill: :meth:`binpose.bins.fill.FillLevel.to_dict` of the pose.
+    """
+    import rerun as rr
+
+    region = fill["region_mm"]
+    grid = fill["grid"]
+    rows, cols = len(grid), len(grid[0])
+    (x0, x1), (y0, y1), z = region["x"], region["y"], float(region["rim_z"])
+    dx, dy = (x1 - x0) / cols, (y1 - y0) / rows
+    centers, colors = [], []
+    for r in range(rows):
+        for c in range(cols):
+            centers.append((x0 + (c + 0.5) * dx, y0 + (r + 0.5) * dy, z))
+            colors.append(fill_color(grid[r][c]))
+    half = [(0.45 * dx, 0.45 * dy, 1.0)] * len(centers)
+    flags = [n for n in ("empty", "overfilled") if fill.get(n)]
+    label = f"fill {fill['level']:.2f}" + (f" ({', '.join(flags)})" if flags else "")
+    rec.log(entity, rr.Boxes3D(centers=centers, half_sizes=half, colors=colors, fill_mode="solid"))
+    rec.log(
+        f"{entity}/level",
+        rr.Points3D([((x0 + x1) / 2, (y0 + y1) / 2, z + 30.0)], labels=[label], radii=-1.0),
+    )
+    return [entity, f"{entity}/level"]
+
+
 def log_world(rec: rr.RecordingStream, axis_length_mm: float) -> None:
     """Static: the camera frame as world (RDF) and its axes."""
     import rerun as rr
@@ -417,6 +461,8 @@ class ReviewRecording:
                 rec, f"{PREDICTIONS}/{key}", est.R_cam_bin, est.t_cam_bin_mm, bounds,
                 self.colors[est.source], est.source, self.axis_length_mm,
             )  # fmt: skip
+            if est.fill is not None and est.fill.get("level") is not None:
+                now += log_fill(rec, f"{PREDICTIONS}/{key}/fill", est.fill)
             err = review.errors.get(est.source)
             if err is not None:
                 rec.log(f"{ROTATION_ERRORS}/{key}", rr.Scalars(err.rotation_deg))

@@ -31,6 +31,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -183,6 +184,16 @@ def _fmt(x: float | None, digits: int = 2) -> str:
     return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _fill_text(fill: dict[str, Any] | None) -> str:
+    """``, fill 0.42 (empty)`` for a pose's fill, or "" without one."""
+    if fill is None:
+        return ""
+    if fill.get("level") is None:
+        return ", fill unknown (floor region out of view)"
+    flags = [n for n in ("empty", "overfilled") if fill.get(n)]
+    return f", fill {fill['level']:.2f}" + (f" ({', '.join(flags)})" if flags else "")
+
+
 def scan_markdown(review: ScanReview, thresholds: ReviewThresholds) -> str:
     """The per-scan text entry of the recording (Markdown)."""
     lines = [
@@ -230,6 +241,11 @@ def scan_markdown(review: ScanReview, thresholds: ReviewThresholds) -> str:
             )
         for source, message in review.failures.items():
             lines.append(f"| {source} | failed: {message} | | | | |")
+        lines += [
+            f"- {est.source}: bin {est.bin['name']}" + _fill_text(est.fill)
+            for est in review.estimates
+            if est.bin is not None
+        ]
     lines += ["", "**flags:** " + ("; ".join(review.flags) if review.flags else "none")]
     return "\n".join(lines) + "\n"
 

@@ -34,6 +34,7 @@ if TYPE_CHECKING:
     from binpose.frames import OutputFrame
     from binpose.pose import Pose
     from binpose.predictor import Predictor
+    from binpose.scans.roi import Roi
     from binpose.scans.types import Scan
 
 router = APIRouter(tags=["predict"])
@@ -140,12 +141,47 @@ def _collect(form: FormData) -> list[tuple[str, UploadFile]]:
     return list(seen.items())
 
 
+BinQuery = Annotated[
+    str | None,
+    Query(
+        max_length=64,
+        description="the catalogue bin to align and verify (GET /bins), or auto (try every "
+        "catalogue bin, keep the best-verified); default: the server's (--bin), else the "
+        "grey box",
+    ),
+]
+
+RoiQuery = Annotated[
+    str | None,
+    Query(
+        max_length=200,
+        description="region of interest: x0,y0,x1,y1 (an image rectangle, pixels) or "
+        "x0,y0,z0,x1,y1,z1 (a box in the output frame); points outside it are ignored",
+    ),
+]
+
+
+def _bin_choice(name: str | None) -> Any:
+    """The bin model(s) ``?bin=`` names (catalogue names and auto only: no paths)."""
+    from binpose.bins.catalogue import AUTO, BinCatalogue
+
+    if name is None:
+        return None
+    key = name.strip().lower()
+    catalogue = BinCatalogue()
+    if key == AUTO:
+        return [b.model() for b in catalogue.bins()]
+    return catalogue.get(key).model()
+
+
 def _run_job(
     state: ServiceState,
     predictor: Predictor,
     files: list[tuple[str, UploadFile]],
     mode: RefineMode,
     size: tuple[int, int] | None = None,
+    bin_model: Any = None,
+    roi: Roi | None = None,
 ) -> tuple[Scan, Pose, float]:
     """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
     t0 = time.perf_counter()
@@ -160,7 +196,7 @@ def _run_job(
     decode_ms = (time.perf_counter() - t0) * 1e3
     source = "scan" if any(field == "scan" for field, _ in files) else "positions"
     try:
-        pose = predictor.predict(scan, refine=mode)
+        pose = predictor.predict(scan, refine=mode, bin_model=bin_model, roi=roi)
     except ScanFormatError as exc:  # too few valid points, no intensity for an xyzi model
         raise ServiceError(422, f"{source}: {exc.message}", source) from None
     except BinposeError as exc:
@@ -214,6 +250,8 @@ def _response(
             "translation_mm": pose.t_network_mm.tolist(),
         },
         "translation_source": pose.translation_source,
+        "bin": finite_json(pose.bin),
+        "fill": finite_json(pose.fill),
         "valid_pixel_fraction": float(scan.valid_fraction if frac is None else frac),
         "input_size": {"width": scan.width, "height": scan.height},
         "model": {
@@ -245,15 +283,26 @@ async def predict(
     state: Annotated[ServiceState, Depends(get_state)],
     refine: RefineQuery = None,
     size: SizeQuery = None,
+    bin: BinQuery = None,
+    roi: RoiQuery = None,
 ) -> dict[str, Any]:
     """Upload a scan, get the bin's 6D pose in the camera frame (mm)."""
     from binpose.scans import parse_size
+    from binpose.scans.roi import parse_roi
 
     predictor = ready_predictor(state)
     try:
         wh = None if size is None else parse_size(size)
     except ValueError as exc:
         raise ServiceError(422, f"size: {exc}", "size") from None
+    try:
+        bin_model = _bin_choice(bin if bin is not None else state.settings.bin)
+    except BinposeError as exc:
+        raise ServiceError(422, f"bin: {exc}", "bin") from None
+    try:
+        region = None if roi is None else parse_roi(roi, state.output_frame)
+    except BinposeError as exc:
+        raise ServiceError(422, f"roi: {exc}".replace("--roi ", ""), "roi") from None
     runner = state.runner
     assert runner is not None  # ready_predictor checked it
     try:
@@ -267,7 +316,7 @@ async def predict(
         files = _collect(form)
         try:
             (scan, pose, decode_ms), queue_ms = await runner.run(
-                lambda: _run_job(state, predictor, files, mode, wh)
+                lambda: _run_job(state, predictor, files, mode, wh, bin_model, region)
             )
         except QueueFull as exc:
             raise ServiceError(

@@ -65,7 +65,9 @@ def test_readyz_503_until_loaded_and_warm(checkpoint: Path):
         release.wait(30)
         p = Predictor.from_checkpoint(checkpoint)
         predict = p.predict
-        p.predict = lambda scan, refine=None: warmed.append(scan.width) or predict(scan, refine)
+        p.predict = lambda scan, refine=None, **kw: (
+            warmed.append(scan.width) or predict(scan, refine, **kw)
+        )
         return p
 
     app = create_app(
