@@ -194,6 +194,11 @@ class FillInfo(_Model):
         "floor, as a share of the inner depth (0 empty, 1 at the rim); null when too little "
         "of the floor region is in view"
     )
+    mean_level: float | None = Field(
+        default=None,
+        description="the mean of the floor region's tops as a share of the inner depth (the "
+        "share of the cavity's volume under the contents' top surface)",
+    )
     empty: bool | None = Field(description="(almost) no point stands above the floor")
     overfilled: bool | None = Field(description="contents stand above the rim plane")
     grid: list[list[float | None]] = Field(

@@ -7,10 +7,10 @@ region** are kept: where the mesh, seen straight down its z axis, shows its inne
 above the inner floor, as a share of the inner depth (rim plane minus inner floor), is
 the fill; the reported level is its median (0 for an empty bin, 1 at the rim).
 
-- ``empty``: fewer than :attr:`FillConfig.empty_share` of the points stand more than
-  :attr:`FillConfig.empty_mm` above the floor;
-- ``overfilled``: more than :attr:`FillConfig.overfill_share` of them stand more than
-  :attr:`FillConfig.overfill_mm` above the rim plane;
+- ``empty``: the top of fewer than :attr:`FillConfig.empty_share` of the floor region's
+  cells (seen in the scan) stands more than :attr:`FillConfig.empty_mm` above the floor;
+- ``overfilled``: the top of more than :attr:`FillConfig.overfill_share` of them stands
+  more than :attr:`FillConfig.overfill_mm` above the rim plane;
 - ``grid``: the level per cell of a rows x columns grid over the floor region (x along
   the rows' columns, the bin's long side; None where a cell has too few points).
 
@@ -54,12 +54,14 @@ class FillConfig:
     """Thresholds of the fill flags (mm and shares of the floor region's points)."""
 
     empty_mm: float = 15.0
-    empty_share: float = 0.03
+    empty_share: float = 0.005
     overfill_mm: float = 20.0
     overfill_share: float = 0.02
     margin_mm: float = 8.0
+    cell_mm: float = 20.0
     min_points: int = 50
-    cell_min_points: int = 10
+    min_cells: int = 5
+    grid_min_cells: int = 2
 
 
 @dataclass(frozen=True)
@@ -192,6 +194,10 @@ class FillLevel:
         depth_mm: the inner depth (rim plane minus inner floor), mm.
         region: the floor region the grid covers, bin frame, mm: ``x`` and ``y`` ranges,
             ``floor_z`` and ``rim_z``.
+        mean_level: the mean of the cells' tops as a share of the inner depth: the share
+            of the cavity's volume under the contents' top surface (steadier than the
+            median when items cover about half the floor, where the median jumps
+            between the floor and their tops); None when ``level`` is.
     """
 
     level: float | None
@@ -201,10 +207,12 @@ class FillLevel:
     points: int
     depth_mm: float
     region: dict[str, Any] = field(default_factory=dict)
+    mean_level: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "level": None if self.level is None else round(self.level, 4),
+            "mean_level": None if self.mean_level is None else round(self.mean_level, 4),
             "empty": self.empty,
             "overfilled": self.overfilled,
             "grid": [[None if v is None else round(v, 4) for v in row] for row in self.grid],
@@ -219,8 +227,16 @@ def fill_from_points(
     cavity: Cavity,
     grid: tuple[int, int] = DEFAULT_GRID,
     config: FillConfig = FillConfig(),
+    hidden_xy: np.ndarray | None = None,
 ) -> FillLevel:
     """The fill of a bin from surface points in its own frame.
+
+    The points over the floor region are binned into :attr:`FillConfig.cell_mm` cells
+    seen straight down the bin's z axis; a cell's height is the top of what lies in it (the
+    90th percentile of its points' heights, robust to noise). So a scanner that looks in
+    at an angle, and sees the sides of the items and less of the floor behind them, still
+    measures the top surface by area, as the truth does. Cells with no point (hidden or
+    out of view) do not count.
 
     Args:
         points_bin: (N, 3) points (bin frame, mm): a scan's points moved by the inverse
@@ -228,6 +244,11 @@ def fill_from_points(
         cavity: the bin's floor region (:func:`cavity_of`).
         grid: (rows, columns) of the level grid, each 1..:data:`MAX_GRID`.
         config: the flags' thresholds.
+        hidden_xy: (K, 2) bin-frame xy of floor points hidden from the scanner by the
+            bin's contents (:func:`fill_level` finds them): a cell with no point of its
+            own there counts at the floor's height (behind an item lies the floor, or a
+            gap between items), so an oblique view of a few tall items does not read as
+            a full bin.
     """
     rows, cols = check_grid(grid)
     p = np.asarray(points_bin, dtype=np.float64).reshape(-1, 3)
@@ -242,22 +263,44 @@ def fill_from_points(
         "floor_z": round(cavity.floor_z, 2),
         "rim_z": round(cavity.rim_z, 2),
     }
-    if len(p) < config.min_points:
-        return FillLevel(None, None, None, empty_grid, len(p), depth, region)
-    h = np.maximum(p[:, 2] - cavity.floor_z, 0.0)
-    level = float(np.median(h) / depth)
-    empty = float(np.mean(h > config.empty_mm)) < config.empty_share
-    over = float(np.mean(p[:, 2] > cavity.rim_z + config.overfill_mm)) > config.overfill_share
     (x0, x1), (y0, y1) = cavity.x_range, cavity.y_range
-    ci = np.clip(((p[:, 0] - x0) / (x1 - x0) * cols).astype(np.int64), 0, cols - 1)
-    rj = np.clip(((p[:, 1] - y0) / (y1 - y0) * rows).astype(np.int64), 0, rows - 1)
-    cells = empty_grid
+    cell = config.cell_mm
+    nx, ny = max(1, int(np.ceil((x1 - x0) / cell))), max(1, int(np.ceil((y1 - y0) / cell)))
+    ix = np.clip(((p[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1)
+    iy = np.clip(((p[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1)
+    key = iy * nx + ix
+    order = np.argsort(key, kind="stable")
+    key, h_all = key[order], np.maximum(p[order, 2] - cavity.floor_z, 0.0)
+    cells, starts = np.unique(key, return_index=True)
+    tops = np.array(
+        [np.percentile(part, 90) for part in np.split(h_all, starts[1:])] if len(cells) else []
+    )
+    if hidden_xy is not None and len(hidden_xy) and len(cells):
+        hx = np.asarray(hidden_xy, dtype=np.float64).reshape(-1, 2)
+        hkey = np.unique(
+            np.clip(((hx[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1) * nx
+            + np.clip(((hx[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1)
+        )
+        hkey = hkey[~np.isin(hkey, cells)]
+        cells = np.concatenate([cells, hkey])
+        tops = np.concatenate([tops, np.zeros(len(hkey))])
+    if len(p) < config.min_points or len(cells) < config.min_cells:
+        return FillLevel(None, None, None, empty_grid, len(p), depth, region)
+    level = float(np.median(tops) / depth)
+    empty = float(np.mean(tops > config.empty_mm)) < config.empty_share
+    over = float(np.mean(tops > depth + config.overfill_mm)) > config.overfill_share
+    cx = ((cells % nx) + 0.5) * cell / (x1 - x0)  # cell centres as shares of the region
+    cy = ((cells // nx) + 0.5) * cell / (y1 - y0)
+    ci = np.clip((cx * cols).astype(np.int64), 0, cols - 1)
+    rj = np.clip((cy * rows).astype(np.int64), 0, rows - 1)
+    levels = empty_grid
     for r in range(rows):
         for c in range(cols):
             sel = (rj == r) & (ci == c)
-            if int(sel.sum()) >= config.cell_min_points:
-                cells[r][c] = float(np.median(h[sel]) / depth)
-    return FillLevel(level, bool(empty), bool(over), cells, len(p), depth, region)
+            if int(sel.sum()) >= config.grid_min_cells:
+                levels[r][c] = float(np.median(tops[sel]) / depth)
+    mean = float(np.mean(tops) / depth)
+    return FillLevel(level, bool(empty), bool(over), levels, len(p), depth, region, mean)
 
 
 def fill_level(
@@ -277,10 +320,47 @@ def fill_level(
         model: the bin's mesh (bin frame, mm).
         grid, config: as in :func:`fill_from_points`.
     """
-    pts = np.asarray(xyz, dtype=np.float64)[np.asarray(valid, dtype=bool)]
+    xyz = np.asarray(xyz, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
     T = np.asarray(T_cam_bin, dtype=np.float64)
-    points_bin = (pts - T[:3, 3]) @ T[:3, :3]  # R^T (p - t), row-wise
-    return fill_from_points(points_bin, cavity_of(model, config.margin_mm), grid, config)
+    points_bin = (xyz[valid] - T[:3, 3]) @ T[:3, :3]  # R^T (p - t), row-wise
+    cavity = cavity_of(model, config.margin_mm)
+    hidden = _hidden_by_contents(xyz, valid, T, cavity, config)
+    return fill_from_points(points_bin, cavity, grid, config, hidden)
+
+
+def _hidden_by_contents(
+    xyz: np.ndarray, valid: np.ndarray, T: np.ndarray, cavity: Cavity, config: FillConfig
+) -> np.ndarray | None:
+    """(K, 2) bin-frame xy of the floor-region cells whose floor the scan cannot see
+    because something over the floor region stands in front of it (the contents), found
+    by projecting each cell's floor point into the scan (a pinhole fitted to it); None
+    when the scan's grid is no pinhole's."""
+    from binpose.scans.pinhole import fit_pinhole
+
+    pin = fit_pinhole(xyz, valid)
+    if pin is None:
+        return None
+    step = max(1, round(config.cell_mm / cavity.step))
+    jj, ii = np.nonzero(cavity.mask[::step, ::step])
+    fx = cavity.x0 + ii * step * cavity.step
+    fy = cavity.y0 + jj * step * cavity.step
+    floor = np.column_stack([fx, fy, np.full(len(fx), cavity.floor_z)])
+    cam = floor @ T[:3, :3].T + T[:3, 3]
+    H, W = valid.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(pin.fx * cam[:, 0] / cam[:, 2] + pin.cx).astype(np.int64)
+        v = np.round(pin.fy * cam[:, 1] / cam[:, 2] + pin.cy).astype(np.int64)
+    inside = (cam[:, 2] > 0) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    idx = np.nonzero(inside)[0]
+    seen = valid[v[idx], u[idx]]
+    idx = idx[seen]
+    measured = xyz[v[idx], u[idx]]
+    in_front = measured[:, 2] < cam[idx, 2] - config.cell_mm  # something nearer than the floor
+    m_bin = (measured - T[:3, 3]) @ T[:3, :3]
+    over_region = cavity.contains(m_bin[:, :2]) & (m_bin[:, 2] > cavity.floor_z + config.empty_mm)
+    hidden = idx[in_front & over_region]
+    return floor[hidden, :2]
 
 
 def check_grid(grid: tuple[int, int]) -> tuple[int, int]:

@@ -140,9 +140,19 @@ def _add_scene_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--size-jitter",
         type=float,
-        default=0.1,
+        default=None,
         metavar="J",
-        help="relative random change of each bin extent (default: 0.1; 0: exact classes)",
+        help="relative random change of each bin extent (default: 0.1, or the preset's; 0: "
+        "exact classes)",
+    )
+    p.add_argument(
+        "--bin",
+        action="append",
+        default=None,
+        metavar="NAME",
+        help="a catalogue bin (binpose bins list: a built-in class or a --size bin) to draw "
+        "exactly, without size jitter (repeatable; scenes cycle through them; overrides "
+        "--bin-class)",
     )
     p.add_argument(
         "--max-tilt",
@@ -275,7 +285,7 @@ def run(args: argparse.Namespace) -> int:
         bad_share=args.bad_share,
         clutter=not args.no_clutter,
         bin_classes=pick(args.bin_class, "bin_classes", None),
-        size_jitter=args.size_jitter,
+        size_jitter=float(pick(args.size_jitter, "size_jitter", 0.1)),
         max_tilt_deg=args.max_tilt,
         distance_mm=tuple(pick(args.distance, "distance_mm", (800.0, 1800.0))),
         scanner=scanner,
@@ -295,6 +305,7 @@ def run(args: argparse.Namespace) -> int:
         draft_share=preset.get("draft_share", 0.0),
         draft_deg=preset.get("draft_deg", (0.0, 8.0)),
         flange_share=preset.get("flange_share", 0.0),
+        bin_specs=_catalogue_specs(args.bin),
         focal_scale_range=pick(
             None if args.focal_scale_range is None else tuple(args.focal_scale_range),
             "focal_scale_range",
@@ -304,6 +315,26 @@ def run(args: argparse.Namespace) -> int:
         progress=not (args.quiet or args.json),
     )
     return _report(args, summary)
+
+
+def _catalogue_specs(names: list[str] | None) -> tuple[Any, ...]:
+    """The shapes of the ``--bin`` catalogue bins (built-in classes and --size bins; a
+    mesh-only bin has no shape the simulator can draw)."""
+    if not names:
+        return ()
+    from binpose.bins.catalogue import BinCatalogue
+    from binpose.errors import BinposeError
+
+    catalogue, specs = BinCatalogue(), []
+    for name in names:
+        entry = catalogue.get(name)
+        if entry.spec is None:
+            raise BinposeError(
+                f"--bin {name}: a bin added from a mesh (--stl) cannot be simulated; "
+                "add it by its --size, or use a built-in class"
+            )
+        specs.append(entry.spec)
+    return tuple(specs)
 
 
 def _run_at_real_poses(args: argparse.Namespace) -> int:

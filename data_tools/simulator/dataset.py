@@ -25,6 +25,7 @@ are synthetic, which scans are left-handed or bad), child ``1 + i`` everything o
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import shutil
 import time
@@ -266,6 +267,8 @@ class SimulationOptions:
         focal_scale_range: other scanners: each scene scales the camera's focal length by
             a factor uniform in (lo, hi) (0.6..1.7 spans common structured-light and
             depth cameras); None: the PhoXi's intrinsics scaled to the image size.
+        bin_specs: exact bins to cycle through instead of ``bin_classes`` (catalogue bins,
+            ``data simulate --bin``; no size jitter); empty: the class table.
 
     Any of the last nine left at its default draws nothing extra from the generator, so
     roots simulated before they existed reproduce exactly.
@@ -299,6 +302,7 @@ class SimulationOptions:
     draft_deg: tuple[float, float] = (0.0, 8.0)
     flange_share: float = 0.0
     focal_scale_range: tuple[float, float] | None = None
+    bin_specs: tuple[BinSpec, ...] = ()
 
     @property
     def shapes_vary(self) -> bool:
@@ -427,6 +431,8 @@ def _scene_bin(opts: SimulationOptions, rng: np.random.Generator, i: int) -> Bin
     """Scene ``i``'s bin: its class jittered; with shape variety (drawn from a generator
     spawned from the scene's only then) a size beyond the table, a flange, a draft."""
     spec = sample_bin_spec(rng, opts.bin_classes[i % len(opts.bin_classes)], opts.size_jitter)
+    if opts.bin_specs:  # the named catalogue bins, exactly (the draw above keeps the streams)
+        spec = opts.bin_specs[i % len(opts.bin_specs)]
     if not opts.shapes_vary:
         return spec
     srng = np.random.default_rng(rng.integers(2**63))
@@ -497,6 +503,55 @@ def _scanner_pose(opts: SimulationOptions, setup: _SceneSetup) -> np.ndarray:
     return T_cam_bin @ np.linalg.inv(setup.scene.T_world_bin)
 
 
+FILL_TRUTH_NAME = "fill_truth.json"
+"""Per scene: the bin's true fill (:func:`scene_fill_truth`), for the fill benchmark."""
+
+
+def scene_fill_truth(scene: BinScene) -> dict[str, Any]:
+    """The true fill of a scene's bin: its contents seen straight down the bin's z axis.
+
+    A top-down ray cast (bin frame) of the bin and the items in it, over the bin's floor
+    region (:func:`binpose.bins.fill.cavity_of`): the top surface at every 4 mm cell,
+    scored by :func:`binpose.bins.fill.fill_from_points` (the definition the prediction
+    uses). ``empty`` is the truth itself: no item lies in the bin.
+
+    Returns:
+        ``FillLevel.to_dict()`` of the truth, with ``items`` (how many lie in the bin).
+    """
+    from binpose._deps import import_open3d
+    from binpose.bins.fill import cavity_of, fill_from_points
+    from binpose.refine.bin_model import BinModel
+
+    o3d = import_open3d()
+    cavity = cavity_of(BinModel(scene.bin_mesh.vertices, scene.bin_mesh.triangles))
+    T_bin_world = np.linalg.inv(scene.T_world_bin)
+    items = [o.mesh.transformed(T_bin_world) for o in scene.objects if o.label == "item"]
+    ray_scene = o3d.t.geometry.RaycastingScene()
+    for m in [scene.bin_mesh, *items]:
+        ray_scene.add_triangles(
+            o3d.core.Tensor(m.vertices.astype(np.float32)),
+            o3d.core.Tensor(m.triangles.astype(np.uint32)),
+        )
+    jj, ii = np.nonzero(cavity.mask)
+    x, y = cavity.x0 + ii * cavity.step, cavity.y0 + jj * cavity.step
+    top = cavity.rim_z + 2000.0
+    rays = np.zeros((len(x), 6), dtype=np.float32)
+    rays[:, 0], rays[:, 1], rays[:, 2], rays[:, 5] = x, y, top, -1.0
+    t = ray_scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    points = np.column_stack([x, y, top - t])
+    truth = fill_from_points(points[np.isfinite(t)], cavity).to_dict()
+    truth["empty"] = not items
+    truth["items"] = len(items)
+    return truth
+
+
+def write_fill_truth(scene: BinScene, path: Path) -> None:
+    """Write :func:`scene_fill_truth` as JSON, atomically."""
+    from binpose.io_utils import atomic_write_text
+
+    atomic_write_text(path, json.dumps(scene_fill_truth(scene), indent=2) + "\n")
+
+
 def _simulate_scene(
     opts: SimulationOptions,
     plan: _Plan,
@@ -517,6 +572,7 @@ def _simulate_scene(
     is_syn = i in plan.synthetic
     scene_dir.mkdir(parents=True, exist_ok=True)
     write_bin_stl(scene.bin_mesh, scene_dir / "bin.stl")
+    write_fill_truth(scene, scene_dir / FILL_TRUTH_NAME)
     if is_syn:
         mark_synthetic(scene_dir)
     summary = SceneSummary(
@@ -589,6 +645,7 @@ def simulate_dataset(
     draft_deg: tuple[float, float] = _DEFAULTS.draft_deg,
     flange_share: float = _DEFAULTS.flange_share,
     focal_scale_range: tuple[float, float] | None = None,
+    bin_specs: Sequence[BinSpec] = (),
     overwrite: bool = False,
     progress: bool = True,
 ) -> SimulationSummary:
@@ -603,8 +660,8 @@ def simulate_dataset(
         scenes, scans_per_scene, width, height, seed, synthetic_share, left_handed_share,
             bad_share, clutter, bin_classes, size_jitter, max_tilt_deg, distance_mm,
             scanner, noise_scale_range, pose_prior, variety, random_size_share,
-            random_length_mm, draft_share, draft_deg, flange_share, focal_scale_range:
-            the generator settings, documented (and checked)
+            random_length_mm, draft_share, draft_deg, flange_share, focal_scale_range,
+            bin_specs: the generator settings, documented (and checked)
             as the attributes of :class:`SimulationOptions`; ``bin_classes`` None and
             ``scanner`` None are the defaults (all six classes, ``ScannerModel()``).
         overwrite: replace the simulator's scene folders in a non-empty ``out``.
@@ -644,6 +701,7 @@ def simulate_dataset(
         draft_deg=draft_deg,
         flange_share=flange_share,
         focal_scale_range=focal_scale_range,
+        bin_specs=tuple(bin_specs),
     )
     if opts.pose_prior.kind == "real":  # missing annotations fail before anything is written
         load_real_poses(opts.pose_prior.annotations)

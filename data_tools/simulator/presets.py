@@ -121,6 +121,13 @@ PRESETS: dict[str, dict[str, Any]] = {
         "random_size_share": 1.0,
         "random_length_mm": UNSEEN_LENGTH_MM,
     },
+    # the exact catalogue bins (no size jitter): bins named with --bin, fill levels
+    "bins-exact": {**_COND_BASE, "size_jitter": 0.0},
+    "fill-levels": {
+        **_COND_BASE,
+        "size_jitter": 0.0,
+        "variety": SceneVariety(full_prob=0.6, fill_range=(0.15, 1.2)),
+    },
 }
 """Preset name -> :func:`simulate_dataset` settings (``noise_scale`` goes through
 :meth:`ScannerModel.with_noise_scale`)."""

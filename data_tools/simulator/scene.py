@@ -94,12 +94,15 @@ class SceneVariety:
         wall_prob: a wall stands 0..150 mm beside one of the bin's sides.
         dark_bin_prob: the bin is dark or shiny black (albedo 0.03..0.10: weak returns,
             many dropouts on its walls).
+        fill_range: (lo, hi) the fill level of a full bin, as a share of its inner depth
+            (each item's height varies around it); the default is the full bins' 50..115 %.
     """
 
     full_prob: float = 0.0
     pad_prob: float = 0.0
     wall_prob: float = 0.0
     dark_bin_prob: float = 0.0
+    fill_range: tuple[float, float] = (0.5, 1.15)
 
     def __post_init__(self) -> None:
         for name in ("full_prob", "pad_prob", "wall_prob", "dark_bin_prob"):
@@ -107,6 +110,10 @@ class SceneVariety:
             if not 0.0 <= value <= 1.0:
                 raise BinposeError(f"{name} must be a probability in [0, 1], got {value}")
             object.__setattr__(self, name, value)
+        lo, hi = (float(v) for v in self.fill_range)
+        if not 0.0 < lo <= hi <= 2.0:
+            raise BinposeError(f"fill_range must be 0 < lo <= hi <= 2, got {self.fill_range}")
+        object.__setattr__(self, "fill_range", (lo, hi))
 
     @property
     def active(self) -> bool:
@@ -171,18 +178,21 @@ def _items_in_bin(
 
 
 def _fill_bin(
-    rng: np.random.Generator, spec: BinSpec, T_world_bin: np.ndarray
+    rng: np.random.Generator,
+    spec: BinSpec,
+    T_world_bin: np.ndarray,
+    fill_range: tuple[float, float] = (0.5, 1.15),
 ) -> list[SceneObject]:
-    """A full bin: a grid of boxes covering the inner floor, their tops at 50..115 % of
-    the inner depth (world frame). Each cell's box is smaller than its cell by a random
-    gap, turned a little, and its height varies around the bin's fill level."""
+    """A full bin: a grid of boxes covering the inner floor, their tops at a level drawn
+    in ``fill_range`` of the inner depth (world frame). Each cell's box is smaller than its
+    cell by a random gap, turned a little, and its height varies around the level."""
     taper = spec.taper_mm
     inner_x0 = spec.x_min + spec.rim_width + spec.wall + taper
     inner_x1 = spec.x_max - spec.rim_width - spec.wall - taper
     inner_y = spec.y_half - spec.rim_width - spec.wall - taper
     z_floor = spec.z_min + spec.floor
     depth = spec.z_max - z_floor
-    level = float(rng.uniform(0.5, 1.15))
+    level = float(rng.uniform(*fill_range))
     nx, ny = int(rng.integers(2, 6)), int(rng.integers(2, 5))
     cx, cy = (inner_x1 - inner_x0) / nx, 2 * inner_y / ny
     out: list[SceneObject] = []
@@ -297,7 +307,7 @@ def build_scene(
     if rng.random() < items_prob and not full:
         objects += _items_in_bin(rng, spec, T_world_bin)
     if full and vrng is not None:
-        objects += _fill_bin(vrng, spec, T_world_bin)
+        objects += _fill_bin(vrng, spec, T_world_bin, extra.fill_range)
     if extra is not None and vrng is not None and vrng.random() < extra.wall_prob:
         objects.append(_wall_beside(vrng, spec, T_world_bin))
     if rng.random() < second_bin_prob:
