@@ -203,7 +203,12 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import apply_bin_args, frame_from_args, z_range_from_args
+    from binpose.cli._outputs import (
+        apply_bin_args,
+        bin_choice,
+        frame_from_args,
+        z_range_from_args,
+    )
     from binpose.errors import BinposeError, ScanFormatError
     from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
@@ -211,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
 
     z_range = z_range_from_args(args)
     frame = frame_from_args(args)
+    bin_choice(args.bin)  # an unknown --bin is refused before any scan or model is read
     paths = collect_scan_paths(args.scans)
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
     apply_bin_args(predictor, args, frame)

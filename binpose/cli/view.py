@@ -228,6 +228,9 @@ def run(args: argparse.Namespace) -> int:
     from binpose.viz.review import ReviewThresholds
 
     require("rerun", "binpose view")  # before any scan or checkpoint is read
+    from binpose.cli._outputs import bin_choice
+
+    bin_choice(args.bin)  # an unknown --bin is refused before anything is read
 
     out = args.out
     if out is None and not args.spawn and args.connect is None:
