@@ -5,14 +5,18 @@ one header line ``scene_id,im_id,obj_id,score,R,t,time`` and one row per estimat
 ``R`` the 9 numbers of the rotation matrix (model -> camera) row-major and ``t`` the 3 of
 the translation in mm, each space-separated, and ``time`` the seconds spent on the image
 (the same for every estimate of an image; -1 when unknown). binpose writes one row per
-scan: ``obj_id`` 1 (the bin), ``score`` the pose's calibrated confidence.
+scan: ``obj_id`` the bin's object id, ``score`` the pose's calibrated confidence. Each
+distinct bin mesh is one BOP object: ids 1, 2, ... in the order the meshes first appear
+(a mesh is told by its vertices and triangles, so scenes with the same ``bin.stl`` or the
+same catalogue bin share an id), each with its entry in ``models_info.json``.
 
 ``scene_id`` is the index of the scan's scene folder in the sorted list of the folders
 seen, ``im_id`` the scan's number (``scan_NNN`` -> NNN; files without a number get the
 ids after the scene's largest, in order; two scans of one scene with the same number are
 refused); the mapping (``{"scenes": {scene_id: folder}, "images": {scene_id: {im_id:
-file}}}``) is written beside the CSV (``<csv stem>_scenes.json``) so the folders can be
-converted to a BOP dataset with the same ids. ``models_info.json`` (BOP's per-object
+file}}, "objects": {obj_id: {"name", "source", "size_mm"}}}``) is written beside the CSV
+(``<csv stem>_scenes.json``) so the folders can be converted to a BOP dataset with the
+same ids. ``models_info.json`` (BOP's per-object
 diameter, bounding box and ``symmetries_discrete``: the bin's 180-degree turn about its z
 axis as a row-major 4x4 with translation in mm) is written beside the CSV.
 """
@@ -36,15 +40,16 @@ BIN_OBJ_ID = 1
 _SCAN_NUMBER = re.compile(r"scan_(\d+)")
 
 
-def models_info(model: Any, symmetry: Any) -> dict[str, Any]:
-    """BOP's ``models_info.json`` content for the bin (object id 1).
+def models_info(model: Any, symmetry: Any, obj_id: int = BIN_OBJ_ID) -> dict[str, Any]:
+    """BOP's ``models_info.json`` entry of one bin.
 
     Args:
         model: the bin mesh (:class:`binpose.refine.BinModel`, bin frame, mm).
         symmetry: the bin's symmetry group (:class:`binpose.symmetry.SymmetryGroup`).
+        obj_id: its BOP object id.
 
     Returns:
-        ``{"1": {"diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z",
+        ``{"<obj_id>": {"diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z",
         "symmetries_discrete"}}`` (mm; each symmetry a flat row-major 4x4, identity left out,
         with zero translation: the bin frame's origin lies on the symmetry axis, as the
         dataset's and binpose's symmetry group assume).
@@ -69,7 +74,16 @@ def models_info(model: Any, symmetry: Any) -> dict[str, Any]:
         "size_z": float(hi[2] - lo[2]),
         "symmetries_discrete": sym,
     }
-    return {str(BIN_OBJ_ID): entry}
+    return {str(obj_id): entry}
+
+
+def _mesh_key(model: Any) -> str:
+    """A mesh's identity: the hash of its vertices and triangles."""
+    import hashlib
+
+    h = hashlib.sha1(np.ascontiguousarray(model.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(model.triangles, dtype=np.int64).tobytes())
+    return h.hexdigest()
 
 
 @dataclass
@@ -82,6 +96,7 @@ class _Row:
     R: np.ndarray
     t_mm: np.ndarray
     time_s: float
+    obj_id: int = BIN_OBJ_ID
 
 
 class BinBopWriter:
@@ -95,7 +110,9 @@ class BinBopWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.rows: list[_Row] = []
-        self.info: dict[str, Any] | None = None
+        self.info: dict[str, Any] = {}
+        self.objects: dict[str, int] = {}  # mesh key -> obj_id
+        self.described: dict[str, dict[str, Any]] = {}  # obj_id -> name, source, size
 
     def add(self, scan_path: str | Path, pose: Any, model: Any, symmetry: Any) -> None:
         """Record the final pose of one scan.
@@ -104,9 +121,15 @@ class BinBopWriter:
             scan_path: the scan's file (its folder is the scene, ``scan_NNN`` its image id).
             pose: a :class:`binpose.predictor.Pose` (camera frame, mm; its ``confidence``
                 is the score, its ``timing_ms["total"]`` the time).
-            model: the bin model used (for ``models_info.json``; the first one is kept).
+            model: the bin model of the scan (its object id; ``models_info.json``).
             symmetry: the bin's symmetry group.
         """
+        key = _mesh_key(model)
+        if key not in self.objects:
+            obj_id = len(self.objects) + 1
+            self.objects[key] = obj_id
+            self.info.update(models_info(model, symmetry, obj_id))
+            self.described[str(obj_id)] = dict(model.info)
         p = Path(scan_path)
         m = _SCAN_NUMBER.search(p.name)
         conf = float(pose.confidence)
@@ -120,10 +143,9 @@ class BinBopWriter:
                 R=np.asarray(pose.R_cam_bin, dtype=np.float64),
                 t_mm=np.asarray(pose.t_cam_bin_mm, dtype=np.float64),
                 time_s=float(pose.timing_ms.get("total", -1000.0)) / 1e3,
+                obj_id=self.objects[key],
             )
         )
-        if self.info is None:
-            self.info = models_info(model, symmetry)
 
     def _image_ids(self) -> dict[int, int]:
         """Row order -> im_id: a scan's number; unnumbered files after a scene's numbers.
@@ -171,7 +193,7 @@ class BinBopWriter:
             R = " ".join(f"{v:.9g}" for v in r.R.reshape(-1))
             t = " ".join(f"{v:.6f}" for v in r.t_mm)
             lines.append(
-                f"{scene_id[r.scene]},{im_id},{BIN_OBJ_ID},{r.score:.6f},{R},{t},{r.time_s:.6f}"
+                f"{scene_id[r.scene]},{im_id},{r.obj_id},{r.score:.6f},{R},{t},{r.time_s:.6f}"
             )
         self.path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.path, "\n".join(lines) + "\n")
@@ -182,8 +204,9 @@ class BinBopWriter:
         doc = {
             "scenes": {str(i): s for s, i in scene_id.items()},
             "images": images,
+            "objects": self.described,
         }
         atomic_write_text(scenes_path, json.dumps(doc, indent=2) + "\n")
         info_path = self.path.with_name("models_info.json")
-        atomic_write_text(info_path, json.dumps(self.info or {}, indent=2) + "\n")
+        atomic_write_text(info_path, json.dumps(self.info, indent=2) + "\n")
         return [self.path, scenes_path, info_path]

@@ -450,6 +450,12 @@ class Predictor:
         box = _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
         return box.named("default")
 
+    def model_used(self, scan: Scan, pose: Pose) -> BinModel:
+        """The bin model ``pose`` (of ``scan``, from this Predictor's defaults) aligns."""
+        candidates = self._bin_candidates(scan, None)
+        name = (pose.bin or {}).get("name")
+        return next((m for m in candidates if m.name == name), candidates[0])
+
     def context_for(self, scan: Scan, bin_model: BinModel | None = None) -> RefineContext:
         """The refinement context of one scan: its bin model chosen once (``bin_model``,
         else a single :attr:`default_bin`, else :meth:`bin_model_for`) with this

@@ -125,7 +125,8 @@ def test_predict_out_bop_and_robot_frame(sim, tmp_path, capsys):
         scene_id, im_id, obj_id, score = int(row[0]), int(row[1]), int(row[2]), float(row[3])
         assert scenes[str(scene_id)] == str(s.parent) and im_id == int(s.stem.split("_")[1])
         assert ids["images"][str(scene_id)][str(im_id)] == s.name
-        assert obj_id == 1 and score == pytest.approx(r["confidence"], abs=1e-6)
+        assert obj_id == scene_id + 1  # each scene its own bin.stl: its own object
+        assert score == pytest.approx(r["confidence"], abs=1e-6)
         R = np.array(row[4].split(), dtype=float).reshape(3, 3)
         np.testing.assert_allclose(R, r["rotation_matrix"], atol=1e-8)
         np.testing.assert_allclose(np.array(row[5].split(), float), r["translation_mm"], atol=1e-5)
@@ -216,3 +217,50 @@ def test_evaluate_and_calibrate_take_the_working_range(sim, tmp_path, capsys):
     assert res["n"] == 4 and not res["skipped"]
     assert main(["calibrate", str(ckpt), "--data", str(root), "--z-range", "9", "3"]) == 2
     assert "--z-range" in capsys.readouterr().err
+
+
+def _bop_toolkit_mssd(R_e, t_e, R_g, t_g, pts, syms):
+    """bop_toolkit_lib.pose_error.mssd, written out: the maximum vertex distance, the
+    minimum over the symmetry transformations (identity included, as its
+    misc.get_symmetry_transformations gives them) applied to the ground truth."""
+    est = pts @ R_e.T + t_e.reshape(1, 3)
+    errs = []
+    for S in syms:
+        R_s, t_s = R_g @ S[:3, :3], R_g @ S[:3, 3] + t_g
+        errs.append(np.linalg.norm(est - (pts @ R_s.T + t_s.reshape(1, 3)), axis=1).max())
+    return min(errs)
+
+
+def test_each_bin_is_one_bop_object_and_mssd_matches_the_toolkits(sim, tmp_path, capsys):
+    """Two scenes with different bin.stl: two objects, each with its models_info entry;
+    MSSD per scan on the scene's own mesh equals the toolkit's definition to 1e-4 mm."""
+    from binpose.scans import read_scan
+    from binpose.scans.stl import read_stl_vertices
+
+    root, ckpt = sim
+    out, bop = tmp_path / "eval", tmp_path / "r.csv"
+    argv = ["evaluate", str(ckpt), "--data", str(root), "--split", "all", "--json"]
+    assert main([*argv, "--out", str(out), "--bop-csv", str(bop)]) == 0
+    capsys.readouterr()
+    info = json.loads((tmp_path / "models_info.json").read_text())
+    scenes = json.loads((tmp_path / "r_scenes.json").read_text())
+    rows = list(csv.reader(bop.read_text().splitlines()))[1:]
+    per_scan = list(csv.DictReader((out / "per_scan.csv").read_text().splitlines()))
+    assert sorted(info) == ["1", "2"] and sorted(scenes["objects"]) == ["1", "2"]
+    by_scene: dict[str, set[int]] = {}
+    for row, rec in zip(rows, per_scan, strict=True):
+        scene = scenes["scenes"][row[0]]
+        obj = int(row[2])
+        by_scene.setdefault(scene, set()).add(obj)
+        mesh = read_stl_vertices(f"{scene}/bin.stl").astype(np.float64)
+        lo, hi = mesh.min(axis=0), mesh.max(axis=0)
+        entry = info[str(obj)]
+        np.testing.assert_allclose([entry["min_x"], entry["size_x"]], [lo[0], hi[0] - lo[0]])
+        syms = [np.eye(4)] + [np.array(s).reshape(4, 4) for s in entry["symmetries_discrete"]]
+        R_e = np.array(row[4].split(), dtype=float).reshape(3, 3)
+        t_e = np.array(row[5].split(), dtype=float)
+        T_g = read_scan(rec["path"]).T_cam_bin
+        want = _bop_toolkit_mssd(R_e, t_e, T_g[:3, :3], T_g[:3, 3], np.unique(mesh, axis=0), syms)
+        assert float(rec["mssd_mm"]) == pytest.approx(want, abs=1e-4)
+    assert sorted(len(v) for v in by_scene.values()) == [1, 1]  # one object per scene
+    assert len(set().union(*by_scene.values())) == 2  # and a different one each

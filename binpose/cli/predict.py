@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_write:
             written = write_prediction(scan.path, pose.T_cam_bin, out_dir=args.out)
         if bop is not None:
-            bop.add(scan.path, pose, predictor.bin_model_for(scan), predictor.symmetry)
+            bop.add(scan.path, pose, predictor.model_used(scan, pose), predictor.symmetry)
         d = pose.to_dict()
         d["path"] = str(path)
         d["frame"], d["units"] = "camera", "mm"  # the frame of the fields above
