@@ -219,7 +219,7 @@ class PredictionLogger:
     ) -> None:
         import rerun as rr
 
-        from binpose.viz.recording import log_bin, log_scan_data
+        from binpose.viz.recording import log_bin, log_fill, log_scan_data
 
         R = np.asarray(pose.R_cam_bin, dtype=np.float64)
         t = np.asarray(pose.t_cam_bin_mm, dtype=np.float64).reshape(-1)
@@ -236,6 +236,11 @@ class PredictionLogger:
         # a Pose has every field; a bare LoggedPose logs what it has
         label = "prediction" + (" (refined)" if getattr(pose, "refined", False) else "")
         log_bin(rec, PREDICTION, R, t, self.bounds, (255, 133, 27), label, self.axis_length_mm)
+        fill = getattr(pose, "fill", None)
+        if fill is not None and fill.get("level") is not None:
+            log_fill(rec, f"{PREDICTION}/fill", fill)  # the grid on the rim, the level as text
+        else:
+            rec.log(f"{PREDICTION}/fill", rr.Clear(recursive=True))
         as_dict = (
             pose.to_dict()
             if hasattr(pose, "to_dict")
