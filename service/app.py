@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 from fastapi import FastAPI
 
 from binpose import __version__
+from service.access import RequestContextMiddleware, TokenAuthMiddleware
 from service.errors import install_error_handlers
 from service.inference import InferenceRunner
 from service.limits import BodySizeLimitMiddleware
@@ -118,6 +119,10 @@ def create_app(
         lifespan=lifespan,
     )
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_upload_bytes)
+    token = settings.token()
+    if token is not None:  # added after the size limit: it runs before it
+        app.add_middleware(TokenAuthMiddleware, token=token)
+    app.add_middleware(RequestContextMiddleware)  # outermost: ids on every answer, 401s too
     install_error_handlers(app, settings.max_upload_bytes)
     app.include_router(health.router)
     app.include_router(model.router)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from binpose.pose import RefineMode
@@ -93,6 +93,42 @@ class Settings(BaseSettings):
         description="log every served prediction to this .rrd file or viewer host:port",
     )
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    api_token: SecretStr | None = Field(
+        default=None,
+        description="bearer token every route but /healthz and /readyz needs "
+        "(Authorization: Bearer <token>); None: no access control",
+    )
+    api_token_file: Path | None = Field(
+        default=None,
+        description="a file holding the bearer token (a Docker secret); wins over api_token",
+    )
+
+    @field_validator("api_token")
+    @classmethod
+    def _check_token(cls, v: SecretStr | None) -> SecretStr | None:
+        if v is not None and not v.get_secret_value().strip():
+            raise ValueError("the API token must not be empty")
+        return v
+
+    @field_validator("api_token_file")
+    @classmethod
+    def _check_token_file(cls, v: Path | None) -> Path | None:
+        if v is not None:
+            try:
+                text = v.read_text(encoding="utf-8").strip()
+            except (OSError, UnicodeDecodeError) as exc:
+                raise ValueError(f"{v}: cannot read the API token file: {exc}") from None
+            if not text:
+                raise ValueError(f"{v}: the API token file is empty")
+        return v
+
+    def token(self) -> str | None:
+        """The bearer token (from :attr:`api_token_file`, else :attr:`api_token`), or None."""
+        if self.api_token_file is not None:
+            return self.api_token_file.read_text(encoding="utf-8").strip()
+        if self.api_token is not None:
+            return self.api_token.get_secret_value().strip()
+        return None
 
     @field_validator("extrinsic")
     @classmethod

@@ -6,6 +6,7 @@ import argparse
 import copy
 import json
 import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -206,8 +207,12 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
 def _export(settings: Settings) -> None:
     """Put the resolved settings into the environment: uvicorn's factory (and each worker
     process) rebuilds them from there."""
+    from pydantic import SecretStr
+
     for name, value in settings.model_dump().items():
         key = f"BINPOSE_{name.upper()}"
+        if isinstance(value, SecretStr):  # the worker needs the secret, not its mask
+            value = value.get_secret_value()
         if value is None:
             os.environ.pop(key, None)
         elif isinstance(value, tuple | list):  # complex fields are JSON in the environment
@@ -222,8 +227,14 @@ def log_config(level: str) -> dict[str, Any]:
 
     cfg = copy.deepcopy(LOGGING_CONFIG)
     upper = "DEBUG" if level == "trace" else level.upper()
+    # every line JSON (uvicorn's own too); its access log gives way to the service's, which
+    # carries the request id, route, status, timings, verified and confidence
+    cfg["formatters"]["json"] = {"()": "service.access.JsonFormatter"}
+    for handler in cfg["handlers"].values():
+        handler["formatter"] = "json"
     for name in ("service", "binpose"):
         cfg["loggers"][name] = {"handlers": ["default"], "level": upper, "propagate": False}
+    cfg["loggers"]["service.access"] = {"handlers": ["access"], "level": "INFO", "propagate": False}
     return cfg
 
 
@@ -235,6 +246,12 @@ def run(args: argparse.Namespace) -> int:
     import uvicorn
 
     settings = resolve_settings(args)
+    if settings.host not in ("127.0.0.1", "localhost", "::1") and settings.token() is None:
+        print(
+            f"warning: serving on {settings.host} without access control: anyone who can reach "
+            "it can use it; set BINPOSE_API_TOKEN (or BINPOSE_API_TOKEN_FILE)",
+            file=sys.stderr,
+        )
     _export(settings)
     uvicorn.run(
         "service.app:create_app_from_env",
@@ -245,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
         limit_concurrency=settings.max_connections,
         log_config=log_config(settings.log_level),
         log_level=settings.log_level,
+        access_log=False,
         timeout_graceful_shutdown=30,
     )
     return 0

@@ -322,6 +322,15 @@ async def predict(
             raise ServiceError(
                 503, str(exc), headers={"Retry-After": str(exc.retry_after_s)}
             ) from None
+    request.scope.setdefault("state", {}).setdefault("log", {}).update(
+        {
+            "verified": bool(pose.verified),
+            "confidence": None if pose.confidence is None else round(float(pose.confidence), 4),
+            "bin": (pose.bin or {}).get("name"),
+            "refine": mode,
+            "timing_ms": {k: round(float(v), 2) for k, v in pose.timing_ms.items()},
+        }
+    )
     times = {
         "receive": (t0 - t_receive) * 1e3,
         "queue": queue_ms,
