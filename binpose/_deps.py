@@ -33,12 +33,20 @@ OPTIONAL: dict[str, tuple[str, str]] = {
     "pydantic": ("pydantic", "serve"),
     "pydantic_settings": ("pydantic-settings", "serve"),
     "python_multipart": ("python-multipart", "serve"),
+    "prometheus_client": ("prometheus-client", "serve"),
     "rerun": ("rerun-sdk", "viz"),
     "matplotlib": ("matplotlib", "viz"),
     "sklearn": ("scikit-learn", "calibrate"),
     "onnxscript": ("onnxscript", "export"),
 }
-SERVE_MODULES = ("fastapi", "uvicorn", "pydantic", "pydantic_settings", "python_multipart")
+SERVE_MODULES = (
+    "fastapi",
+    "uvicorn",
+    "pydantic",
+    "pydantic_settings",
+    "python_multipart",
+    "prometheus_client",
+)
 
 _noted: set[str] = set()
 

@@ -145,6 +145,9 @@ class RequestContextMiddleware:
             }
             record.update({k: v for k, v in log_fields.items() if k not in record})
             access_log.info("request", extra={"fields": record})
+            from service.metrics import METRICS
+
+            METRICS.observe_request(str(scope.get("path")), status["code"], record["ms"] / 1e3)
 
 
 class JsonFormatter(logging.Formatter):

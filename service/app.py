@@ -31,7 +31,7 @@ from service.errors import install_error_handlers
 from service.inference import InferenceRunner
 from service.limits import BodySizeLimitMiddleware
 from service.model_state import ModelSlot, PredictorFactory, default_torch_threads
-from service.routes import bins, health, model, predict
+from service.routes import bins, health, metrics, model, predict
 from service.settings import Settings
 from service.state import ServiceState
 
@@ -128,6 +128,7 @@ def create_app(
     app.include_router(model.router)
     app.include_router(predict.router)
     app.include_router(bins.router)
+    app.include_router(metrics.router)
     return app
 
 

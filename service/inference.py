@@ -26,6 +26,8 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, TypeVar
 
+from service.metrics import METRICS
+
 __all__ = ["InferenceRunner", "QueueFull"]
 
 T = TypeVar("T")
@@ -87,6 +89,7 @@ class InferenceRunner:
         """Raise :class:`QueueFull` when a job arriving now would be refused."""
         if self.full:
             self.rejected += 1
+            METRICS.rejected.labels("busy").inc()
             raise QueueFull(self.retry_after_s(), self.running, self.waiting)
 
     # -- running ------------------------------------------------------------------------
@@ -103,8 +106,12 @@ class InferenceRunner:
         self.check_admission()
         t_wait = time.perf_counter()
         self.waiting += 1
+        METRICS.queue_depth.inc()
         try:
             await self._slots.acquire()
+        except BaseException:
+            METRICS.queue_depth.dec()
+            raise
         finally:
             self.waiting -= 1
         queue_ms = (time.perf_counter() - t_wait) * 1e3
@@ -116,6 +123,7 @@ class InferenceRunner:
             if not released:
                 released = True
                 self.running -= 1
+                METRICS.queue_depth.dec()
                 self._slots.release()
 
         t0 = time.perf_counter()

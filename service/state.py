@@ -53,9 +53,14 @@ def get_state(request: Request) -> ServiceState:
 
 def ready_predictor(state: ServiceState) -> Predictor:
     """The Predictor, or a 503 (with Retry-After while loading) when it is not ready."""
+    from service.metrics import METRICS
+
     slot = state.slot
     if slot.status == "ready" and slot.predictor is not None and state.runner is not None:
+        ckpt = slot.predictor.checkpoint
+        METRICS.model_info.labels(str(ckpt.path), ckpt.fingerprint, str(ckpt.config.name)).set(1)
         return slot.predictor
+    METRICS.rejected.labels("not_ready").inc()
     if slot.status == "failed":
         raise ServiceError(503, f"the model could not be loaded: {slot.error}")
     raise ServiceError(

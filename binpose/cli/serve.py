@@ -253,6 +253,11 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     _export(settings)
+    if settings.workers > 1 and not os.environ.get("PROMETHEUS_MULTIPROC_DIR"):
+        import tempfile
+
+        # every worker writes its metrics here; /metrics (any worker) sums them
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="binpose-metrics-")
     uvicorn.run(
         "service.app:create_app_from_env",
         factory=True,

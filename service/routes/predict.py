@@ -27,6 +27,7 @@ from binpose.pose import RefineMode
 from service.decode import SCAN_FIELDS, Upload, check_fields, uploads_to_scan
 from service.errors import ServiceError
 from service.inference import QueueFull
+from service.metrics import METRICS
 from service.schemas import ErrorResponse, PredictResponse, finite_json
 from service.state import ServiceState, get_state, ready_predictor
 
@@ -322,6 +323,8 @@ async def predict(
             raise ServiceError(
                 503, str(exc), headers={"Retry-After": str(exc.retry_after_s)}
             ) from None
+    stages = {**pose.timing_ms, "decode": decode_ms}
+    METRICS.observe_pose(bool(pose.verified), pose.confidence, stages)
     request.scope.setdefault("state", {}).setdefault("log", {}).update(
         {
             "verified": bool(pose.verified),
