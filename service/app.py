@@ -21,7 +21,7 @@ import logging
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI
 
@@ -65,6 +65,30 @@ def _default_factory(settings: Settings) -> PredictorFactory:
     return load
 
 
+def _drain_on_signals(state: ServiceState) -> None:
+    """On SIGTERM/SIGINT mark the service draining (``/readyz`` 503), then let uvicorn's
+    own handler run: it stops accepting, finishes the requests in flight (bounded by its
+    graceful-shutdown timeout) and runs the lifespan's shutdown. Only in the main thread,
+    where uvicorn installed its handlers (a TestClient runs the lifespan elsewhere)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        previous = signal.getsignal(sig)
+        if not callable(previous):
+            continue
+
+        def handler(signum: int, frame: object, previous: Any = previous) -> None:
+            if not state.draining:
+                log.info("signal %d: draining (readyz 503), finishing requests in flight", signum)
+            state.draining = True
+            previous(signum, frame)
+
+        signal.signal(sig, handler)
+
+
 def create_app(
     settings: Settings | None = None, *, predictor_factory: PredictorFactory | None = None
 ) -> FastAPI:
@@ -98,6 +122,7 @@ def create_app(
             state.logger = PredictionLogger(settings.rerun)
             log.info("logging served predictions to rerun: %s", settings.rerun)
         app.state.service = state
+        _drain_on_signals(state)
         state.slot.start_loading()
         try:
             yield

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
     from binpose.predictor import Predictor
     from binpose.scans.types import Scan
 
-__all__ = ["ModelSlot", "PredictorFactory", "warmup_scan"]
+__all__ = ["ModelSlot", "PredictorFactory", "ReloadError", "warmup_scan"]
 
 log = logging.getLogger("service")
 
@@ -81,6 +81,17 @@ class ModelSlot:
         self.warmup_ms = 0.0
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
+        self._reload_lock = threading.Lock()
+
+    def reload(self) -> Predictor:
+        """Load the model again (the file replaced on disk), warm it up, then swap it in
+        atomically; blocking (run it in a thread).
+
+        Raises:
+            ReloadError: the new file is unusable (the old model keeps serving), or another
+                reload is running.
+        """
+        return _reload_impl(self)
 
     def start_loading(self) -> None:
         """Load in a daemon thread (a shutdown during loading is not held up by it)."""
@@ -118,6 +129,34 @@ class ModelSlot:
             log.error("model could not be loaded: %s", self.error)
         finally:
             self._ready.set()
+
+
+class ReloadError(Exception):
+    """A reload that left the old model serving (the message says why)."""
+
+
+def _reload_impl(slot: ModelSlot) -> Predictor:
+    if not slot._reload_lock.acquire(blocking=False):
+        raise ReloadError("a reload is already running; wait for it")
+    try:
+        t0 = time.perf_counter()
+        try:
+            predictor = slot._factory()
+            t1 = time.perf_counter()
+            predictor.predict(warmup_scan(predictor.input_spec), refine=slot._refine)
+        except Exception as exc:  # a bad file: the old model keeps serving
+            raise ReloadError(str(exc) or type(exc).__name__) from None
+        t2 = time.perf_counter()
+        # one reference assignment: a request holds the predictor it started with, so
+        # none sees a half-loaded model
+        slot.predictor, slot.status, slot.error = predictor, "ready", None
+        slot.load_ms, slot.warmup_ms = (t1 - t0) * 1e3, (t2 - t1) * 1e3
+        log.info(
+            "model reloaded: %s (%s)", predictor.checkpoint.path, predictor.checkpoint.fingerprint
+        )
+        return predictor
+    finally:
+        slot._reload_lock.release()
 
 
 def default_torch_threads(max_concurrency: int) -> int:

@@ -63,7 +63,10 @@ class HealthResponse(_Model):
 
 
 class ReadyResponse(_Model):
-    status: ModelStatus = Field(description="ready: the model is loaded and warmed up")
+    status: ModelStatus | Literal["draining"] = Field(
+        description="ready: the model is loaded and warmed up; draining: the server is "
+        "shutting down (it finishes the requests in flight)"
+    )
     detail: str | None = Field(default=None, description="why it is not ready")
     fingerprint: str | None = Field(default=None, description="the loaded checkpoint's fingerprint")
 

@@ -34,6 +34,8 @@ class ServiceState:
         logger: the rerun :class:`binpose.viz.logger.PredictionLogger`, or None.
         output_frame: the :class:`binpose.frames.OutputFrame` of the answers' ``output``
             (None outside the lifespan).
+        draining: set on SIGTERM/SIGINT: ``/readyz`` answers 503 while uvicorn finishes
+            the requests in flight.
     """
 
     settings: Settings
@@ -41,6 +43,7 @@ class ServiceState:
     runner: InferenceRunner | None = None
     logger: PredictionLogger | None = None
     output_frame: OutputFrame | None = None
+    draining: bool = False
 
 
 def get_state(request: Request) -> ServiceState:

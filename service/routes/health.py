@@ -45,6 +45,9 @@ def healthz(state: State) -> JSONResponse:
 def readyz(state: State) -> JSONResponse:
     """200 once the model is loaded and warmed up with one inference; 503 before."""
     slot = state.slot
+    if state.draining:  # SIGTERM: a load balancer stops sending before the socket closes
+        body = ReadyResponse(status="draining", detail="shutting down; finishing requests")
+        return JSONResponse(body.model_dump(), status_code=503)
     if slot.status == "ready" and slot.predictor is not None:
         fingerprint = slot.predictor.checkpoint.fingerprint
         return JSONResponse(ReadyResponse(status="ready", fingerprint=fingerprint).model_dump())

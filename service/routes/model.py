@@ -59,3 +59,31 @@ def get_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, A
     representation, the network's input spec (size, channels, normalisation), symmetry
     group, training metrics and meta, plus the service's limits and counters."""
     return model_info(state)
+
+
+@router.post(
+    "/model/reload",
+    response_model=ModelInfo,
+    summary="Load the model file again and swap it in",
+    responses={
+        422: {"model": ErrorResponse, "description": "the file is unusable; the old model serves"},
+        409: {"model": ErrorResponse, "description": "another reload is running"},
+        503: {"model": ErrorResponse, "description": "the model is not ready"},
+    },
+)
+async def reload_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, Any]:
+    """Read the configured checkpoint again (replaced on disk), warm it up and swap it in
+    at once: requests in flight finish with the old model, later ones get the new one. A
+    bad file leaves the old model serving and answers 422 naming the problem."""
+    from starlette.concurrency import run_in_threadpool
+
+    from service.errors import ServiceError
+    from service.model_state import ReloadError
+
+    ready_predictor(state)  # a model that never loaded is not reloaded: 503
+    try:
+        await run_in_threadpool(state.slot.reload)
+    except ReloadError as exc:
+        busy = "already running" in str(exc)
+        raise ServiceError(409 if busy else 422, f"reload: {exc}") from None
+    return model_info(state)

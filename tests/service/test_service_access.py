@@ -40,6 +40,7 @@ def test_a_token_guards_every_route_but_the_probes(guarded, scans):
         assert r.status_code == 401 and r.headers["www-authenticate"] == 'Bearer realm="binpose"'
         r = httpx.get(f"{guarded.url}{path}", headers={"Authorization": f"Bearer {TOKEN}"})
         assert r.status_code == 200, path
+    assert httpx.post(f"{guarded.url}/model/reload").status_code == 401  # token-protected
     r = _post(guarded, scans[0], {"Authorization": "Bearer wrong"})
     assert r.status_code == 401 and 'error="invalid_token"' in r.headers["www-authenticate"]
     assert TOKEN not in r.text and "wrong" not in r.text
