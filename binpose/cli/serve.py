@@ -6,6 +6,7 @@ import argparse
 import copy
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -258,6 +259,9 @@ def run(args: argparse.Namespace) -> int:
 
         # every worker writes its metrics here; /metrics (any worker) sums them
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="binpose-metrics-")
+    # uvicorn finishes the requests in flight on SIGTERM, then raises the signal again
+    # with the handler it found: make that a clean exit (status 0), not a kill by signal
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     uvicorn.run(
         "service.app:create_app_from_env",
         factory=True,

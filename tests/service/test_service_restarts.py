@@ -45,7 +45,7 @@ def test_sigterm_finishes_the_requests_in_flight(checkpoint, scans, tmp_path):
         srv.proc.wait(timeout=60)
     assert answers == [200, 200, 200, 200], answers
     log = srv.log()
-    assert srv.proc.returncode in (0, -15) and "draining" in log and "Traceback" not in log
+    assert srv.proc.returncode == 0 and "draining" in log and "Traceback" not in log
 
 
 def test_reload_swaps_a_good_model_and_keeps_the_old_one_for_a_bad_file(scans, tmp_path):
