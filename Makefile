@@ -10,7 +10,7 @@ BIN    := $(VENV)/bin
 HASH   := $(shell sha256sum pyproject.toml | cut -c1-16)
 STAMP  := $(VENV)/.installed-$(HASH)
 
-.PHONY: setup demo test lint format bench clean-venv pretrained pretrained-legacy
+.PHONY: setup demo test lint format bench clean-venv pretrained pretrained-xyzn real-roots pretrained-legacy
 
 setup: $(STAMP)
 
@@ -50,7 +50,25 @@ format: setup
 # About 100 minutes on 2 CPU cores (simulation 12, training 35, calibration 30, the
 # conditions 25); run it again to continue an interrupted run (--resume).
 PRETRAINED_RUN ?= runs/real
-pretrained: setup
+pretrained: real-roots
+	$(BIN)/binpose train data/real/train data/real/train_dr --out $(PRETRAINED_RUN) \
+		--head 24 --channels xyzin --epochs 16 --seed 0 --init runs/pretrained-v1.pt --resume
+	$(BIN)/binpose calibrate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/real/calib
+	$(BIN)/python bench/bench_conditions.py --checkpoint $(PRETRAINED_RUN)/binsym9d-l2/best.pt
+	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
+
+# The positions-only companion (binpose/models/pretrained-xyzn.md): the same roots and
+# recipe with channels xyzn (X, Y, Z and normals, no intensity), started from the first
+# model's filters for those channels; then its own calibration. About 70 minutes.
+COMPANION_RUN ?= runs/real-xyzn
+pretrained-xyzn: real-roots
+	$(BIN)/binpose train data/real/train data/real/train_dr --out $(COMPANION_RUN) \
+		--head 24 --channels xyzn --epochs 16 --seed 0 --init runs/pretrained-v1.pt --resume
+	$(BIN)/binpose calibrate $(COMPANION_RUN)/binsym9d-l2/best.pt --data data/real/calib
+	sha256sum $(COMPANION_RUN)/binsym9d-l2/best.pt
+
+# The real cells' simulated roots and the first model (the init of both recipes above).
+real-roots: setup
 	test -f data/real/train/.simulated || { $(BIN)/binpose data simulate --preset real-train \
 		--out data/real/train --scenes 500 --scans-per-scene 20 --width 258 --height 193 \
 		--seed 11 --overwrite --quiet && touch data/real/train/.simulated; }
@@ -63,11 +81,6 @@ pretrained: setup
 	test -f runs/pretrained-v1.pt || { mkdir -p runs && git show \
 		b2e0be3:binpose/models/pretrained.pt > runs/pretrained-v1.pt.tmp \
 		&& mv runs/pretrained-v1.pt.tmp runs/pretrained-v1.pt; }
-	$(BIN)/binpose train data/real/train data/real/train_dr --out $(PRETRAINED_RUN) \
-		--head 24 --channels xyzin --epochs 16 --seed 0 --init runs/pretrained-v1.pt --resume
-	$(BIN)/binpose calibrate $(PRETRAINED_RUN)/binsym9d-l2/best.pt --data data/real/calib
-	$(BIN)/python bench/bench_conditions.py --checkpoint $(PRETRAINED_RUN)/binsym9d-l2/best.pt
-	sha256sum $(PRETRAINED_RUN)/binsym9d-l2/best.pt
 
 # The first shipped model (binpose 0.1.0's, the init of make pretrained): simulate
 # the recipe's training roots, its held-out root and the calibration root (each skipped once
