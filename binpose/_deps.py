@@ -33,7 +33,7 @@ OPTIONAL: dict[str, tuple[str, str]] = {
     "pydantic": ("pydantic", "serve"),
     "pydantic_settings": ("pydantic-settings", "serve"),
     "python_multipart": ("python-multipart", "serve"),
-    "prometheus_client": ("prometheus-client", "serve"),
+    "prometheus_client": ("prometheus_client", "serve"),
     "rerun": ("rerun-sdk", "viz"),
     "matplotlib": ("matplotlib", "viz"),
     "sklearn": ("scikit-learn", "calibrate"),

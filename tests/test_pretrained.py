@@ -42,3 +42,39 @@ def test_a_corrupt_shipped_model_is_named(tmp_path, monkeypatch):
     monkeypatch.setattr(pretrained, "_MODELS", models)
     with pytest.raises(CheckpointError, match=str(models / "pretrained.pt")):
         load_checkpoint(PRETRAINED)
+
+
+def test_the_positions_only_companion_is_shipped_described_and_used(tmp_path, capsys):
+    """pretrained-xyzn: small, its card states its file, and a scan of XYZ only (an .npy
+    as depth cameras write) is answered by it where the shipped model needs intensity."""
+    import json
+
+    import numpy as np
+
+    from binpose.cli import main
+    from binpose.predictor import Predictor
+    from binpose.pretrained import PRETRAINED_XYZN, companion_path
+
+    path = companion_path()
+    assert path.is_file() and path.stat().st_size <= MAX_BYTES
+    ckpt = load_checkpoint(PRETRAINED_XYZN)
+    assert ckpt.input_spec.channels == "xyzn" and ckpt.config.name == "binsym9d-l2"
+    card = path.with_suffix(".md").read_text(encoding="utf-8")
+    assert hashlib.sha256(path.read_bytes()).hexdigest() in card and ckpt.fingerprint in card
+    p = Predictor.from_checkpoint(PRETRAINED)
+    assert p.companion is not None and p.companion.checkpoint.fingerprint == ckpt.fingerprint
+    assert p.companion.calibration_info["fitted_for_this_model"]
+    # an XYZ-only scan of a simulated bin: answered (not refused), by the companion
+    from binpose.scans import read_scan
+    from data_tools.simulator import simulate_dataset
+
+    simulate_dataset(tmp_path / "sim", scenes=1, scans_per_scene=1, width=258, height=193,
+                     seed=4243, synthetic_share=0.0, left_handed_share=0.0, bad_share=0.0,
+                     progress=False)  # fmt: skip
+    scan = read_scan(next((tmp_path / "sim").glob("*/scan_000.txt")))
+    npy = tmp_path / "frame.npy"
+    np.save(npy, scan.xyz)
+    assert main(["predict", "pretrained", str(npy), "--json", "--no-write"]) == 0
+    (res,) = json.loads(capsys.readouterr().out)
+    assert res["config"] == "binsym9d-l2" and res["calibration"]["fitted_for_this_model"]
+    assert res["calibration"]["source"].endswith("pretrained-xyzn.calibration.json")
