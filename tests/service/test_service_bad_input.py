@@ -143,6 +143,25 @@ CASES: list[tuple[str, Callable[[dict], Files], int, str | None, str]] = [
 ]  # fmt: skip
 
 
+@pytest.fixture(scope="module", params=["open", "token"])
+def client(request, checkpoint: Path):
+    """The app without and with access control: every bad input is the same clean 4xx
+    with the token on (the client sends it)."""
+    from conftest import wait_client_ready
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    token = "bad-input-token" if request.param == "token" else None
+    settings = Settings(checkpoint=checkpoint, torch_threads=1, max_upload_bytes=1024 * 1024,
+                        refine="none", api_token=token)  # fmt: skip
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    with TestClient(create_app(settings), headers=headers) as c:
+        wait_client_ready(c)
+        yield c
+
+
 @pytest.fixture(scope="module")
 def upload(scans: list[Path]) -> dict:
     return scan_upload(scans[0])
