@@ -500,7 +500,8 @@ class Predictor:
         candidates = self._bin_candidates(scan, bin_model)
         tried = [self._align(scan, model, network, mode) for model in candidates]
         best = max(range(len(tried)), key=lambda k: _bin_rank(tried[k]))
-        source, T, refined, verification, refinement, confidence, verified, model = tried[best]
+        source, T, refined, verification, refinement, confidence, verified, model, _ = tried[best]
+        verify_ms = sum(c[8] for c in tried) * 1e3
         bin_info = dict(model.info)
         if len(candidates) > 1:  # --bin auto: say what was tried
             bin_info["auto"] = [
@@ -530,6 +531,7 @@ class Predictor:
                 "preprocess": prep_ms,
                 "inference": infer_ms,
                 "refine": refine_ms,
+                "verify": verify_ms,  # the verification's part of refine
                 "total": prep_ms + infer_ms + refine_ms,
             },
             refinement=refinement,
@@ -561,10 +563,12 @@ class Predictor:
 
     def _align(
         self, scan: Scan, model: BinModel, network: Pose, mode: RefineMode
-    ) -> tuple[str, np.ndarray, bool, Verification, dict[str, Any] | None, float, bool, BinModel]:
+    ) -> tuple[
+        str, np.ndarray, bool, Verification, dict[str, Any] | None, float, bool, BinModel, float
+    ]:
         """Refine (``icp``) or only verify (``none``) the network's pose against one bin
         model: ``(source, T_cam_bin (4, 4) mm, refined, verification, refinement dict,
-        confidence, verified, model)``."""
+        confidence, verified, model, seconds spent verifying)``."""
         context = self.context_for(scan, model)
         if mode == "icp":
             sel = context.refine(network.T_cam_bin)
@@ -574,7 +578,8 @@ class Predictor:
             source, T, refined = network.source, network.T_cam_bin, False
             verification, refinement = context.verify(T), None
         confidence, verified = self._judge(verification)
-        return source, T, refined, verification, refinement, confidence, verified, model
+        verify_s = context.verifier.seconds
+        return source, T, refined, verification, refinement, confidence, verified, model, verify_s
 
     def _judge(self, verification: Verification) -> tuple[float, bool]:
         """``(confidence, verified)`` of a verification (NaN, False without calibration)."""

@@ -3,8 +3,9 @@
 What an operator watches (every name prefixed ``binpose_``):
 
 - ``requests_total{route, status}`` and ``request_seconds{route}`` (a histogram);
-- ``stage_seconds{stage}``: decode, preprocess, inference (the network), refine
-  (refinement and verification) of each answered ``POST /predict``;
+- ``stage_seconds{stage}``: decode, preprocess, inference (the network), icp (the
+  refinement of the hypotheses and their selection) and verify (every pose checked against
+  the scan) of each answered ``POST /predict``;
 - ``poses_total{verified}``: answered poses, verified or not (the verified share is
   ``rate(binpose_poses_total{verified="true"}[5m]) / rate(binpose_poses_total[5m])``),
   and ``confidence`` (a histogram of the calibrated confidence);
@@ -51,7 +52,7 @@ class ServiceMetrics:
         )
         self.stage_seconds = Histogram(
             "binpose_stage_seconds",
-            "POST /predict time per stage (decode, preprocess, inference, refine)",
+            "POST /predict time per stage (decode, preprocess, inference, icp, verify)",
             ["stage"],
             buckets=_LATENCY,
             **kw,
@@ -88,7 +89,7 @@ class ServiceMetrics:
         self.poses.labels("true" if verified else "false").inc()
         if confidence is not None and confidence == confidence:
             self.confidence.observe(float(confidence))
-        for stage in ("decode", "preprocess", "inference", "refine"):
+        for stage in ("decode", "preprocess", "inference", "icp", "verify"):
             if stage in timing_ms:
                 self.stage_seconds.labels(stage).observe(float(timing_ms[stage]) / 1e3)
 

@@ -82,6 +82,9 @@ class Timing(_Model):
     preprocess: float = Field(description="scan -> network input (resize, normalise)")
     inference: float = Field(description="network forward + rotation decoding")
     refine: float = Field(description="refinement (ICP of the hypotheses) and verification")
+    verify: float | None = Field(
+        default=None, description="the verification's part of refine (every pose checked)"
+    )
     total: float = Field(description="from the body being received to the answer ready")
 
 

@@ -91,7 +91,7 @@ def test_pose_fields(root, ckpt_path):
     )
     assert pose.verification["model_pixels"] >= 0 and pose.verification["turn_margin"] is not None
     assert pose.dropped_pixels["total"] == 0
-    assert set(pose.timing_ms) == {"preprocess", "inference", "refine", "total"}
+    assert set(pose.timing_ms) == {"preprocess", "inference", "refine", "verify", "total"}
     assert 0.0 < pose.valid_pixel_fraction <= 1.0
     d = json.loads(json.dumps(pose.to_dict()))
     assert {"rotation_matrix", "quaternion_xyzw", "translation_mm"} <= set(d)

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -316,6 +317,7 @@ class PoseVerifier:
     ) -> None:
         from binpose._deps import import_open3d
 
+        t0 = time.perf_counter()
         self.config = config or VerifyConfig()
         self.symmetry = symmetry
         self.rays = scan_rays(xyz, valid, self.config.max_rays)
@@ -326,6 +328,9 @@ class PoseVerifier:
             o3d.core.Tensor(model.triangles.astype(np.uint32)),
         )
         self._bounds = model.bounds
+        # seconds spent verifying (building the verifier and every pose cast): the
+        # "verify" share of a prediction's refinement time
+        self.seconds = time.perf_counter() - t0
 
     def model_distances(self, T_cam_bin: np.ndarray) -> np.ndarray:
         """(M,) distance along each sampled ray to the posed model, mm (inf: no hit).
@@ -415,6 +420,13 @@ class PoseVerifier:
         )
 
     def _verify_one(self, T: np.ndarray, k: int) -> Verification:
+        t0 = time.perf_counter()
+        try:
+            return self._score_one(T, k)
+        finally:
+            self.seconds += time.perf_counter() - t0
+
+    def _score_one(self, T: np.ndarray, k: int) -> Verification:
         cfg = self.config
         d_all, n_all = self._cast(T)
         seen = np.isfinite(d_all)

@@ -267,6 +267,7 @@ def _response(
             "preprocess": float(tm["preprocess"]),
             "inference": float(tm["inference"]),
             "refine": float(tm["refine"]),
+            "verify": float(tm["verify"]) if "verify" in tm else None,
             "total": times["total"],
         },
     }
@@ -323,7 +324,10 @@ async def predict(
             raise ServiceError(
                 503, str(exc), headers={"Retry-After": str(exc.retry_after_s)}
             ) from None
-    stages = {**pose.timing_ms, "decode": decode_ms}
+    tm = pose.timing_ms
+    stages = {"decode": decode_ms, "preprocess": tm["preprocess"], "inference": tm["inference"]}
+    if "verify" in tm:  # refine holds the verification: report the two apart
+        stages |= {"icp": tm["refine"] - tm["verify"], "verify": tm["verify"]}
     METRICS.observe_pose(bool(pose.verified), pose.confidence, stages)
     request.scope.setdefault("state", {}).setdefault("log", {}).update(
         {

@@ -126,8 +126,10 @@ def test_predict_exr_png_equals_predictor(client, scans: list[Path], expected: d
             "preprocess",
             "inference",
             "refine",
+            "verify",
             "total",
         }
+        assert 0 < body["timing_ms"]["verify"] <= body["timing_ms"]["refine"]
         assert body["timing_ms"]["total"] >= body["timing_ms"]["inference"] > 0
         R = np.array(body["rotation_matrix"])
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.linalg.det(R) > 0

@@ -40,7 +40,7 @@ def test_metrics_count_what_was_sent(server, scans):
     )
     assert poses == n
     assert delta("binpose_confidence_count") == n
-    for stage in ("decode", "preprocess", "inference", "refine"):
+    for stage in ("decode", "preprocess", "inference", "icp", "verify"):
         assert delta("binpose_stage_seconds_count", stage=stage) == n
     assert delta("binpose_request_seconds_count", route="/predict") == n + 1
     assert after[("binpose_queue_depth", ())] == 0
