@@ -306,7 +306,7 @@ def build_scene(
     full = extra is not None and vrng is not None and vrng.random() < extra.full_prob
     if rng.random() < items_prob and not full:
         objects += _items_in_bin(rng, spec, T_world_bin)
-    if full and vrng is not None:
+    if full and vrng is not None and extra is not None:
         objects += _fill_bin(vrng, spec, T_world_bin, extra.fill_range)
     if extra is not None and vrng is not None and vrng.random() < extra.wall_prob:
         objects.append(_wall_beside(vrng, spec, T_world_bin))
