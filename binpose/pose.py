@@ -104,7 +104,8 @@ class Pose:
         bin: the bin the pose aligns (``name``, ``source``, ``size_mm``; with ``--bin
             auto`` also ``auto``: each bin tried, its confidence and verified flag).
         fill: the bin's fill level under this pose
-            (:meth:`binpose.bins.fill.FillLevel.to_dict`), for a refined pose.
+            (:meth:`binpose.bins.fill.FillLevel.to_dict`), for a prediction with
+            ``refine="icp"`` (None otherwise).
 
     Raises:
         ValueError: ``R_cam_bin`` not (3, 3) or ``t_cam_bin_mm`` not 3 numbers.

@@ -107,6 +107,10 @@ BinChoice: TypeAlias = "BinModel | Sequence[BinModel] | None"
 or None (the scene's ``bin.stl``, else the box)."""
 
 
+_KEEP = object()
+"""``set_defaults``: leave this default as it is."""
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if x == x and math.isfinite(x) else None
 
@@ -302,22 +306,25 @@ class Predictor:
     def set_defaults(
         self,
         *,
-        bin_model: BinChoice = None,
-        fill_grid: tuple[int, int] | None = None,
-        roi: Roi | None = None,
+        bin_model: BinChoice | object = _KEEP,
+        fill_grid: tuple[int, int] | object = _KEEP,
+        roi: Roi | object | None = _KEEP,
     ) -> Predictor:
         """Set what every call uses unless it says otherwise, here and in the
         :attr:`companion`: the bin(s) (``--bin``, ``serve --bin``), the fill grid
-        (``--fill-grid``) and the region of interest (``--roi``). Returns self."""
+        (``--fill-grid``) and the region of interest (``--roi``); an argument not given
+        keeps its value (None clears a bin or a region). Returns self."""
         from binpose.bins.fill import check_grid
 
         for who in (self, self.companion):
             if who is None:
                 continue
-            who.default_bin = bin_model
-            if fill_grid is not None:
-                who.fill_grid = check_grid(fill_grid)
-            who.roi = roi
+            if bin_model is not _KEEP:
+                who.default_bin = bin_model  # type: ignore[assignment]
+            if fill_grid is not _KEEP:
+                who.fill_grid = check_grid(fill_grid)  # type: ignore[arg-type]
+            if roi is not _KEEP:
+                who.roi = roi  # type: ignore[assignment]
         return self
 
     # -- public API ------------------------------------------------------------------------
@@ -509,7 +516,7 @@ class Predictor:
                 for c in tried
             ]
         fill = None
-        if refined or mode == "icp":
+        if mode == "icp":  # the fill under the final pose of a refined prediction
             from binpose.bins.fill import fill_level
 
             try:

@@ -66,25 +66,37 @@ def _default_factory(settings: Settings) -> PredictorFactory:
 
 
 def _drain_on_signals(state: ServiceState) -> None:
-    """On SIGTERM/SIGINT mark the service draining (``/readyz`` 503), then let uvicorn's
-    own handler run: it stops accepting, finishes the requests in flight (bounded by its
-    graceful-shutdown timeout) and runs the lifespan's shutdown. Only in the main thread,
-    where uvicorn installed its handlers (a TestClient runs the lifespan elsewhere)."""
+    """On SIGTERM/SIGINT mark the service draining (``/readyz`` 503) for
+    ``settings.drain_delay_s`` seconds, still serving, then let uvicorn's own handler
+    run: it stops accepting, finishes the requests in flight (bounded by its
+    graceful-shutdown timeout) and runs the lifespan's shutdown. A second signal during the
+    delay goes to uvicorn at once. Only in the main thread, where uvicorn installed its
+    handlers (a TestClient runs the lifespan elsewhere)."""
+    import asyncio
     import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         return
+    loop = asyncio.get_running_loop()
+    delay = float(state.settings.drain_delay_s)
     for sig in (signal.SIGTERM, signal.SIGINT):
         previous = signal.getsignal(sig)
         if not callable(previous):
             continue
 
         def handler(signum: int, frame: object, previous: Any = previous) -> None:
-            if not state.draining:
-                log.info("signal %d: draining (readyz 503), finishing requests in flight", signum)
+            if state.draining or delay <= 0:
+                state.draining = True
+                previous(signum, frame)
+                return
             state.draining = True
-            previous(signum, frame)
+            log.info(
+                "signal %d: draining (readyz 503) for %.1f s, then finishing requests in flight",
+                signum,
+                delay,
+            )
+            loop.call_later(delay, previous, signum, frame)
 
         signal.signal(sig, handler)
 
@@ -128,6 +140,10 @@ def create_app(
             yield
         finally:
             state.runner.close()
+            if os.environ.get("PROMETHEUS_MULTIPROC_DIR"):  # this worker's live gauges end
+                from prometheus_client import multiprocess
+
+                multiprocess.mark_process_dead(os.getpid())
             if state.logger is not None:
                 state.logger.close()
                 log.info(

@@ -121,5 +121,16 @@ def install_error_handlers(app: FastAPI, max_upload_bytes: int) -> None:
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        log.error("unexpected error on %s %s", request.method, request.url.path, exc_info=exc)
-        return error_response(500, f"internal error ({type(exc).__name__}); see the server log")
+        rid = (request.scope.get("state") or {}).get("request_id")
+        log.error(
+            "unexpected error on %s %s (request %s)",
+            request.method,
+            request.url.path,
+            rid,
+            exc_info=exc,
+        )
+        # ServerErrorMiddleware answers outside the request-id middleware: add it here
+        headers = {"X-Request-ID": str(rid)} if rid else None
+        return error_response(
+            500, f"internal error ({type(exc).__name__}); see the server log", headers=headers
+        )

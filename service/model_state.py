@@ -116,6 +116,7 @@ class ModelSlot:
             self.load_ms, self.warmup_ms = (t1 - t0) * 1e3, (t2 - t1) * 1e3
             self.predictor = predictor
             self.status = "ready"
+            _publish_model(predictor)
             log.info(
                 "model ready: %s (%s), loaded in %.0f ms, warm-up %.0f ms",
                 predictor.checkpoint.path,
@@ -129,6 +130,15 @@ class ModelSlot:
             log.error("model could not be loaded: %s", self.error)
         finally:
             self._ready.set()
+
+
+def _publish_model(predictor: Predictor) -> None:
+    """``binpose_model_info`` = 1 for the model now served (the previous one's cleared)."""
+    from service.metrics import METRICS
+
+    ckpt = predictor.checkpoint
+    METRICS.model_info.clear()
+    METRICS.model_info.labels(str(ckpt.path), ckpt.fingerprint, str(ckpt.config.name)).set(1)
 
 
 class ReloadError(Exception):
@@ -150,6 +160,7 @@ def _reload_impl(slot: ModelSlot) -> Predictor:
         # one reference assignment: a request holds the predictor it started with, so
         # none sees a half-loaded model
         slot.predictor, slot.status, slot.error = predictor, "ready", None
+        _publish_model(predictor)
         slot.load_ms, slot.warmup_ms = (t1 - t0) * 1e3, (t2 - t1) * 1e3
         log.info(
             "model reloaded: %s (%s)", predictor.checkpoint.path, predictor.checkpoint.fingerprint

@@ -196,9 +196,10 @@ class FillInfo(_Model):
     """How full the bin is under the refined pose (binpose.bins.fill)."""
 
     level: float | None = Field(
-        description="median height of the points over the bin's floor region above its inner "
-        "floor, as a share of the inner depth (0 empty, 1 at the rim); null when too little "
-        "of the floor region is in view"
+        description="the median, over the 20 mm cells of the bin's floor region seen from "
+        "above, of each cell's top above the inner floor (cells hidden by the contents count "
+        "at the floor), as a share of the inner depth (0 empty, 1 at the rim); null when "
+        "too little of the floor region is in view"
     )
     mean_level: float | None = Field(
         default=None,
@@ -293,7 +294,7 @@ class PredictResponse(_Model):
     network: NetworkPose = Field(description="the network's pose before refinement")
     bin: BinInfo | None = Field(default=None, description="the bin the pose aligns")
     fill: FillInfo | None = Field(
-        default=None, description="the bin's fill level (refined poses only)"
+        default=None, description="the bin's fill level (with refine=icp; null otherwise)"
     )
     translation_source: str = Field(description="network, or scan_median without a head")
     valid_pixel_fraction: float = Field(description="share of the scan's pixels with a point")

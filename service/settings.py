@@ -93,6 +93,13 @@ class Settings(BaseSettings):
         description="log every served prediction to this .rrd file or viewer host:port",
     )
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    drain_delay_s: float = Field(
+        default=2.0,
+        ge=0.0,
+        le=60.0,
+        description="on SIGTERM, seconds /readyz answers 503 'draining' (and requests are "
+        "still taken) before the server stops accepting, so a load balancer can take it out",
+    )
     api_token: SecretStr | None = Field(
         default=None,
         description="bearer token every route but /healthz and /readyz needs "

@@ -60,8 +60,6 @@ def ready_predictor(state: ServiceState) -> Predictor:
 
     slot = state.slot
     if slot.status == "ready" and slot.predictor is not None and state.runner is not None:
-        ckpt = slot.predictor.checkpoint
-        METRICS.model_info.labels(str(ckpt.path), ckpt.fingerprint, str(ckpt.config.name)).set(1)
         return slot.predictor
     METRICS.rejected.labels("not_ready").inc()
     if slot.status == "failed":

@@ -19,6 +19,7 @@ off the axis) with a message saying so.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import os
@@ -171,7 +172,9 @@ class BinCatalogue:
             path = self.folder / str(row["file"])
             params = {str(k): float(v) for k, v in dict(row.get("params") or {}).items()}
             source = str(row["source"])
-        except (KeyError, TypeError, ValueError) as exc:
+            if len(size) != 3 or source not in ("stl", "size"):
+                raise ValueError(f"size_mm {list(size)} / source {source!r}")
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise BinposeError(f"{self.index_path}: bin {name!r} is malformed: {exc}") from exc
         spec = _spec_from_params(name, params) if source == "size" else None
         return CatalogueBin(
@@ -239,12 +242,36 @@ class BinCatalogue:
             json.dump({"format": FORMAT, "bins": bins}, f, indent=2, sort_keys=True)
             f.write("\n")
 
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        """An exclusive lock on the catalogue folder (``.lock``, fcntl): two ``bins add``
+        at once cannot lose each other's entry."""
+        import fcntl
+
+        self.folder.mkdir(parents=True, exist_ok=True)
+        with open(self.folder / ".lock", "a+b") as f:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
     def _add(
         self, name: str, source: str, write_stl: Any, params: dict[str, float]
     ) -> CatalogueBin:
+        with self._locked():
+            return self._add_locked(name, source, write_stl, params)
+
+    def _add_locked(
+        self, name: str, source: str, write_stl: Any, params: dict[str, float]
+    ) -> CatalogueBin:
         key = self._check_new_name(name)
-        self.folder.mkdir(parents=True, exist_ok=True)
         stl = self.folder / f"{key}.stl"
+        if stl.exists():  # not in the index (checked above): not ours to overwrite
+            raise BinposeError(
+                f"{stl} exists but the catalogue does not list it (left by an interrupted "
+                "add, or put there by hand); move or delete it first"
+            )
         write_stl(stl)
         try:
             model = load_bin_model(stl)
@@ -324,12 +351,13 @@ class BinCatalogue:
         key = str(name).strip().lower()
         if key in BIN_CLASSES:
             raise BinposeError(f"bin {key!r} is a built-in dataset class and cannot be removed")
-        entry = self.get(key)
-        index = self._read_index()
-        del index[key]
-        self._write_index(index)
-        if entry.path is not None:
-            entry.path.unlink(missing_ok=True)
+        with self._locked():
+            entry = self.get(key)
+            index = self._read_index()
+            del index[key]
+            self._write_index(index)
+            if entry.path is not None:
+                entry.path.unlink(missing_ok=True)
         return entry
 
 
@@ -360,8 +388,9 @@ def check_bin_mesh(vertices: np.ndarray, path: str | Path) -> None:
 
     Checks: the units (largest extent 50..5000 mm), x along the long side, the vertical
     axis through the origin (the box's centre within 5 % of its size of x = y = 0: the
-    180-degree symmetry is about that axis), and the opening at +z (the faces facing up or
-    down at the top cover little of the footprint, those at the bottom most of it).
+    180-degree symmetry is about that axis), and the opening at +z (the flat faces at the
+    top cover little of the footprint; when they cover most of it and those at the bottom
+    do not, the mesh is upside down; when both do, it is closed).
 
     Args:
         vertices: (3F, 3) triangle soup (bin frame, mm).
@@ -416,12 +445,7 @@ def check_bin_mesh(vertices: np.ndarray, path: str | Path) -> None:
         )
     if top > 0.6:
         raise ScanFormatError(path, "the mesh has no opening at its top (+z): is it closed?")
-    if bottom < 0.6:
-        raise ScanFormatError(
-            path,
-            f"the mesh's bottom covers {bottom:.0%} of its footprint: the bin frame's z "
-            "points out of the opening and the floor lies at the lowest z",
-        )
+    # a bottom covering little of the footprint (feet, ribs, a perforated floor) is fine
 
 
 def resolve_bin(ref: str, catalogue: BinCatalogue | None = None) -> CatalogueBin:
@@ -434,6 +458,7 @@ def resolve_bin(ref: str, catalogue: BinCatalogue | None = None) -> CatalogueBin
     if ref.lower().endswith(".stl"):
         path = Path(ref)
         model = load_bin_model_cached(path)
+        check_bin_mesh(model.vertices, path)  # units and frame, as bins add --stl
         lo, hi = model.bounds
         size = hi - lo
         return CatalogueBin(

@@ -113,8 +113,9 @@ def _key(model: BinModel, margin_mm: float) -> tuple[Any, ...]:
 
 def cavity_of(model: BinModel, margin_mm: float = FillConfig.margin_mm) -> Cavity:
     """The floor region of ``model`` (cached per mesh): rays cast straight down its z axis
-    on a :data:`CAVITY_STEP_MM` grid; the inner floor is the most common first-hit height
-    below the rim's middle, its cells (eroded by ``margin_mm``) the region.
+    on a :data:`CAVITY_STEP_MM` grid; the inner floor is the median first-hit height of
+    the cells whose first hit lies in the lower three quarters of the mesh, its cells
+    (those within 2 mm of it, eroded by ``margin_mm``) the region.
 
     Raises:
         ValueError: the mesh shows no floor seen from above (not an open bin).
@@ -184,9 +185,9 @@ class FillLevel:
     """How full a bin is (see the module docstring).
 
     Attributes:
-        level: median height of the points over the floor region above the inner floor,
-            as a share of the inner depth (0 empty, 1 at the rim, > 1 above it); None
-            when too few points lie over the floor region.
+        level: the median over the floor region's cells of their tops above the inner
+            floor (:func:`fill_from_points`), as a share of the inner depth (0 empty, 1 at
+            the rim, > 1 above it); None when too few points lie over the floor region.
         empty, overfilled: the flags (None when ``level`` is).
         grid: rows x columns of levels (rows along the bin's y, columns along its x; None
             for a cell with too few points).

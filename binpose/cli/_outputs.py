@@ -154,7 +154,7 @@ def apply_bin_args(predictor: Any, args: argparse.Namespace, frame: Any = None) 
     from binpose.errors import BinposeError
     from binpose.scans.roi import parse_roi
 
-    grid = None
+    grid: Any = None
     if getattr(args, "fill_grid", None) is not None:
         try:
             grid = parse_grid(args.fill_grid)
@@ -162,4 +162,7 @@ def apply_bin_args(predictor: Any, args: argparse.Namespace, frame: Any = None) 
             raise BinposeError(f"--fill-grid: {exc}") from None
     roi_text = getattr(args, "roi", None)
     roi = None if roi_text is None else parse_roi(roi_text, frame)
-    return predictor.set_defaults(bin_model=bin_choice(args.bin), fill_grid=grid, roi=roi)
+    defaults: dict[str, Any] = {"bin_model": bin_choice(args.bin), "roi": roi}
+    if grid is not None:
+        defaults["fill_grid"] = grid
+    return predictor.set_defaults(**defaults)

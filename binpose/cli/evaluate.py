@@ -135,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
                 tag = f"{len(writers)}_{predictor.config.name}"
                 path = path.with_name(f"{path.stem}_{tag}{path.suffix}")
             writers[id(predictor)] = BinBopWriter(path)
+        # the scene's own mesh (the ground truth's object), also with --bin: a BOP
+        # evaluation scores each estimate against the ground truth of its obj_id
         writers[id(predictor)].add(
             scan.path, pose, predictor.bin_model_for(scan), predictor.symmetry
         )

@@ -254,14 +254,21 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     _export(settings)
-    if settings.workers > 1 and not os.environ.get("PROMETHEUS_MULTIPROC_DIR"):
+    metrics_dir = None
+    if settings.workers > 1:
         import tempfile
 
-        # every worker writes its metrics here; /metrics (any worker) sums them
-        os.environ["PROMETHEUS_MULTIPROC_DIR"] = tempfile.mkdtemp(prefix="binpose-metrics-")
+        # every worker writes its metrics here, a fresh folder each run (a user's stale one
+        # would add old counts); /metrics (any worker) sums them; removed at exit
+        metrics_dir = tempfile.mkdtemp(prefix="binpose-metrics-")
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
     # uvicorn finishes the requests in flight on SIGTERM, then raises the signal again
     # with the handler it found: make that a clean exit (status 0), not a kill by signal
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    def _exit_cleanly(*_: object) -> None:
+        _remove_metrics_dir(metrics_dir)
+        sys.exit(0)
+
+    signal.signal(signal.SIGTERM, _exit_cleanly)
     uvicorn.run(
         "service.app:create_app_from_env",
         factory=True,
@@ -274,4 +281,12 @@ def run(args: argparse.Namespace) -> int:
         access_log=False,
         timeout_graceful_shutdown=30,
     )
+    _remove_metrics_dir(metrics_dir)
     return 0
+
+
+def _remove_metrics_dir(folder: str | None) -> None:
+    if folder is not None:
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)

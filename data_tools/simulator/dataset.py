@@ -432,7 +432,7 @@ def _scene_bin(opts: SimulationOptions, rng: np.random.Generator, i: int) -> Bin
     spawned from the scene's only then) a size beyond the table, a flange, a draft."""
     spec = sample_bin_spec(rng, opts.bin_classes[i % len(opts.bin_classes)], opts.size_jitter)
     if opts.bin_specs:  # the named catalogue bins, exactly (the draw above keeps the streams)
-        spec = opts.bin_specs[i % len(opts.bin_specs)]
+        return opts.bin_specs[i % len(opts.bin_specs)]
     if not opts.shapes_vary:
         return spec
     srng = np.random.default_rng(rng.integers(2**63))

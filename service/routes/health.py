@@ -45,7 +45,7 @@ def healthz(state: State) -> JSONResponse:
 def readyz(state: State) -> JSONResponse:
     """200 once the model is loaded and warmed up with one inference; 503 before."""
     slot = state.slot
-    if state.draining:  # SIGTERM: a load balancer stops sending before the socket closes
+    if state.draining:  # SIGTERM: drain_delay_s of 503 before the sockets close
         body = ReadyResponse(status="draining", detail="shutting down; finishing requests")
         return JSONResponse(body.model_dump(), status_code=503)
     if slot.status == "ready" and slot.predictor is not None:

@@ -81,6 +81,12 @@ async def reload_model(state: Annotated[ServiceState, Depends(get_state)]) -> di
     from service.model_state import ReloadError
 
     ready_predictor(state)  # a model that never loaded is not reloaded: 503
+    if state.settings.workers > 1:
+        raise ServiceError(
+            409,
+            f"reload: the server runs {state.settings.workers} worker processes and this "
+            "request reaches one of them; restart the server to change the model",
+        )
     try:
         await run_in_threadpool(state.slot.reload)
     except ReloadError as exc:

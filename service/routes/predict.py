@@ -162,17 +162,25 @@ RoiQuery = Annotated[
 ]
 
 
-def _bin_choice(name: str | None) -> Any:
-    """The bin model(s) ``?bin=`` names (catalogue names and auto only: no paths)."""
+def _bin_entries(name: str | None) -> list[Any] | None:
+    """The catalogue bins ``?bin=`` names (names and auto only: no paths); reads only the
+    index, so an unknown name is refused before the body is read. Their meshes load in
+    the worker (:func:`_bin_models`)."""
     from binpose.bins.catalogue import AUTO, BinCatalogue
 
     if name is None:
         return None
     key = name.strip().lower()
     catalogue = BinCatalogue()
-    if key == AUTO:
-        return [b.model() for b in catalogue.bins()]
-    return catalogue.get(key).model()
+    return catalogue.bins() if key == AUTO else [catalogue.get(key)]
+
+
+def _bin_models(entries: list[Any] | None, auto: bool) -> Any:
+    """The BinModel (or, for auto, the list) of :func:`_bin_entries`' bins."""
+    if entries is None:
+        return None
+    models = [e.model() for e in entries]
+    return models if auto else models[0]
 
 
 def _run_job(
@@ -181,7 +189,7 @@ def _run_job(
     files: list[tuple[str, UploadFile]],
     mode: RefineMode,
     size: tuple[int, int] | None = None,
-    bin_model: Any = None,
+    bins: tuple[list[Any] | None, bool] = (None, False),
     roi: Roi | None = None,
 ) -> tuple[Scan, Pose, float]:
     """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
@@ -196,6 +204,10 @@ def _run_job(
     del uploads
     decode_ms = (time.perf_counter() - t0) * 1e3
     source = "scan" if any(field == "scan" for field, _ in files) else "positions"
+    try:
+        bin_model = _bin_models(*bins)
+    except BinposeError as exc:  # a catalogue mesh that cannot be read
+        raise ServiceError(422, f"bin: {exc}", "bin") from None
     try:
         pose = predictor.predict(scan, refine=mode, bin_model=bin_model, roi=roi)
     except ScanFormatError as exc:  # too few valid points, no intensity for an xyzi model
@@ -297,8 +309,9 @@ async def predict(
         wh = None if size is None else parse_size(size)
     except ValueError as exc:
         raise ServiceError(422, f"size: {exc}", "size") from None
+    bin_name = bin if bin is not None else state.settings.bin
     try:
-        bin_model = _bin_choice(bin if bin is not None else state.settings.bin)
+        bins = (_bin_entries(bin_name), (bin_name or "").strip().lower() == "auto")
     except BinposeError as exc:
         raise ServiceError(422, f"bin: {exc}", "bin") from None
     try:
@@ -318,7 +331,7 @@ async def predict(
         files = _collect(form)
         try:
             (scan, pose, decode_ms), queue_ms = await runner.run(
-                lambda: _run_job(state, predictor, files, mode, wh, bin_model, region)
+                lambda: _run_job(state, predictor, files, mode, wh, bins, region)
             )
         except QueueFull as exc:
             raise ServiceError(
@@ -326,7 +339,7 @@ async def predict(
             ) from None
     tm = pose.timing_ms
     stages = {"decode": decode_ms, "preprocess": tm["preprocess"], "inference": tm["inference"]}
-    if "verify" in tm:  # refine holds the verification: report the two apart
+    if mode == "icp" and "verify" in tm:  # refine holds the verification: the two apart
         stages |= {"icp": tm["refine"] - tm["verify"], "verify": tm["verify"]}
     METRICS.observe_pose(bool(pose.verified), pose.confidence, stages)
     request.scope.setdefault("state", {}).setdefault("log", {}).update(

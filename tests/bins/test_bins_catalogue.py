@@ -21,6 +21,11 @@ def catalogue(tmp_path, monkeypatch):
     return folder
 
 
+def _files(folder) -> list[str]:
+    """The catalogue's files (its ``.lock`` left out)."""
+    return sorted(p.name for p in folder.iterdir() if not p.name.startswith("."))
+
+
 def _listing(capsys) -> dict:
     assert main(["bins", "list", "--json"]) == 0
     return json.loads(capsys.readouterr().out)
@@ -52,7 +57,7 @@ def test_round_trip_through_the_cli(catalogue, capsys, tmp_path):
         assert main(["bins", "remove", name]) == 0
     assert capsys.readouterr().out.endswith("removed my_crate\nremoved crate_mesh\n")
     assert [b["name"] for b in _listing(capsys)["bins"]] == list(BIN_CLASSES)
-    assert sorted(p.name for p in catalogue.iterdir()) == ["bins.json"]  # the STLs are gone
+    assert _files(catalogue) == ["bins.json"]  # the STLs are gone
 
 
 @pytest.mark.parametrize(
@@ -74,10 +79,7 @@ def test_bad_requests_are_one_line_errors_and_write_nothing(catalogue, capsys, a
     assert main(["bins", *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1, err
-    assert not catalogue.exists() or sorted(p.name for p in catalogue.iterdir()) in (
-        [],
-        ["bins.json"],
-    )
+    assert not catalogue.exists() or _files(catalogue) in ([], ["bins.json"])
 
 
 def test_a_duplicate_name_is_refused(catalogue, capsys):
@@ -142,3 +144,28 @@ def test_an_unknown_bin_on_predict_lists_the_known_ones(catalogue, capsys, tmp_p
     assert main(["predict", "pretrained", str(tmp_path), "--bin", "nope"]) == 2
     err = capsys.readouterr().err
     assert "unknown bin 'nope'" in err and "small_white_basket" in err
+
+
+def test_a_file_of_that_name_not_in_the_index_is_not_overwritten(catalogue, capsys):
+    catalogue.mkdir(parents=True)
+    (catalogue / "crate.stl").write_bytes(b"someone's file")
+    assert main(["bins", "add", "crate", "--size", "500", "300", "200"]) == 2
+    assert "does not list it" in capsys.readouterr().err
+    assert (catalogue / "crate.stl").read_bytes() == b"someone's file"
+
+
+def test_a_malformed_index_row_is_a_clear_error(catalogue):
+    catalogue.mkdir(parents=True)
+    row = {"source": "size", "file": "x.stl", "size_mm": [600, 400]}
+    (catalogue / "bins.json").write_text(
+        json.dumps({"format": "binpose-bins/1", "bins": {"x": row}})
+    )
+    with pytest.raises(BinposeError, match="bin 'x' is malformed"):
+        BinCatalogue().bins()
+
+
+def test_bin_file_on_predict_is_checked_like_bins_add(tmp_path, capsys):
+    mesh = make_bin_mesh(open_box_spec("b", 600, 400, 200))
+    path = _stl(tmp_path, "metres.stl", mesh.vertices[mesh.triangles].reshape(-1, 3) / 1000)
+    assert main(["predict", "pretrained", str(tmp_path), "--bin", str(path)]) == 2
+    assert "looks like metres" in capsys.readouterr().err

@@ -40,8 +40,10 @@ def test_metrics_count_what_was_sent(server, scans):
     )
     assert poses == n
     assert delta("binpose_confidence_count") == n
-    for stage in ("decode", "preprocess", "inference", "icp", "verify"):
+    for stage in ("decode", "preprocess", "inference"):
         assert delta("binpose_stage_seconds_count", stage=stage) == n
+    for stage in ("icp", "verify"):  # this server does not refine (BINPOSE_REFINE=none)
+        assert delta("binpose_stage_seconds_count", stage=stage) == 0
     assert delta("binpose_request_seconds_count", route="/predict") == n + 1
     assert after[("binpose_queue_depth", ())] == 0
     info = [k for k in after if k[0] == "binpose_model_info"]

@@ -40,6 +40,8 @@ def test_sigterm_finishes_the_requests_in_flight(checkpoint, scans, tmp_path):
                 break
             time.sleep(0.01)
         os.kill(srv.proc.pid, signal.SIGTERM)
+        r = httpx.get(f"{srv.url}/readyz", timeout=5)  # within drain_delay_s: still answering
+        assert r.status_code == 503 and r.json()["status"] == "draining", r.text
         for t in threads:
             t.join(timeout=120)
         srv.proc.wait(timeout=60)
