@@ -294,14 +294,20 @@ class Predictor:
         path: str | Path, predictor: Predictor, companion: str | Path | Literal[False] | None
     ) -> Path | None:
         """The companion checkpoint to load for ``path``, if any (:meth:`from_checkpoint`)."""
-        from binpose.pretrained import companion_path, is_shipped_model, resolve_checkpoint
+        from binpose.pretrained import (
+            companion_path,
+            is_pretrained,
+            is_shipped_model,
+            resolve_checkpoint,
+        )
 
         if companion is False or not predictor.input_spec.uses_intensity:
             return None
         if companion is not None:
             return resolve_checkpoint(companion)
         shipped = companion_path()
-        return shipped if is_shipped_model(path) and shipped.is_file() else None
+        ours = is_pretrained(path) or is_shipped_model(path)  # the word or the file
+        return shipped if ours and shipped.is_file() else None
 
     def set_defaults(
         self,
