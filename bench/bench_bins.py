@@ -222,8 +222,19 @@ def fill_rows(predictor, root: Path, models: dict) -> dict:
     def within(key: str, tkey: str) -> float:
         return float(np.mean([r[key] is not None and abs(r[key] - r[tkey]) <= 0.1 for r in recs]))
 
+    ver = [r for r in recs if r["verified"]]
+
+    def share(rows: list[dict], test) -> float:
+        return float(np.mean([test(r) for r in rows])) if rows else float("nan")
+
     out = {
         "scans": len(recs),
+        "verified": len(ver),
+        "verified_level_within_0.1": share(
+            ver, lambda r: r["level"] is not None and abs(r["level"] - r["truth_level"]) <= 0.1
+        ),
+        "verified_empty_right": share(ver, lambda r: r["empty"] == r["empty_truth"]),
+        "verified_overfilled_right": share(ver, lambda r: r["overfilled"] == r["over_truth"]),
         "level_within_0.1": within("level", "truth_level"),
         "mean_within_0.1": within("mean_level", "truth_mean"),
         "empty_right": float(np.mean([r["empty"] == r["empty_truth"] for r in recs])),
@@ -254,7 +265,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fill-scans", type=int, default=3)
     ap.add_argument("--auto-limit", type=int, default=6, help="--bin auto scans per root")
     ap.add_argument("--out", type=Path, default=Path("docs/bench/bins.md"))
+    ap.add_argument(
+        "--rewrite", action="store_true", help="only write --out again from its JSON (no run)"
+    )
     args = ap.parse_args(argv)
+    if args.rewrite:
+        result = json.loads(args.out.with_suffix(".json").read_text())
+        _add_verified_fill(result["fill"])
+        write(args, None, result)
+        return 0
 
     with tempfile.TemporaryDirectory() as catalogue_dir:
         os.environ["BINPOSE_BINS"] = catalogue_dir
@@ -285,8 +304,25 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _add_verified_fill(fill: dict) -> None:
+    """The fill figures over the verified poses only (from the per-scan records)."""
+    ver = [r for r in fill["per_scan"] if r["verified"]]
+    fill["verified"] = len(ver)
+    fill["verified_level_within_0.1"] = float(
+        np.mean([r["level"] is not None and abs(r["level"] - r["truth_level"]) <= 0.1 for r in ver])
+    )
+    fill["verified_empty_right"] = float(np.mean([r["empty"] == r["empty_truth"] for r in ver]))
+    fill["verified_overfilled_right"] = float(
+        np.mean([r["overfilled"] == r["over_truth"] for r in ver])
+    )
+
+
 def write(args: argparse.Namespace, predictor, result: dict) -> None:
     named, auto, fill = result["named"], result["auto"], result["fill"]
+    fingerprint = (
+        predictor.checkpoint.fingerprint if predictor is not None else result.get("fingerprint")
+    )
+    result["fingerprint"] = fingerprint
     lines = [
         "# Named bins, `--bin auto` and the fill level (`bench/bench_bins.py`)",
         "",
@@ -294,7 +330,7 @@ def write(args: argparse.Namespace, predictor, result: dict) -> None:
         "",
         f"    .venv/bin/python bench/bench_bins.py --checkpoint {args.checkpoint}",
         "",
-        f"Model: `{args.checkpoint}` (weights fingerprint `{predictor.checkpoint.fingerprint}`), "
+        f"Model: `{args.checkpoint}` (weights fingerprint `{fingerprint}`), "
         "`--refine icp`, its calibration; the scene's `bin.stl` is never used (the bin is named). "
         "The module docstring says what each root is; correct means < 5 deg and < 10 mm.",
         "",
@@ -327,6 +363,13 @@ def write(args: argparse.Namespace, predictor, result: dict) -> None:
         f"{fill['mean_within_0.1']:.1%}; `empty` right on {fill['empty_right']:.1%} "
         f"({fill['truly_empty']} truly empty); `overfilled` right on "
         f"{fill['overfilled_right']:.1%} ({fill['truly_overfilled']} truly overfilled).",
+        "",
+        f"Over the {fill['verified']} verified poses only (what a cell acts on): `level` within "
+        f"0.1 on {fill['verified_level_within_0.1']:.1%}, `empty` right on "
+        f"{fill['verified_empty_right']:.1%}, `overfilled` right on "
+        f"{fill['verified_overfilled_right']:.1%}. The fill is measured under the final pose: "
+        "where the refinement slid the bin up onto its contents (unverified), their tops read "
+        "as the floor and the bin as empty.",
         "",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)
