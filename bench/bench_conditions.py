@@ -177,8 +177,12 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
     pooled_v = sum(r["n_verified"] for r in rows.values())
     pooled_w = sum(r["wrong_verified"] for r in rows.values())
     cmd = "    .venv/bin/python bench/bench_conditions.py --checkpoint " + str(args.checkpoint)
+    if list(args.roots) != list(ROOTS):
+        cmd += " --roots " + " ".join(args.roots)
     if args.limit is not None:
         cmd += f" --limit {args.limit}"
+    if args.out != Path("docs/bench/conditions.md"):
+        cmd += f" --out {args.out}"
     lines = [
         "# Held-out conditions (`bench/bench_conditions.py`)",
         "",
