@@ -132,6 +132,23 @@ class ModelSlot:
             self._ready.set()
 
 
+def _release_memory() -> None:
+    """Collect the replaced model and hand freed heap pages back to the system (glibc's
+    ``malloc_trim``; elsewhere a no-op), so a reload does not grow the process."""
+    import ctypes
+    import ctypes.util
+    import gc
+
+    gc.collect()
+    name = ctypes.util.find_library("c")
+    if name:
+        try:
+            trim = ctypes.CDLL(name).malloc_trim
+        except (OSError, AttributeError):
+            return
+        trim(0)
+
+
 def _publish_model(predictor: Predictor) -> None:
     """``binpose_model_info`` = 1 for the model now served (the previous one's cleared)."""
     from service.metrics import METRICS
@@ -159,8 +176,11 @@ def _reload_impl(slot: ModelSlot) -> Predictor:
         t2 = time.perf_counter()
         # one reference assignment: a request holds the predictor it started with, so
         # none sees a half-loaded model
+        old = slot.predictor
         slot.predictor, slot.status, slot.error = predictor, "ready", None
         _publish_model(predictor)
+        del old  # requests still holding it finish with it; then its memory goes back
+        _release_memory()
         slot.load_ms, slot.warmup_ms = (t1 - t0) * 1e3, (t2 - t1) * 1e3
         log.info(
             "model reloaded: %s (%s)", predictor.checkpoint.path, predictor.checkpoint.fingerprint
