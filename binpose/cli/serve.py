@@ -262,6 +262,7 @@ def run(args: argparse.Namespace) -> int:
         # would add old counts); /metrics (any worker) sums them; removed at exit
         metrics_dir = tempfile.mkdtemp(prefix="binpose-metrics-")
         os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
+
     # uvicorn finishes the requests in flight on SIGTERM, then raises the signal again
     # with the handler it found: make that a clean exit (status 0), not a kill by signal
     def _exit_cleanly(*_: object) -> None:
