@@ -152,6 +152,7 @@ def test_the_cli_registries_build_every_subcommand():
     assert set(sub.choices) == {
         "demo",
         "data",
+        "bins",
         "train",
         "evaluate",
         "calibrate",

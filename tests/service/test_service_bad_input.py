@@ -13,7 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import wait_client_ready
+from fastapi.testclient import TestClient
 from svc_helpers import bin_pose, multipart, render_scan, scan_upload
+
+from service.app import create_app
+from service.settings import Settings
 
 
 def _exr(arr: np.ndarray) -> bytes:
@@ -147,12 +152,6 @@ CASES: list[tuple[str, Callable[[dict], Files], int, str | None, str]] = [
 def client(request, checkpoint: Path):
     """The app without and with access control: every bad input is the same clean 4xx
     with the token on (the client sends it)."""
-    from conftest import wait_client_ready
-    from fastapi.testclient import TestClient
-
-    from service.app import create_app
-    from service.settings import Settings
-
     token = "bad-input-token" if request.param == "token" else None
     settings = Settings(checkpoint=checkpoint, torch_threads=1, max_upload_bytes=1024 * 1024,
                         refine="none", api_token=token)  # fmt: skip

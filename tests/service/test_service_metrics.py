@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import httpx
+from conftest import PYTHON
 from prometheus_client.parser import text_string_to_metric_families
-from svc_helpers import multipart, scan_upload
+from svc_helpers import multipart, scan_upload, serve, server_env, wait_ready
 
 
 def _samples(url: str) -> dict[tuple[str, tuple], float]:
@@ -52,9 +53,6 @@ def test_metrics_count_what_was_sent(server, scans):
 
 def test_metrics_sum_over_workers(checkpoint, scans, tmp_path):
     """--workers 2: each worker its own process; /metrics (any worker) sums them all."""
-    from conftest import PYTHON
-    from svc_helpers import serve, server_env, wait_ready
-
     env = server_env(checkpoint, BINPOSE_WORKERS="2", BINPOSE_REFINE="none")
     with serve([PYTHON, "-m", "binpose", "serve"], env, tmp_path / "server.log") as srv:
         wait_ready(srv)
