@@ -222,19 +222,8 @@ def fill_rows(predictor, root: Path, models: dict) -> dict:
     def within(key: str, tkey: str) -> float:
         return float(np.mean([r[key] is not None and abs(r[key] - r[tkey]) <= 0.1 for r in recs]))
 
-    ver = [r for r in recs if r["verified"]]
-
-    def share(rows: list[dict], test) -> float:
-        return float(np.mean([test(r) for r in rows])) if rows else float("nan")
-
     out = {
         "scans": len(recs),
-        "verified": len(ver),
-        "verified_level_within_0.1": share(
-            ver, lambda r: r["level"] is not None and abs(r["level"] - r["truth_level"]) <= 0.1
-        ),
-        "verified_empty_right": share(ver, lambda r: r["empty"] == r["empty_truth"]),
-        "verified_overfilled_right": share(ver, lambda r: r["overfilled"] == r["over_truth"]),
         "level_within_0.1": within("level", "truth_level"),
         "mean_within_0.1": within("mean_level", "truth_mean"),
         "empty_right": float(np.mean([r["empty"] == r["empty_truth"] for r in recs])),
@@ -243,6 +232,7 @@ def fill_rows(predictor, root: Path, models: dict) -> dict:
         "truly_overfilled": int(sum(r["over_truth"] for r in recs)),
         "per_scan": recs,
     }
+    _add_verified_fill(out)
     print(
         f"fill n={out['scans']}: level within 0.1 {out['level_within_0.1']:.1%} (mean level "
         f"{out['mean_within_0.1']:.1%}), empty right {out['empty_right']:.1%} "

@@ -43,7 +43,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, TypeAlias
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, TypeAlias
 
 import numpy as np
 
@@ -115,12 +115,26 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if x == x and math.isfinite(x) else None
 
 
-def _bin_rank(tried: tuple[Any, ...]) -> tuple[bool, bool, float, float]:
-    """The order ``--bin auto`` keeps the best of: verified, then unambiguous, then the
-    higher confidence, then the higher verification score."""
-    verification, confidence, verified = tried[3], tried[5], tried[6]
-    conf = confidence if confidence == confidence else -1.0
-    return (bool(verified), not verification.ambiguous, conf, float(verification.score))
+class _Aligned(NamedTuple):
+    """One bin model refined (or only verified) against a scan (``Predictor._align``)."""
+
+    source: str
+    T: np.ndarray  # (4, 4) bin -> camera, mm
+    refined: bool
+    verification: Verification
+    refinement: dict[str, Any] | None
+    confidence: float
+    verified: bool
+    model: BinModel
+    verify_s: float  # seconds spent verifying
+
+    @property
+    def rank(self) -> tuple[bool, bool, float, float]:
+        """The order ``--bin auto`` keeps the best of: verified, then unambiguous, then
+        the higher confidence, then the higher verification score."""
+        conf = self.confidence if self.confidence == self.confidence else -1.0
+        v = self.verification
+        return (bool(self.verified), not v.ambiguous, conf, float(v.score))
 
 
 @functools.lru_cache(maxsize=16)
@@ -512,14 +526,18 @@ class Predictor:
         t0 = time.perf_counter()
         candidates = self._bin_candidates(scan, bin_model)
         tried = [self._align(scan, model, network, mode) for model in candidates]
-        best = max(range(len(tried)), key=lambda k: _bin_rank(tried[k]))
-        source, T, refined, verification, refinement, confidence, verified, model, _ = tried[best]
-        verify_ms = sum(c[8] for c in tried) * 1e3
+        best = max(tried, key=lambda a: a.rank)
+        source, T, refined, verification, refinement, confidence, verified, model, _ = best
+        verify_ms = sum(a.verify_s for a in tried) * 1e3
         bin_info = dict(model.info)
         if len(candidates) > 1:  # --bin auto: say what was tried
             bin_info["auto"] = [
-                {"name": c[7].name, "confidence": _finite_or_none(c[5]), "verified": c[6]}
-                for c in tried
+                {
+                    "name": a.model.name,
+                    "confidence": _finite_or_none(a.confidence),
+                    "verified": a.verified,
+                }
+                for a in tried
             ]
         fill = None
         if mode == "icp":  # the fill under the final pose of a refined prediction
@@ -574,14 +592,9 @@ class Predictor:
             raise ValueError("bin_model: an empty sequence of bins")
         return models
 
-    def _align(
-        self, scan: Scan, model: BinModel, network: Pose, mode: RefineMode
-    ) -> tuple[
-        str, np.ndarray, bool, Verification, dict[str, Any] | None, float, bool, BinModel, float
-    ]:
+    def _align(self, scan: Scan, model: BinModel, network: Pose, mode: RefineMode) -> _Aligned:
         """Refine (``icp``) or only verify (``none``) the network's pose against one bin
-        model: ``(source, T_cam_bin (4, 4) mm, refined, verification, refinement dict,
-        confidence, verified, model, seconds spent verifying)``."""
+        model."""
         context = self.context_for(scan, model)
         if mode == "icp":
             sel = context.refine(network.T_cam_bin)
@@ -591,8 +604,17 @@ class Predictor:
             source, T, refined = network.source, network.T_cam_bin, False
             verification, refinement = context.verify(T), None
         confidence, verified = self._judge(verification)
-        verify_s = context.verifier.seconds
-        return source, T, refined, verification, refinement, confidence, verified, model, verify_s
+        return _Aligned(
+            source,
+            T,
+            refined,
+            verification,
+            refinement,
+            confidence,
+            verified,
+            model,
+            context.verifier.seconds,
+        )
 
     def _judge(self, verification: Verification) -> tuple[float, bool]:
         """``(confidence, verified)`` of a verification (NaN, False without calibration)."""

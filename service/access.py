@@ -27,6 +27,8 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.limits import send_json_error
+
 __all__ = [
     "OPEN_PATHS",
     "REQUEST_ID_HEADER",
@@ -82,20 +84,9 @@ class TokenAuthMiddleware:
             if not error
             else "the bearer token is not valid"
         )
-        body = json.dumps({"detail": detail, "field": "Authorization"}).encode()
         scope.setdefault("state", {}).setdefault("log", {})["auth"] = error or "missing"
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 401,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(body)).encode()),
-                    (b"www-authenticate", challenge.encode()),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
+        challenge_header = [(b"www-authenticate", challenge.encode())]
+        await send_json_error(send, 401, detail, "Authorization", challenge_header)
 
 
 def request_id_of(scope: Scope) -> str:

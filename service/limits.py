@@ -18,6 +18,7 @@ uvicorn drops the connection after answering.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -96,16 +97,29 @@ class BodySizeLimitMiddleware:
         await self.app(scope, counting_receive, send)
 
     async def _reject(self, send: Send) -> None:
-        body = json.dumps({"detail": body_limit_detail(self.max_bytes), "field": None}).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(body)).encode()),
-                    (b"connection", b"close"),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": body})
+        detail = body_limit_detail(self.max_bytes)
+        await send_json_error(send, 413, detail, None, [(b"connection", b"close")])
+
+
+async def send_json_error(
+    send: Send,
+    status: int,
+    detail: str,
+    field: str | None,
+    headers: Sequence[tuple[bytes, bytes]] = (),
+) -> None:
+    """Answer from pure ASGI middleware with the service's error shape
+    (``{"detail", "field"}``, as :func:`service.errors.error_response`) and ``headers``."""
+    body = json.dumps({"detail": detail, "field": field}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+                *headers,
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
