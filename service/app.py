@@ -34,6 +34,7 @@ from service.model_state import ModelSlot, PredictorFactory, default_torch_threa
 from service.routes import bins, health, metrics, model, predict
 from service.settings import Settings
 from service.state import ServiceState
+from service.workers import mark_gone
 
 if TYPE_CHECKING:
     from binpose.predictor import Predictor
@@ -140,6 +141,7 @@ def create_app(
             yield
         finally:
             state.runner.close()
+            mark_gone()
             if os.environ.get("PROMETHEUS_MULTIPROC_DIR"):  # this worker's live gauges end
                 from prometheus_client import multiprocess
 

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from binpose.pose import RefineMode
+from service.workers import mark_ready
 
 if TYPE_CHECKING:
     from binpose.data import InputSpec
@@ -117,6 +118,7 @@ class ModelSlot:
             self.predictor = predictor
             self.status = "ready"
             _publish_model(predictor)
+            mark_ready()  # --workers N: /readyz counts the warm workers
             log.info(
                 "model ready: %s (%s), loaded in %.0f ms, warm-up %.0f ms",
                 predictor.checkpoint.path,

@@ -254,19 +254,24 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     _export(settings)
-    metrics_dir = None
+    run_dir = None
     if settings.workers > 1:
         import tempfile
 
-        # every worker writes its metrics here, a fresh folder each run (a user's stale one
-        # would add old counts); /metrics (any worker) sums them; removed at exit
-        metrics_dir = tempfile.mkdtemp(prefix="binpose-metrics-")
-        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
+        from service.workers import READY_DIR_ENV
+
+        # a fresh folder each run (a user's stale one would add old counts), removed at
+        # exit: every worker writes its metrics in metrics/ (/metrics, any worker, sums
+        # them) and its ready marker in ready/ (/readyz counts the warm workers)
+        run_dir = tempfile.mkdtemp(prefix="binpose-serve-")
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = os.path.join(run_dir, "metrics")
+        os.environ[READY_DIR_ENV] = os.path.join(run_dir, "ready")
+        os.mkdir(os.environ["PROMETHEUS_MULTIPROC_DIR"])
 
     # uvicorn finishes the requests in flight on SIGTERM, then raises the signal again
     # with the handler it found: make that a clean exit (status 0), not a kill by signal
     def _exit_cleanly(*_: object) -> None:
-        _remove_metrics_dir(metrics_dir)
+        _remove_run_dir(run_dir)
         sys.exit(0)
 
     signal.signal(signal.SIGTERM, _exit_cleanly)
@@ -282,11 +287,11 @@ def run(args: argparse.Namespace) -> int:
         access_log=False,
         timeout_graceful_shutdown=30,
     )
-    _remove_metrics_dir(metrics_dir)
+    _remove_run_dir(run_dir)
     return 0
 
 
-def _remove_metrics_dir(folder: str | None) -> None:
+def _remove_run_dir(folder: str | None) -> None:
     if folder is not None:
         import shutil
 

@@ -9,6 +9,7 @@ from fastapi.responses import JSONResponse
 
 from service.schemas import ErrorResponse, HealthResponse, ReadyResponse
 from service.state import LOADING_RETRY_AFTER_S, ServiceState, get_state
+from service.workers import ready_workers
 
 router = APIRouter(tags=["health"])
 
@@ -43,12 +44,22 @@ def healthz(state: State) -> JSONResponse:
     },
 )
 def readyz(state: State) -> JSONResponse:
-    """200 once the model is loaded and warmed up with one inference; 503 before."""
+    """200 once the model is loaded and warmed up with one inference (with ``--workers N``:
+    in every worker, whichever one answers); 503 before."""
     slot = state.slot
     if state.draining:  # SIGTERM: drain_delay_s of 503 before the sockets close
         body = ReadyResponse(status="draining", detail="shutting down; finishing requests")
         return JSONResponse(body.model_dump(), status_code=503)
     if slot.status == "ready" and slot.predictor is not None:
+        workers = state.settings.workers
+        warm = ready_workers()  # None with one worker
+        if warm is not None and warm < workers:  # a connection may reach a loading worker
+            body = ReadyResponse(status="loading", detail=f"{warm} of {workers} workers ready")
+            return JSONResponse(
+                body.model_dump(),
+                status_code=503,
+                headers={"Retry-After": str(LOADING_RETRY_AFTER_S)},
+            )
         fingerprint = slot.predictor.checkpoint.fingerprint
         return JSONResponse(ReadyResponse(status="ready", fingerprint=fingerprint).model_dump())
     if slot.status == "failed":

@@ -55,7 +55,8 @@ def test_metrics_sum_over_workers(checkpoint, scans, tmp_path):
     """--workers 2: each worker its own process; /metrics (any worker) sums them all."""
     env = server_env(checkpoint, BINPOSE_WORKERS="2", BINPOSE_REFINE="none")
     with serve([PYTHON, "-m", "binpose", "serve"], env, tmp_path / "server.log") as srv:
-        wait_ready(srv)
+        wait_ready(srv)  # 200 only once both workers are warm
+        assert all(s == 503 for s, _ in srv.readyz_log[:-1])
         n = 6
         for k in range(n):
             files = {f: (f"{f}.bin", v[1]) for f, v in scan_upload(scans[k % len(scans)]).items()}
