@@ -494,7 +494,14 @@ class Predictor:
         if model is None:
             chosen = self.default_bin
             model = chosen if isinstance(chosen, BinModel) else self.bin_model_for(scan)
-        return RefineContext(scan.xyz, scan.valid, model, self.refine_config, self.symmetry)
+        return RefineContext(
+            scan.xyz,
+            scan.valid,
+            model,
+            self.refine_config,
+            self.symmetry,
+            intensity=scan.intensity,
+        )
 
     def _finish(
         self,

@@ -77,7 +77,9 @@ class Calibration:
     """A fitted confidence model (see the module docstring).
 
     Attributes:
-        features: the feature names, in order (must equal :data:`FEATURE_NAMES`).
+        features: the names of the features it uses, in order: distinct names of
+            :data:`FEATURE_NAMES` (a calibration fitted before a feature was added keeps
+            working without it).
         mean: per-feature mean of the calibration scans (standardisation).
         scale: per-feature standard deviation (standardisation; > 0).
         coef: logistic weights on the standardised features.
@@ -99,8 +101,11 @@ class Calibration:
 
     def __post_init__(self) -> None:
         n = len(self.features)
-        if tuple(self.features) != FEATURE_NAMES:
-            raise ValueError(f"features {self.features} are not binpose's {FEATURE_NAMES}")
+        unknown = [f for f in self.features if f not in FEATURE_NAMES]
+        if unknown or len(set(self.features)) != n or n == 0:
+            raise ValueError(
+                f"features {self.features} must be distinct names of binpose's {FEATURE_NAMES}"
+            )
         for name in ("mean", "scale", "coef"):
             vals = tuple(float(v) for v in getattr(self, name))
             if len(vals) != n or not all(math.isfinite(v) for v in vals):
@@ -112,8 +117,12 @@ class Calibration:
             raise ValueError("threshold must be in [0, 1] and the intercept finite")
 
     def confidence_from_features(self, features: np.ndarray) -> np.ndarray:
-        """(N,) confidences in [0, 1] of (N, F) feature rows (order of :data:`FEATURE_NAMES`)."""
+        """(N,) confidences in [0, 1] of (N, len(FEATURE_NAMES)) feature rows (every
+        feature, in the order of :data:`FEATURE_NAMES`; this calibration's are picked)."""
         f = np.atleast_2d(np.asarray(features, dtype=np.float64))
+        if f.shape[1] != len(FEATURE_NAMES):
+            raise ValueError(f"features must be (N, {len(FEATURE_NAMES)}), got {f.shape}")
+        f = f[:, [FEATURE_NAMES.index(name) for name in self.features]]
         z = (f - np.asarray(self.mean)) / np.asarray(self.scale)
         logit = z @ np.asarray(self.coef) + self.intercept
         return 1.0 / (1.0 + np.exp(-np.clip(logit, -50.0, 50.0)))

@@ -37,6 +37,9 @@ class RefineContext:
         model: the bin mesh (bin frame, mm) every pose is aligned to and checked against.
         config: hypotheses, ICP and verification parameters.
         symmetry: the bin's symmetry group (bin frame).
+        intensity: (H, W) the scan's intensity map (any scale), or None; lets the
+            verification explain the missing measurements of a dark bin
+            (:func:`binpose.refine.verify.weak_returns`).
 
     Raises:
         ValueError: ``xyz`` is not (H, W, 3) or ``valid`` not (H, W).
@@ -47,6 +50,7 @@ class RefineContext:
     model: BinModel
     config: RefineConfig = field(default_factory=RefineConfig)
     symmetry: SymmetryGroup = BIN_SYMMETRY
+    intensity: np.ndarray | None = None
     _verifier: PoseVerifier | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -57,7 +61,12 @@ class RefineContext:
         """The verifier of this (scan, model) pair, built on first use and then shared."""
         if self._verifier is None:
             self._verifier = PoseVerifier(
-                self.xyz, self.valid, self.model, self.config.verify, self.symmetry
+                self.xyz,
+                self.valid,
+                self.model,
+                self.config.verify,
+                self.symmetry,
+                intensity=self.intensity,
             )
         return self._verifier
 

@@ -28,7 +28,10 @@ and the tolerance ``tau`` (:attr:`VerifyConfig.inlier_mm`):
   under this pose: at grazing incidence (camera or projector, :attr:`VerifyConfig.
   grazing_deg`), or in the projector's shadow (:attr:`VerifyConfig.projector_mm`), cast
   by the posed model itself or by a measured surface in front of the segment to the
-  projector. Neutral and out of the denominator; model pixels outside the image are
+  projector; or a **weak return** on a dark bin (the scan's intensity map says pixels
+  that dark are mostly not measured in this scan, :func:`weak_returns`, and the pixel is
+  about as bright as the pose's inliers, so it looks like the bin's own surface).
+  Neutral and out of the denominator; model pixels outside the image are
   never cast at all;
 - **missing**: no measurement anywhere else: the scanner should have seen the model's
   surface there and saw nothing, **evidence against** the pose (as a violation is).
@@ -75,6 +78,7 @@ __all__ = [
     "Verification",
     "VerifyConfig",
     "scan_rays",
+    "weak_returns",
 ]
 
 FEATURE_NAMES = (
@@ -88,8 +92,10 @@ FEATURE_NAMES = (
     "slide_margin",
     "contents_share",
     "unseeable_share",
+    "visible_inlier_share",
 )
-"""The verification features a calibration sees (:meth:`Verification.features`)."""
+"""The verification features a calibration sees (:meth:`Verification.features`); a
+calibration names the ones it uses (a subset: older files use the first ten)."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +119,12 @@ class VerifyConfig:
         slide_mm: how far the pose is slid along each bin axis to test if it is pinned.
         min_margin: the least score margin over the slid and turned poses for a direction
             to count as pinned down.
+        weak_valid_rate: an unmeasured pixel is a *weak return* when, in this scan, pixels
+            of its intensity were measured less often than this (:func:`weak_returns`).
+        weak_ratio: a weak return on the posed model is explained (unseeable: a dark bin)
+            only when its intensity is at least the pose's median inlier intensity divided
+            by this: the pixel looks like the bin's own surface, not like a dark floor under
+            a wall that should be bright.
     """
 
     inlier_mm: float = 8.0
@@ -123,6 +135,8 @@ class VerifyConfig:
     contents_height: float = 1.5
     slide_mm: float = 25.0
     min_margin: float = 0.02
+    weak_valid_rate: float = 0.5
+    weak_ratio: float = 4.0
 
     def __post_init__(self) -> None:
         if not (self.inlier_mm > 0 and math.isfinite(self.inlier_mm)):
@@ -135,6 +149,8 @@ class VerifyConfig:
             raise ValueError(f"grazing_deg must be in (0, 90], got {self.grazing_deg}")
         if not (self.slide_mm > 0 and self.contents_height >= 1.0):
             raise ValueError("slide_mm must be > 0 and contents_height >= 1")
+        if not (0.0 <= self.weak_valid_rate <= 1.0 and self.weak_ratio >= 1.0):
+            raise ValueError("weak_valid_rate must be in [0, 1] and weak_ratio >= 1")
 
 
 @dataclass(frozen=True)
@@ -168,7 +184,10 @@ class Verification:
             margins below ``min_margin``); None until the margins are computed.
         contents_share: share of them hidden by the bin's contents.
         unseeable_share: share of all the posed model's pixels the scanner could not have
-            measured (grazing incidence, projector shadow).
+            measured (grazing incidence, projector shadow, weak returns of a dark bin).
+        visible_inlier_share: share of inliers among the model pixels *not* hidden by the
+            bin's contents (a full bin's pose is judged on what its contents leave in view;
+            0 with fewer than ``min_model_pixels`` of them).
     """
 
     score: float
@@ -186,6 +205,7 @@ class Verification:
     free: tuple[str, ...] | None = None
     contents_share: float = 0.0
     unseeable_share: float = 0.0
+    visible_inlier_share: float = 0.0
 
     @property
     def slide_margin(self) -> float:
@@ -211,6 +231,7 @@ class Verification:
                 self.slide_margin,
                 self.contents_share,
                 self.unseeable_share,
+                self.visible_inlier_share,
             ],
             dtype=np.float64,
         )
@@ -237,6 +258,10 @@ class ScanRays:
         shape: (H, W) of the scan.
         depth_mm: (H, W) float32 the observed depth Z per pixel, mm; NaN = none.
         intrinsics: the fitted pinhole (None when :attr:`pinhole` is False).
+        intensity: (M,) float32 the scan's intensity at each sampled pixel (NaN where
+            none), or None for a scan without an intensity map.
+        weak: (M,) bool, True for the unmeasured sampled pixels that are weak returns
+            (:func:`weak_returns`), or None without an intensity map.
     """
 
     directions: np.ndarray
@@ -246,15 +271,68 @@ class ScanRays:
     shape: tuple[int, int]
     depth_mm: np.ndarray | None = None
     intrinsics: Pinhole | None = None
+    intensity: np.ndarray | None = None
+    weak: np.ndarray | None = None
 
 
-def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> ScanRays:
+def weak_returns(
+    intensity: np.ndarray, valid: np.ndarray, max_valid_rate: float = 0.5, bins: int = 48
+) -> np.ndarray:
+    """Which unmeasured pixels are weak returns: too dark for this scanner to measure.
+
+    A structured-light scanner fails to decode a pixel whose return is too weak (a dark or
+    black surface, little projector light). The scan itself tells how often pixels of a
+    given brightness were measured: the pixels are grouped by intensity (``bins`` groups of
+    equal width in log intensity, between the 0.1 and 99.9 percentiles), and an
+    unmeasured pixel is weak when its group was measured less often than
+    ``max_valid_rate``. Scanner-agnostic (no intensity scale assumed).
+
+    Args:
+        intensity: (H, W) float gray level >= 0 (any scale; non-finite = none).
+        valid: (H, W) bool, True where a point was measured.
+        max_valid_rate: the valid rate below which a group's unmeasured pixels are weak.
+        bins: the number of intensity groups.
+
+    Returns:
+        (H, W) bool, True for unmeasured pixels of weakly measured intensity groups.
+    """
+    intensity = np.asarray(intensity, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool)
+    if intensity.shape != valid.shape:
+        raise ValueError(f"intensity {intensity.shape} and valid {valid.shape} differ")
+    finite = np.isfinite(intensity)
+    out = np.zeros(valid.shape, dtype=bool)
+    if finite.sum() < bins:
+        return out
+    values = np.maximum(intensity[finite], 0.0)
+    eps = 1e-3 * max(float(values.max()), 1e-12)  # log of a zero gray level
+    logs = np.log(values + eps)
+    lo, hi = np.percentile(logs, [0.1, 99.9])
+    if not hi > lo:
+        return out
+    group = np.clip(((logs - lo) / (hi - lo) * bins).astype(np.int64), 0, bins - 1)
+    counts = np.bincount(group, minlength=bins)
+    measured = np.bincount(group, weights=valid[finite], minlength=bins)
+    rate = measured / np.maximum(counts, 1)
+    out[finite] = ~valid[finite] & (rate[group] < max_valid_rate)
+    return out
+
+
+def scan_rays(
+    xyz: np.ndarray,
+    valid: np.ndarray,
+    max_rays: int = 60_000,
+    intensity: np.ndarray | None = None,
+    weak_valid_rate: float = 0.5,
+) -> ScanRays:
     """Sample the pixel rays of an organised scan (every ``stride``-th row and column).
 
     Args:
         xyz: (H, W, 3) points, camera frame, mm (invalid pixels ignored).
         valid: (H, W) bool, True where a point was measured.
         max_rays: the stride is the smallest that keeps the sample at most this large.
+        intensity: (H, W) the scan's intensity map (any scale), or None.
+        weak_valid_rate: see :func:`weak_returns`.
 
     Returns:
         The :class:`ScanRays`.
@@ -282,6 +360,10 @@ def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> Sca
         directions = d / np.linalg.norm(d, axis=1, keepdims=True)
         directions[ok] = sub[ok] / dist[ok, None]  # a measured pixel's own ray is exact
         observed = np.where(ok, dist, np.nan)
+    inten = weak = None
+    if intensity is not None and np.shape(intensity) == (H, W) and pin is not None:
+        inten = np.asarray(intensity, dtype=np.float32)[::stride, ::stride].reshape(-1)
+        weak = weak_returns(intensity, valid, weak_valid_rate)[::stride, ::stride].reshape(-1)
     return ScanRays(
         directions=np.ascontiguousarray(directions, dtype=np.float32),
         observed_mm=np.ascontiguousarray(observed, dtype=np.float32),
@@ -290,6 +372,8 @@ def scan_rays(xyz: np.ndarray, valid: np.ndarray, max_rays: int = 60_000) -> Sca
         shape=(H, W),
         depth_mm=np.where(valid & (xyz[..., 2] > 0), xyz[..., 2], np.nan).astype(np.float32),
         intrinsics=pin,
+        intensity=inten,
+        weak=weak,
     )
 
 
@@ -305,6 +389,8 @@ class PoseVerifier:
         model: the bin mesh (bin frame, mm).
         config: the verification parameters.
         symmetry: the bin's symmetry group (bin frame).
+        intensity: (H, W) the scan's intensity map (any scale), or None: weak returns
+            of a dark bin are then never explained (every missing pixel is evidence).
     """
 
     def __init__(
@@ -314,13 +400,16 @@ class PoseVerifier:
         model: BinModel,
         config: VerifyConfig | None = None,
         symmetry: SymmetryGroup = BIN_SYMMETRY,
+        intensity: np.ndarray | None = None,
     ) -> None:
         from binpose._deps import import_open3d
 
         t0 = time.perf_counter()
         self.config = config or VerifyConfig()
         self.symmetry = symmetry
-        self.rays = scan_rays(xyz, valid, self.config.max_rays)
+        self.rays = scan_rays(
+            xyz, valid, self.config.max_rays, intensity, self.config.weak_valid_rate
+        )
         self._o3d = o3d = import_open3d()
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
@@ -419,6 +508,21 @@ class PoseVerifier:
             & (p[:, 2] < lo[2] + self.config.contents_height * height)
         )
 
+    def _dark(self, seen: np.ndarray, measured: np.ndarray, inl: np.ndarray) -> np.ndarray:
+        """(K,) bool over the K model pixels (``seen`` of the sample): the weak returns
+        that look like the posed bin's own surface (module docstring; all False without
+        an intensity map or with too few inliers to tell the bin's brightness)."""
+        rays = self.rays
+        out = np.zeros_like(measured)
+        if rays.weak is None or rays.intensity is None:
+            return out
+        inten = rays.intensity[seen]
+        lit = inten[inl & np.isfinite(inten)]
+        if len(lit) < self.config.min_model_pixels:
+            return out
+        floor = float(np.median(lit)) / self.config.weak_ratio
+        return ~measured & rays.weak[seen] & (inten >= floor)
+
     def _verify_one(self, T: np.ndarray, k: int) -> Verification:
         t0 = time.perf_counter()
         try:
@@ -447,6 +551,7 @@ class PoseVerifier:
         if (~measured).any():
             idx = np.flatnonzero(~measured)
             unseeable[idx] = self._unseeable(T, d_model[idx], n_all[seen][idx], dirs[idx])
+        unseeable |= self._dark(seen, measured, inl)
         missing = ~measured & ~unseeable
         n = n_seen - int(unseeable.sum())
         base = max(n_seen, 1)
@@ -458,6 +563,7 @@ class PoseVerifier:
             )  # fmt: skip
         n_in, n_viol, n_miss = int(inl.sum()), int(viol.sum()), int(missing.sum())
         rmse = float(np.sqrt(np.mean(r[inl] ** 2))) if n_in else 0.0
+        n_visible = n - int(contents.sum())
         return Verification(
             score=(n_in - n_viol - n_miss) / n,
             model_pixels=n,
@@ -471,6 +577,7 @@ class PoseVerifier:
             pinhole=self.rays.pinhole,
             contents_share=float(contents.sum()) / n,
             unseeable_share=float(unseeable.sum()) / base,
+            visible_inlier_share=n_in / n_visible if n_visible >= cfg.min_model_pixels else 0.0,
         )
 
     def verify(self, T_cam_bin: np.ndarray, margins: bool = False) -> Verification:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 
 import numpy as np
@@ -84,6 +86,29 @@ def test_save_load_round_trip_and_use_on_a_verification(tmp_path):
     assert 0.0 <= c <= 1.0 and back.verified(c) == (c >= back.threshold)
     with pytest.raises(ValueError, match="turn_margin"):
         back.confidence(Verification(0.8, 5000, 0.85, 0.05, 0.05, 0.05, 1.2))
+
+
+def test_a_calibration_of_fewer_features_uses_only_those(tmp_path):
+    """A file fitted before a feature was added keeps working: it names its features."""
+    f, correct = _features(300, seed=5)
+    full = fit_calibration(f, correct)
+    names = FEATURE_NAMES[:-1]
+    older = dataclasses.replace(
+        full,
+        features=names,
+        mean=full.mean[:-1],
+        scale=full.scale[:-1],
+        coef=full.coef[:-1],
+    )
+    back = load_calibration(older.save(tmp_path / "older.calibration.json"))
+    assert back.features == names
+    moved = f.copy()
+    moved[:, -1] += 100.0  # the feature it does not use changes nothing
+    assert np.allclose(back.confidence_from_features(f), back.confidence_from_features(moved))
+    with pytest.raises(ValueError, match=r"\(N, "):
+        back.confidence_from_features(f[:, :-1])
+    with pytest.raises(ValueError, match="distinct names"):
+        dataclasses.replace(full, features=("bogus",) + FEATURE_NAMES[1:])
 
 
 @pytest.mark.parametrize(

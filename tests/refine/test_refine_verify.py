@@ -16,7 +16,7 @@ import pytest
 from binpose.refine import box_bin_model
 from binpose.refine.icp import refine_pose_icp
 from binpose.refine.select import RefineConfig, refine_and_select, verify_pose
-from binpose.refine.verify import FEATURE_NAMES, PoseVerifier, scan_rays
+from binpose.refine.verify import FEATURE_NAMES, PoseVerifier, scan_rays, weak_returns
 from binpose.symmetry import BIN_SYMMETRY
 
 W, H, F = 200, 150, 230.0  # pixels, focal length in px (about the PhoXi's field of view)
@@ -253,6 +253,66 @@ def test_contents_inside_the_bin_are_told_apart_from_clutter():
     v = PoseVerifier(xyz, valid, MODEL).verify(T)
     assert v.contents_share > 0.3 and v.occluded_share < 0.02, v
     assert v.violation_share < 0.01
+    # judged on what the contents leave in view: the rim and the walls above the slab
+    assert v.visible_inlier_share > 0.9 > v.inlier_share, v
+
+
+# -- dark bins: weak returns the intensity map explains ---------------------------------
+
+
+def test_weak_returns_are_the_unmeasured_pixels_of_rarely_measured_brightness():
+    rng = np.random.default_rng(0)
+    intensity = rng.uniform(0.0, 1.0, (60, 80))
+    valid = intensity > 0.2  # this scanner measures nothing darker than 0.2
+    valid[::7, ::5] = False  # and drops a few bright pixels at random
+    weak = weak_returns(intensity, valid)
+    assert weak.shape == valid.shape and not (weak & valid).any()
+    assert weak[intensity < 0.15].all()  # dark and unmeasured: explained
+    assert not weak[(intensity > 0.3) & ~valid].any()  # bright and unmeasured: not
+    assert not weak_returns(np.full((60, 80), np.nan), valid).any()
+    with pytest.raises(ValueError, match="differ"):
+        weak_returns(intensity[:10], valid)
+
+
+def _dark_scene(bin_gray: float, floor_gray: float, floor_measured: bool, seed: int = 1):
+    """The bin of :func:`_pose` with an intensity map: a bin of ``bin_gray`` whose weak
+    returns drop 85 % of its pixels when dark, on a floor of ``floor_gray``."""
+    T = _pose()
+    xyz, valid = _render(T)
+    d, _ = PoseVerifier(xyz, valid, MODEL)._cast(T)
+    on_bin = np.isfinite(d).reshape(H, W)
+    rng = np.random.default_rng(seed)
+    intensity = np.where(on_bin, bin_gray, floor_gray) * rng.uniform(0.8, 1.2, (H, W))
+    if bin_gray < 0.1:
+        valid &= ~(on_bin & (rng.random((H, W)) < 0.85))
+    if not floor_measured:
+        valid &= on_bin
+    xyz = np.where(valid[..., None], xyz, 0.0).astype(np.float32)
+    return T, xyz, valid, intensity.astype(np.float32)
+
+
+def test_a_dark_bins_missing_returns_are_explained_by_its_intensity():
+    T, xyz, valid, intensity = _dark_scene(0.05, 0.4, floor_measured=True)
+    blind = PoseVerifier(xyz, valid, MODEL).verify(T)
+    seeing = PoseVerifier(xyz, valid, MODEL, intensity=intensity).verify(T, margins=True)
+    assert blind.missing_share > 0.5 and blind.score < 0, blind  # evidence against
+    assert seeing.missing_share < 0.05 and seeing.score > 0.8, seeing
+    assert seeing.unseeable_share > 0.5 and not seeing.ambiguous, seeing
+    # a pose turned by 90 degrees still hangs its walls over the measured floor
+    turned = PoseVerifier(xyz, valid, MODEL, intensity=intensity).verify(_turned(T, 90.0))
+    assert turned.score < seeing.score - 0.3 and turned.violation_share > 0.2, turned
+
+
+def test_a_dark_floor_does_not_excuse_a_bright_bins_wrong_pose():
+    """A bright bin on a black floor the scanner cannot measure: the turned pose's walls
+    over the floor are missing, and a missing wall that should be bright stays evidence."""
+    T, xyz, valid, intensity = _dark_scene(0.6, 0.03, floor_measured=False)
+    verifier = PoseVerifier(xyz, valid, MODEL, intensity=intensity)
+    right, turned = verifier.verify(T), verifier.verify(_turned(T, 90.0))
+    blind = PoseVerifier(xyz, valid, MODEL).verify(_turned(T, 90.0))
+    assert right.score > 0.8, right
+    assert turned.missing_share == pytest.approx(blind.missing_share) and turned.missing_share > 0.1
+    assert turned.score < right.score - 0.2, turned
 
 
 def test_projector_shadows_are_unseeable_not_missing():
