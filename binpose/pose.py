@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Literal, cast, get_args
+from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 import numpy as np
 
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
+
+if TYPE_CHECKING:
+    from binpose.frames import OutputFrame
 
 __all__ = ["REFINE_MODES", "Pose", "PoseErrors", "RefineMode", "check_refine_mode"]
 
@@ -271,15 +274,24 @@ class Pose:
         trans = translation_error_mm(self.t_cam_bin_mm, ref.t_cam_bin_mm)
         return PoseErrors(rotation_deg=float(rot), translation_mm=float(trans))
 
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-able dict (lists of floats; the keys of ``binpose predict --json``).
+    def to_dict(self, frame: OutputFrame | None = None) -> dict[str, Any]:
+        """A JSON-able dict (lists of floats; the keys of ``binpose predict --json``, and
+        the pose fields of the service's ``PredictResponse``: one serialiser for both).
 
         ``network`` holds the network's rotation and translation (this pose's own when it
-        has no :attr:`network`); ``source`` and ``symmetry`` are not part of it.
+        has no :attr:`network`); ``source`` and ``symmetry`` are not part of it. ``frame``
+        and ``units`` say the frame of the top-level fields (always the camera's, mm);
+        with an ``OutputFrame`` other than the camera's, ``output`` holds the pose in it.
+
+        Args:
+            frame: the output frame of a cell (:func:`binpose.frames.load_extrinsic`), or
+                None (camera frame only).
         """
-        return {
+        d: dict[str, Any] = {
             "path": self.path,
             "config": self.config,
+            "frame": "camera",
+            "units": "mm",
             "rotation_matrix": self.R_cam_bin.tolist(),
             "quaternion_xyzw": self.quaternion_xyzw.tolist(),
             "translation_mm": self.t_cam_bin_mm.tolist(),
@@ -306,3 +318,6 @@ class Pose:
             "fill": self.fill,
             "timing_ms": dict(self.timing_ms),
         }
+        if frame is not None and not frame.is_camera:
+            d["output"] = frame.pose_dict(self.T_cam_bin)
+        return d

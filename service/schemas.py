@@ -151,7 +151,11 @@ class Verification(_Model):
     unseeable_share: float = Field(
         default=0.0,
         description="share of the model's pixels the scanner could not have measured "
-        "(grazing incidence, projector shadow)",
+        "(grazing incidence, projector shadow, weak returns of a dark bin)",
+    )
+    visible_inlier_share: float = Field(
+        default=0.0,
+        description="share of inliers among the model's pixels not hidden by the contents",
     )
 
 

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 import binpose.pose
 from binpose.metrics import rotation_error_deg, translation_error_mm
+from binpose.frames import OutputFrame
 from binpose.pose import REFINE_MODES, Pose, PoseErrors
 from binpose.scans.annotation import parse_annotation, read_annotation, write_annotation
 from binpose.symmetry import BIN_SYMMETRY, NO_SYMMETRY, cyclic_z
@@ -23,6 +24,7 @@ TO_DICT_KEYS = {
     "refinement", "translation_source", "timing_ms",
     "ambiguous", "free_directions", "unverified_reason",  # issue 23: why not verified
     "bin", "fill",  # issue 24: the bin aligned and how full it is
+    "frame", "units",  # issue 26: one serialiser for the CLI and the service names the frame
 }  # fmt: skip
 
 
@@ -169,7 +171,12 @@ def test_to_dict_keys_and_values():
         config="gs6d-ere",
     )
     d = json.loads(json.dumps(p.to_dict()))
-    assert set(d) == TO_DICT_KEYS
+    assert set(d) == TO_DICT_KEYS and (d["frame"], d["units"]) == ("camera", "mm")
+    assert set(p.to_dict(OutputFrame())) == TO_DICT_KEYS  # the camera frame: nothing added
+    base = OutputFrame("base", np.diag([1.0, -1.0, -1.0, 1.0]), "m", "cell.json")
+    out = p.to_dict(base)["output"]
+    assert out["frame"] == "base" and out["units"] == "m"
+    np.testing.assert_allclose(out["translation"], [0.005, 0.0, -1.0])
     np.testing.assert_allclose(d["rotation_matrix"], R)
     np.testing.assert_allclose(d["T_cam_bin"], p.T_cam_bin)
     np.testing.assert_allclose(d["quaternion_xyzw"], p.quaternion_xyzw)

@@ -244,11 +244,8 @@ def run(args: argparse.Namespace) -> int:
             written = write_prediction(scan.path, pose.T_cam_bin, out_dir=args.out)
         if bop is not None:
             bop.add(scan.path, pose, predictor.model_used(scan, pose), predictor.symmetry)
-        d = pose.to_dict()
+        d = pose.to_dict(frame)
         d["path"] = str(path)
-        d["frame"], d["units"] = "camera", "mm"  # the frame of the fields above
-        if not frame.is_camera:
-            d["output"] = frame.pose_dict(pose.T_cam_bin)
         d["prediction_path"] = None if written is None else str(written)
         results.append(d)
         if not args.json:

@@ -228,51 +228,33 @@ def _response(
     times: dict[str, float],
     frame: OutputFrame | None = None,
 ) -> dict[str, Any]:
-    """The :class:`~service.schemas.PredictResponse` fields of one final pose."""
+    """The :class:`~service.schemas.PredictResponse` fields of one final pose: the pose's
+    own (:meth:`binpose.pose.Pose.to_dict`, as ``binpose predict --json`` writes them) and
+    what the service adds (the model, the input size, the service's timings)."""
     predictor = predictor.answering(scan)  # the positions-only companion for XYZ-only scans
     ckpt = predictor.checkpoint
+    d = finite_json(pose.to_dict(frame))
+    for key in ("path", "config"):  # the upload has no path; the config is in "model"
+        d.pop(key)
     tm = pose.timing_ms
-    dropped = pose.dropped_pixels
-    if dropped is None and scan.dropped is not None:
-        dropped = scan.dropped.to_dict()
-    frac = pose.valid_pixel_fraction
-    return {
-        "frame": "camera",
-        "units": "mm",
-        "output": None if frame is None or frame.is_camera else frame.pose_dict(pose.T_cam_bin),
-        "rotation_matrix": pose.R_cam_bin.tolist(),
-        "quaternion_xyzw": pose.quaternion_xyzw.tolist(),
-        "translation_mm": pose.t_cam_bin_mm.tolist(),
-        "T_cam_bin": pose.T_cam_bin.tolist(),
-        "symmetric_equivalent": pose.symmetric_equivalent.tolist(),
-        "representation": predictor.representation.name,
-        "confidence": math.nan if pose.confidence is None else float(pose.confidence),
-        "verified": bool(pose.verified),
-        "ambiguous": pose.ambiguous,
-        "free_directions": pose.free_directions,
-        "unverified_reason": pose.unverified_reason,
-        "verification": finite_json(pose.verification),
-        "head_confidence": pose.head_confidence,
-        "calibration": pose.calibration or {},
-        "dropped_pixels": dropped,
-        "refined": bool(pose.refined),
-        "refine": mode,
-        "refinement": finite_json(pose.refinement),
-        "network": {
-            "rotation_matrix": pose.R_network.tolist(),
-            "translation_mm": pose.t_network_mm.tolist(),
-        },
-        "translation_source": pose.translation_source,
-        "bin": finite_json(pose.bin),
-        "fill": finite_json(pose.fill),
-        "valid_pixel_fraction": float(scan.valid_fraction if frac is None else frac),
-        "input_size": {"width": scan.width, "height": scan.height},
-        "model": {
+    d.setdefault("output", None)
+    d["confidence"] = math.nan if pose.confidence is None else float(pose.confidence)
+    d["verified"], d["refined"] = bool(pose.verified), bool(pose.refined)
+    d["calibration"] = d["calibration"] or {}
+    if d["dropped_pixels"] is None and scan.dropped is not None:
+        d["dropped_pixels"] = scan.dropped.to_dict()
+    if d["valid_pixel_fraction"] is None:
+        d["valid_pixel_fraction"] = float(scan.valid_fraction)
+    d.update(
+        representation=predictor.representation.name,
+        refine=mode,
+        input_size={"width": scan.width, "height": scan.height},
+        model={
             "fingerprint": ckpt.fingerprint,
             "config": predictor.config.name,
             "metrics": finite_json(ckpt.metrics),
         },
-        "timing_ms": {
+        timing_ms={
             "receive": times["receive"],
             "queue": times["queue"],
             "decode": times["decode"],
@@ -282,7 +264,8 @@ def _response(
             "verify": float(tm["verify"]) if "verify" in tm else None,
             "total": times["total"],
         },
-    }
+    )
+    return d
 
 
 @router.post(
