@@ -10,8 +10,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import binpose.pose
-from binpose.metrics import rotation_error_deg, translation_error_mm
 from binpose.frames import OutputFrame
+from binpose.metrics import rotation_error_deg, translation_error_mm
 from binpose.pose import REFINE_MODES, Pose, PoseErrors
 from binpose.scans.annotation import parse_annotation, read_annotation, write_annotation
 from binpose.symmetry import BIN_SYMMETRY, NO_SYMMETRY, cyclic_z

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
 import json
 
 import numpy as np
@@ -108,7 +107,7 @@ def test_a_calibration_of_fewer_features_uses_only_those(tmp_path):
     with pytest.raises(ValueError, match=r"\(N, "):
         back.confidence_from_features(f[:, :-1])
     with pytest.raises(ValueError, match="distinct names"):
-        dataclasses.replace(full, features=("bogus",) + FEATURE_NAMES[1:])
+        dataclasses.replace(full, features=("bogus", *FEATURE_NAMES[1:]))
 
 
 @pytest.mark.parametrize(
