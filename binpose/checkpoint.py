@@ -358,7 +358,10 @@ class Checkpoint:
 
     def build_model(self, device: str = "cpu") -> Any:
         """The network with these weights, in eval mode, on ``device`` (default CPU)."""
-        from binpose.model import build_model
+        # the builder module alone (not the binpose.model package, whose onnx_model imports
+        # this module), imported here because it imports torch (about 1 s) and reading a
+        # checkpoint's metadata (fingerprint, card, calibration lookup) must not
+        from binpose.model.build import build_model
 
         model = build_model(self.config, **self.model_kwargs)
         try:

@@ -19,8 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
+from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule, resize_scan
 from binpose.data.spec import CHANNEL_SETS
+from binpose.scans.types import Scan
 
 __all__ = [
     "ChannelStats",
@@ -149,11 +150,7 @@ class ChannelStats:
 def _as_points(
     item: Any, width: int, height: int, with_intensity: bool, rule: ResizeRule
 ) -> ResizedPoints:
-    from binpose.scans.types import Scan
-
     if isinstance(item, Scan):
-        from binpose.data.prepare import resize_scan
-
         return resize_scan(item, width, height, with_intensity=with_intensity, rule=rule)
     if isinstance(item, tuple) and len(item) in (2, 3):
         xyz, valid = item[0], item[1]

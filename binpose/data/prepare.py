@@ -34,54 +34,11 @@ from __future__ import annotations
 import numpy as np
 
 from binpose.data.normalise import normalise_channels, points_to_channels
-from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
+from binpose.data.resize import ResizedPoints, resize_scan
 from binpose.data.spec import InputSpec
-from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
 
 __all__ = ["points_to_input", "prepare_input", "resize_scan", "scan_to_points"]
-
-
-def resize_scan(
-    scan: Scan,
-    width: int,
-    height: int,
-    *,
-    with_intensity: bool = False,
-    rule: ResizeRule | None = None,
-) -> ResizedPoints:
-    """Resize a scan's points (and intensity, when asked) to ``width x height``.
-
-    Args:
-        scan: a :class:`~binpose.scans.Scan` (xyz (H, W, 3) mm, camera frame; valid (H, W)).
-        width: target width in pixels.
-        height: target height in pixels.
-        with_intensity: resize and return the intensity too; raises when the scan has none.
-        rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
-
-    Returns:
-        :class:`ResizedPoints` (xyz (height, width, 3) float32 mm, valid, intensity or None).
-
-    Raises:
-        ScanFormatError: ``with_intensity`` and the scan has no intensity image.
-    """
-    if not isinstance(scan, Scan):
-        raise ValueError(f"expected a binpose.scans.Scan, got {type(scan).__name__}")
-    if with_intensity and scan.intensity is None:
-        raise ScanFormatError(
-            scan.path,
-            "the model's input includes the intensity channel (xyzi/xyzin: the pretrained "
-            "model does) but this scan has no intensity image "
-            "(scan_NNN_intensitymap.png or scan_NNN_colors.png beside the positions EXR)",
-        )
-    try:
-        return (DEFAULT_RULE if rule is None else rule).apply(
-            scan.xyz, scan.valid, width, height, scan.intensity if with_intensity else None
-        )
-    except ValueError as exc:
-        if isinstance(exc, ScanFormatError):
-            raise
-        raise ScanFormatError(scan.path, str(exc)) from exc
 
 
 def scan_to_points(scan: Scan, spec: InputSpec) -> ResizedPoints:

@@ -53,8 +53,17 @@ from typing import NamedTuple
 import numpy as np
 
 from binpose._deps import import_cv2
+from binpose.errors import ScanFormatError
+from binpose.scans.types import Scan
 
-__all__ = ["RESIZE_METHODS", "ResizeRule", "ResizedPoints", "nearest_indices", "resize_points"]
+__all__ = [
+    "RESIZE_METHODS",
+    "ResizeRule",
+    "ResizedPoints",
+    "nearest_indices",
+    "resize_points",
+    "resize_scan",
+]
 
 RESIZE_METHODS = ("area", "nearest")
 """``area``: mean of the valid pixels of each cell (with a depth-spread guard);
@@ -363,3 +372,45 @@ def _empty(width: int, height: int, intensity: np.ndarray | None) -> ResizedPoin
         np.zeros((height, width), bool),
         None if intensity is None else np.zeros((height, width), np.float32),
     )
+
+
+def resize_scan(
+    scan: Scan,
+    width: int,
+    height: int,
+    *,
+    with_intensity: bool = False,
+    rule: ResizeRule | None = None,
+) -> ResizedPoints:
+    """Resize a scan's points (and intensity, when asked) to ``width x height``.
+
+    Args:
+        scan: a :class:`~binpose.scans.Scan` (xyz (H, W, 3) mm, camera frame; valid (H, W)).
+        width: target width in pixels.
+        height: target height in pixels.
+        with_intensity: resize and return the intensity too; raises when the scan has none.
+        rule: the :class:`~binpose.data.ResizeRule`; None: the default one.
+
+    Returns:
+        :class:`ResizedPoints` (xyz (height, width, 3) float32 mm, valid, intensity or None).
+
+    Raises:
+        ScanFormatError: ``with_intensity`` and the scan has no intensity image.
+    """
+    if not isinstance(scan, Scan):
+        raise ValueError(f"expected a binpose.scans.Scan, got {type(scan).__name__}")
+    if with_intensity and scan.intensity is None:
+        raise ScanFormatError(
+            scan.path,
+            "the model's input includes the intensity channel (xyzi/xyzin: the pretrained "
+            "model does) but this scan has no intensity image "
+            "(scan_NNN_intensitymap.png or scan_NNN_colors.png beside the positions EXR)",
+        )
+    try:
+        return (DEFAULT_RULE if rule is None else rule).apply(
+            scan.xyz, scan.valid, width, height, scan.intensity if with_intensity else None
+        )
+    except ValueError as exc:
+        if isinstance(exc, ScanFormatError):
+            raise
+        raise ScanFormatError(scan.path, str(exc)) from exc
