@@ -192,18 +192,9 @@ def test_refine_icp_query(client, predictor, scans: list[Path]):
     assert body["refine"] == "icp"
     assert body["refinement"] is not None
     assert body["refined"] == want["refined"]
-    # ICP (open3d, multithreaded reductions) is not bit-reproducible between two runs on
-    # the same input: summation order varies, and a correspondence near the distance
-    # threshold can flip. Measured: outcomes about 0.11 mm apart, and in a clean-clone CI
-    # run once beyond 1e-3 in R; so the two poses are compared as poses (symmetry-aware
-    # angle, the bin's twin included) within 0.5 deg and 1 mm.
-    from binpose.metrics import rotation_error_deg
-    from binpose.symmetry import BIN_SYMMETRY
-
-    R_body, R_want = np.asarray(body["rotation_matrix"]), np.asarray(want["rotation_matrix"])
-    angle = float(np.asarray(rotation_error_deg(R_body[None], R_want[None], BIN_SYMMETRY))[0])
-    assert angle < 0.5, angle
-    assert np.allclose(body["translation_mm"], want["translation_mm"], atol=1.0, rtol=0)
+    # the refinement is deterministic (its ICP is numpy + scipy, the voxel grid open3d's
+    # single-threaded one): the service and the Predictor give the same pose
+    assert same_pose(body, want), (body["T_cam_bin"], want["T_cam_bin"])
     assert body["timing_ms"]["refine"] > 0
     assert np.allclose(body["network"]["rotation_matrix"], want["network"]["rotation_matrix"])
 
