@@ -17,8 +17,9 @@ posed model:
    score wins (ties go to the earlier candidate, the network's pose first), so a
    refinement that makes a good pose worse is not taken;
 4. the winner's verification is completed with its margins (its score minus that of the
-   same pose turned by 90 degrees, and of the pose slid along each bin axis) and the
-   directions they leave free (:meth:`binpose.refine.verify.PoseVerifier.with_margins`):
+   same pose turned by 90 degrees, and of the pose slid along each bin axis); when a slid
+   pose scores higher, the pose is searched along that axis (:func:`_slide_search`) and
+   the better pose wins; then the directions the margins leave free (:meth:`binpose.refine.verify.PoseVerifier.with_margins`):
    features of the confidence (:mod:`binpose.refine.confidence`), and a free direction
    makes the pose ambiguous, never verified.
 
@@ -70,6 +71,9 @@ class RefineConfig:
             bin pulls the plain ICP away, it stays; None leaves it out.
         max_icp_runs: at most this many ICP starts per scan (hypotheses x symmetric twins,
             in that order: the network's own first).
+        slide_search_mm: when the chosen pose slid along a bin axis scores higher, search
+            along that axis this far either way (:func:`_slide_search`: a full bin's floor
+            drawn onto its contents by ICP); 0 disables every slide search.
     """
 
     icp: IcpConfig = field(default_factory=IcpConfig)
@@ -77,6 +81,7 @@ class RefineConfig:
     yaw_turns_deg: tuple[float, ...] = (90.0,)
     robust_icp: IcpConfig | None = field(default_factory=lambda: ROBUST_ICP)
     max_icp_runs: int = 8
+    slide_search_mm: float = 60.0
 
     def __post_init__(self) -> None:
         turns = tuple(float(a) for a in self.yaw_turns_deg)
@@ -85,6 +90,8 @@ class RefineConfig:
         object.__setattr__(self, "yaw_turns_deg", turns)
         if self.max_icp_runs < 0:
             raise ValueError(f"max_icp_runs must be >= 0, got {self.max_icp_runs}")
+        if not (self.slide_search_mm >= 0 and math.isfinite(self.slide_search_mm)):
+            raise ValueError(f"slide_search_mm must be >= 0, got {self.slide_search_mm}")
 
 
 @dataclass(frozen=True)
@@ -203,6 +210,68 @@ def _run_all(
         return list(pool.map(problem.run, [T for _, T in starts]))
 
 
+def _line_search(
+    verifier: PoseVerifier, T: np.ndarray, axis: int, reach_mm: float, score: float
+) -> tuple[np.ndarray, Verification] | None:
+    """The best-scoring pose of ``T`` (4, 4) slid along the bin's ``axis`` by up to
+    ``reach_mm`` either way (10 mm steps, then 5 mm either side of the best), when it
+    scores above ``score``; else None."""
+    direction = T[:3, axis].copy()  # the bin's axis, camera frame
+    found: tuple[np.ndarray, Verification] | None = None
+    coarse = np.arange(10.0, reach_mm + 1e-9, 10.0)
+    best_d = 0.0
+    for offsets in (np.concatenate([-coarse[::-1], coarse]), None):
+        if offsets is None:  # the fine step around the coarse best
+            if found is None:
+                break
+            offsets = np.array([best_d - 5.0, best_d + 5.0])
+        for d in offsets:
+            S = T.copy()
+            S[:3, 3] += d * direction
+            v = verifier.verify(S)
+            if v.score > score:
+                score, found, best_d = v.score, (S, v), float(d)
+    return found
+
+
+def _slide_search(
+    verifier: PoseVerifier,
+    best: Candidate,
+    final: Verification,
+    reach_mm: float,
+    height_mm: float,
+) -> Candidate | None:
+    """A better pose along bin axes where the scan says the pose is off, or None.
+
+    ICP can settle with the bin shifted along an axis: a full bin's floor drawn up onto a
+    flat layer of contents, its rim then hanging above the real one. Two signs of it:
+    a pose slid by ``slide_mm`` scores *higher* (a negative margin; searched ``reach_mm``
+    either way along that axis), and many pixels seen through the posed model
+    (violation share >= 0.1; searched along the bin's z up to 0.8 x its height either
+    way). The best-scoring pose is returned when it beats ``best``. Costs nothing for a
+    pinned-down pose that the scan does not see through.
+
+    Args:
+        verifier: the scan's verifier.
+        best: the selected candidate; ``final`` its verification with margins.
+        reach_mm: how far to search along a downhill axis (0 disables the search).
+        height_mm: the bin's height (its model's z extent), mm.
+    """
+    if reach_mm <= 0 or final.slide_margins is None:
+        return None
+    searches = [(float(m), axis, reach_mm) for axis, m in enumerate(final.slide_margins) if m < 0]
+    if final.violation_share >= 0.1 and not any(axis == 2 for _, axis, _ in searches):
+        searches.append((0.0, 2, max(reach_mm, 0.8 * height_mm)))
+    T, verification, moved = best.T_cam_bin.copy(), best.verification, []
+    for _, axis, reach in sorted(searches):
+        found = _line_search(verifier, T, axis, reach, verification.score)
+        if found is not None:
+            (T, verification), _ = found, moved.append("xyz"[axis])
+    if not moved:
+        return None
+    return Candidate(f"{best.source}+slide-{''.join(moved)}", T, verification, best.fit)
+
+
 def refine_and_select(
     xyz: np.ndarray,
     valid: np.ndarray,
@@ -271,6 +340,11 @@ def refine_and_select(
         if c.verification.score > best.verification.score:
             best = c
     final = verifier.with_margins(best.verification, best.T_cam_bin)
+    height = float(model.bounds[1, 2] - model.bounds[0, 2])
+    slid = _slide_search(verifier, best, final, cfg.slide_search_mm, height)
+    if slid is not None:
+        candidates.append(slid)
+        best, final = slid, verifier.with_margins(slid.verification, slid.T_cam_bin)
     if all_margins:
         candidates = [
             Candidate(

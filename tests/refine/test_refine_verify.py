@@ -359,3 +359,33 @@ def test_a_context_verifies_and_refines_with_one_verifier(bin_scan):
     assert float(err) < 1.0
     with pytest.raises(ValueError, match="need xyz"):
         RefineContext(xyz[..., :2], valid, MODEL)
+
+
+# -- the slide search: a pose ICP left shifted along a bin axis ---------------------------
+
+
+def test_a_pose_shifted_along_the_bins_axis_is_searched_back(bin_scan):
+    from binpose.refine.select import Candidate, _slide_search
+
+    T, xyz, valid = bin_scan
+    verifier = PoseVerifier(xyz, valid, MODEL)
+    height = float(MODEL.bounds[1, 2] - MODEL.bounds[0, 2])
+    right = Candidate("network+icp", T, verifier.verify(T))
+    assert _slide_search(verifier, right, verifier.with_margins(right.verification, T), 60.0,
+                         height) is None  # fmt: skip  # pinned down: nothing to search
+    for axis, d in ((2, 35.0), (0, -30.0)):  # raised onto contents; slid along the long side
+        S = T.copy()
+        S[:3, 3] += d * T[:3, axis]
+        off = Candidate("network+icp", S, verifier.verify(S))
+        found = _slide_search(verifier, off, verifier.with_margins(off.verification, S), 60.0,
+                              height)  # fmt: skip
+        assert found is not None and found.source == f"network+icp+slide-{'xyz'[axis]}"
+        assert np.linalg.norm(found.T_cam_bin[:3, 3] - T[:3, 3]) <= 5.0 + 1e-6, found.T_cam_bin
+        assert found.verification.score > off.verification.score
+    assert _slide_search(verifier, off, verifier.with_margins(off.verification, S), 0.0,
+                         height) is None  # fmt: skip  # disabled
+
+
+def test_refine_config_refuses_a_negative_slide_search():
+    with pytest.raises(ValueError, match="slide_search_mm"):
+        RefineConfig(slide_search_mm=-1.0)
