@@ -387,6 +387,23 @@ def _job_run(cid: int, seed: int, run_dir: str, kwargs: dict[str, Any]) -> dict[
     return result
 
 
+def _bf16_from_args(args: argparse.Namespace) -> bool | None:
+    """The protocol's bf16 from ``--precision`` or ``--bf16`` (None: the profile's).
+
+    Raises:
+        ValueError: both were given.
+    """
+    if args.precision is None:
+        return args.bf16
+    if args.bf16 is not None:
+        raise ValueError("give --precision or --bf16, not both")
+    if args.precision == "auto":
+        from binpose.training.runs import bf16_supported
+
+        return bool(bf16_supported("cuda" if str(args.device).startswith("cuda") else "cpu"))
+    return args.precision == "bf16"
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from synthetic.training import PROFILES, with_overrides
 
@@ -401,7 +418,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         image_size=args.image_size,
         lr=args.lr,
         max_train=args.max_train,
-        bf16=args.bf16,
+        bf16=_bf16_from_args(args),
         precise_bn=args.precise_bn,
         bin_decode=args.bin_decode,
     )
@@ -455,6 +472,8 @@ def register(sub: Any) -> None:
         "dataset, evaluate the model after the last epoch on its test split and write the "
         "paper's table (Markdown, CSV) and figures. Resumable: re-run the same command.",
     )
+    from binpose.cli._outputs import add_precision_arg
+
     p.add_argument("--data", help="dataset folder (python -m synthetic generate)")
     p.add_argument("--out", required=True, help="results folder (one per dataset)")
     p.add_argument(
@@ -469,11 +488,17 @@ def register(sub: Any) -> None:
     p.add_argument("--image-size", type=int, help="override the profile's input size")
     p.add_argument("--lr", type=float, help="override the profile's learning rate")
     p.add_argument("--max-train", type=int, help="override the profile's training-set limit")
+    add_precision_arg(
+        p,
+        default=None,
+        help="as binpose train's: auto = bf16 autocast where bf16 is native (AVX512-BF16/AMX "
+        "CPUs, Ampere+ GPUs), else fp32; None: the profile's",
+    )
     p.add_argument(
         "--bf16",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="bfloat16 autocast (default: the profile's, off)",
+        help="the same as --precision bf16 (--no-bf16: fp32); kept for older command lines",
     )
     p.add_argument(
         "--precise-bn",

@@ -1,4 +1,5 @@
-"""Command-line options shared by several commands: the checkpoint, the output frame, BOP."""
+"""Command-line options shared by several commands, declared once: the checkpoint, the
+device, the refinement, the training precision, the output frame, BOP, the bin."""
 
 from __future__ import annotations
 
@@ -15,6 +16,35 @@ CHECKPOINT_HELP = (
 def add_checkpoint_arg(p: argparse.ArgumentParser, help: str = CHECKPOINT_HELP) -> None:
     """The positional ``CHECKPOINT``."""
     p.add_argument("checkpoint", type=Path, metavar="CHECKPOINT", help=help)
+
+
+def add_device_arg(
+    p: argparse.ArgumentParser,
+    *,
+    default: str | None = "cpu",
+    choices: tuple[str, ...] | None = None,
+    help: str | None = None,
+) -> None:
+    """``--device``: the torch device (inference: any torch device string, default cpu;
+    training: ``auto``, ``cpu`` or ``cuda``)."""
+    text = help or f"torch device (default: {default})"
+    p.add_argument("--device", default=default, choices=choices, help=text)
+
+
+def add_refine_arg(p: argparse.ArgumentParser, *, default: str | None, help: str) -> None:
+    """``--refine {icp,none}`` (``help`` says what it does for this command)."""
+    from binpose.pose import REFINE_MODES
+
+    p.add_argument("--refine", choices=REFINE_MODES, default=default, help=help)
+
+
+PRECISIONS = ("auto", "fp32", "bf16")
+"""``--precision`` of training: auto = bf16 autocast where bf16 is native, else fp32."""
+
+
+def add_precision_arg(p: argparse.ArgumentParser, *, default: str | None, help: str) -> None:
+    """``--precision {auto,fp32,bf16}`` of ``binpose train`` and ``python -m synthetic``."""
+    p.add_argument("--precision", choices=PRECISIONS, default=default, help=help)
 
 
 def add_frame_args(p: argparse.ArgumentParser) -> None:

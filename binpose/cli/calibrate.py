@@ -32,7 +32,12 @@ examples:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_bin_args, add_checkpoint_arg, add_z_range_arg
+    from binpose.cli._outputs import (
+        add_bin_args,
+        add_checkpoint_arg,
+        add_device_arg,
+        add_z_range_arg,
+    )
 
     p = sub.add_parser(
         "calibrate",
@@ -57,7 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_z_range_arg(p)
     add_bin_args(p, roi=False, fill=False)
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    add_device_arg(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 

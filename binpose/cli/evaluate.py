@@ -53,11 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         add_bin_args,
         add_bin_decode_arg,
         add_bop_arg,
+        add_device_arg,
         add_frame_args,
+        add_refine_arg,
         add_z_range_arg,
     )
     from binpose.evaluation.evaluate import SPLIT_CHOICES
-    from binpose.pose import REFINE_MODES
 
     p = sub.add_parser(
         "evaluate",
@@ -78,11 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--split", choices=SPLIT_CHOICES, default="test", help="which entries (default: test)"
     )
     p.add_argument("--real-only", action="store_true", help="only real (non-synthetic) scenes")
-    p.add_argument(
-        "--refine",
-        choices=REFINE_MODES,
-        default="none",
-        help="also refine with ICP and report before/after (default: none)",
+    add_refine_arg(
+        p, default="none", help="also refine with ICP and report before/after (default: none)"
     )
     p.add_argument("--json", action="store_true", help="print a JSON list instead of the table")
     p.add_argument(
@@ -91,7 +89,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="report folder (default: <first checkpoint's folder>/eval_<split>)",
     )
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    add_device_arg(p)
     p.add_argument("--batch-size", type=int, default=8, help="scans per forward (default: 8)")
     p.add_argument(
         "--strict",

@@ -61,10 +61,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         add_bin_args,
         add_bop_arg,
         add_checkpoint_arg,
+        add_device_arg,
         add_frame_args,
+        add_refine_arg,
         add_z_range_arg,
     )
-    from binpose.pose import REFINE_MODES
 
     p = sub.add_parser(
         "predict",
@@ -90,9 +91,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="width x height of PLY/PCD point clouds that do not say it (one point per pixel, "
         "row-major)",
     )
-    p.add_argument(
-        "--refine",
-        choices=REFINE_MODES,
+    add_refine_arg(
+        p,
         default="icp",
         help="icp: refine the hypotheses and keep the best-verified pose; none: the network's "
         "pose as it is (still verified) (default: icp)",
@@ -113,7 +113,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_bin_args(p)
     add_frame_args(p)
     add_bop_arg(p)
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    add_device_arg(p)
     p.set_defaults(func=run)
 
 

@@ -68,7 +68,7 @@ def _default(field: str, shown: object) -> str:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.pose import REFINE_MODES
+    from binpose.cli._outputs import add_device_arg, add_refine_arg
 
     p = sub.add_parser(
         "serve",
@@ -93,9 +93,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help=f"worker processes, each with its own model {_default('workers', 1)}",
     )
-    p.add_argument(
-        "--refine",
-        choices=REFINE_MODES,
+    add_refine_arg(
+        p,
+        default=None,
         help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
         f"none: the network's pose); ?refine= overrides per request {_default('refine', 'icp')}",
     )
@@ -131,7 +131,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="log every served scan and pose to a rerun recording file or a viewer at "
         f"host:port, off the request path {_default('rerun', 'off')}",
     )
-    p.add_argument("--device", help=f"torch device {_default('device', 'cpu')}")
+    add_device_arg(p, default=None, help=f"torch device {_default('device', 'cpu')}")
     p.add_argument(
         "--max-upload-bytes",
         type=int,

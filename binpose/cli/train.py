@@ -292,6 +292,8 @@ def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """Augmentation, data loading, precision, device, progress bars."""
+    from binpose.cli._outputs import add_device_arg, add_precision_arg
+
     p.add_argument(
         "--augment",
         action=argparse.BooleanOptionalAction,
@@ -305,18 +307,17 @@ def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         help="DataLoader worker processes (default 0: the scans are cached in memory, and "
         "loading in the training process was fastest on 2 cores)",
     )
-    p.add_argument(
-        "--precision",
-        choices=("auto", "fp32", "bf16"),
+    add_precision_arg(
+        p,
         default=d.precision,
         help="auto = bf16 autocast (+ channels-last) where bf16 is native (AVX512-BF16/AMX "
         "CPUs, Ampere+ GPUs; 2-4x faster on the CPU, same accuracy in our bench), else fp32 "
         "(default auto)",
     )
-    p.add_argument(
-        "--device",
-        choices=("auto", "cpu", "cuda"),
+    add_device_arg(
+        p,
         default=d.device,
+        choices=("auto", "cpu", "cuda"),
         help="auto = cuda when a GPU is visible (default auto)",
     )
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bars")

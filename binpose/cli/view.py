@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_prediction_args(p: argparse.ArgumentParser) -> None:
     """Where the predicted poses come from: ``--checkpoint`` | ``--predictions``,
     ``--refine``, ``--device``."""
-    from binpose.pose import REFINE_MODES
+    from binpose.cli._outputs import add_device_arg, add_refine_arg
 
     src = p.add_mutually_exclusive_group()
     src.add_argument(
@@ -77,13 +77,10 @@ def _add_prediction_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="show the prediction_scan_NNN.txt files beside the scans (default: off)",
     )
-    p.add_argument(
-        "--refine",
-        choices=REFINE_MODES,
-        default="none",
-        help="with --checkpoint: also show the ICP-refined pose (default: none)",
+    add_refine_arg(
+        p, default="none", help="with --checkpoint: also show the ICP-refined pose (default: none)"
     )
-    p.add_argument("--device", default="cpu", help="torch device for --checkpoint (default: cpu)")
+    add_device_arg(p, help="torch device for --checkpoint (default: cpu)")
     from binpose.cli._outputs import add_bin_args
 
     add_bin_args(p)

@@ -19,9 +19,10 @@ posed model:
 4. the winner's verification is completed with its margins (its score minus that of the
    same pose turned by 90 degrees, and of the pose slid along each bin axis); when a slid
    pose scores higher, the pose is searched along that axis (:func:`_slide_search`) and
-   the better pose wins; then the directions the margins leave free (:meth:`binpose.refine.verify.PoseVerifier.with_margins`):
-   features of the confidence (:mod:`binpose.refine.confidence`), and a free direction
-   makes the pose ambiguous, never verified.
+   the better pose wins; then the directions the margins leave free
+   (:meth:`binpose.refine.verify.PoseVerifier.with_margins`): features of the confidence
+   (:mod:`binpose.refine.confidence`), and a free direction makes the pose ambiguous,
+   never verified.
 
 Frames and units: points and poses in the camera frame, mm; ``T_cam_bin`` bin -> camera.
 """

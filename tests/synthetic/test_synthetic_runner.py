@@ -424,3 +424,21 @@ def test_plot_against_the_paper_draws_every_seed_and_skips_datasets_it_lacks(tmp
     assert plot_vs_paper(rows[2:], "random", tmp_path / "none.png") is None
     assert plot_vs_paper(rows, "elsewhere", tmp_path / "none.png") is None
     assert not (tmp_path / "none.png").exists()
+
+
+def test_precision_is_said_as_binpose_train_says_it():
+    """--precision {auto,fp32,bf16} (binpose train's vocabulary); --bf16 kept, not both."""
+    import argparse
+
+    from binpose.training.runs import bf16_supported
+    from synthetic.runner import _bf16_from_args
+
+    def ns(precision=None, bf16=None, device="cpu"):
+        return argparse.Namespace(precision=precision, bf16=bf16, device=device)
+
+    assert _bf16_from_args(ns()) is None  # the profile's
+    assert _bf16_from_args(ns("bf16")) is True and _bf16_from_args(ns("fp32")) is False
+    assert _bf16_from_args(ns("auto")) == bf16_supported("cpu")
+    assert _bf16_from_args(ns(bf16=False)) is False
+    with pytest.raises(ValueError, match="not both"):
+        _bf16_from_args(ns("bf16", bf16=True))
