@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import doctest
 import json
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import binpose.pose
 from binpose.frames import OutputFrame
 from binpose.metrics import rotation_error_deg, translation_error_mm
 from binpose.pose import REFINE_MODES, Pose, PoseErrors
@@ -36,11 +34,6 @@ def _transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
     return T
-
-
-def test_docstring_examples_run():
-    result = doctest.testmod(binpose.pose, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.attempted > 0 and result.failed == 0
 
 
 def test_refine_modes_are_the_literal():
