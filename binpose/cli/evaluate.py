@@ -109,13 +109,8 @@ def run(args: argparse.Namespace) -> int:
     from binpose.bop import BinBopWriter
     from binpose.cli._outputs import apply_bin_args, bin_choice, frame_from_args, z_range_from_args
     from binpose.errors import BinposeError
-    from binpose.evaluation.evaluate import (
-        evaluate_checkpoints,
-        markdown_report,
-        results_json,
-        select_entries,
-        write_reports,
-    )
+    from binpose.evaluation.evaluate import evaluate_checkpoints, select_entries
+    from binpose.evaluation.report import markdown_report, results_json, write_reports
 
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")

@@ -11,13 +11,10 @@ from binpose.evaluation.evaluate import (
     ScanResult,
     evaluate_checkpoints,
     evaluate_predictors,
-    markdown_report,
-    per_scan_csv,
-    results_json,
     select_entries,
-    write_reports,
 )
 from binpose.evaluation.plots import Curve, plot_accuracy_curves
+from binpose.evaluation.report import markdown_report, per_scan_csv, results_json, write_reports
 from binpose.evaluation.tables import (
     PAPER_COLUMNS,
     Column,

@@ -267,7 +267,8 @@ def _slide_search(
     for _, axis, reach in sorted(searches):
         found = _line_search(verifier, T, axis, reach, verification.score)
         if found is not None:
-            (T, verification), _ = found, moved.append("xyz"[axis])
+            T, verification = found
+            moved.append("xyz"[axis])
     if not moved:
         return None
     return Candidate(f"{best.source}+slide-{''.join(moved)}", T, verification, best.fit)
