@@ -105,7 +105,7 @@ def free_port() -> int:
 
 def export_onnx_model(checkpoint: Path, out: Path) -> Path:
     """The checkpoint exported by ``binpose export`` (checked against torch)."""
-    from binpose.model.onnx_model import export_onnx
+    from binpose.model.onnx_export import export_onnx
 
     check = export_onnx(checkpoint, out).export["check"]
     diffs = ", ".join(f"{k} {v:.2g}" for k, v in check["max_abs_diff"].items())

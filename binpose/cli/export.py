@@ -35,7 +35,7 @@ examples:
 
 def register(sub: argparse._SubParsersAction) -> None:
     from binpose.cli._outputs import add_checkpoint_arg
-    from binpose.model.onnx_model import DEFAULT_TOLERANCE
+    from binpose.model.onnx_export import DEFAULT_TOLERANCE
 
     p = sub.add_parser(
         "export",
@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from binpose._deps import require
     from binpose.errors import BinposeError
-    from binpose.model.onnx_model import export_onnx
+    from binpose.model.onnx_export import export_onnx
 
     if not args.tolerance > 0:
         raise BinposeError(f"--tolerance must be > 0, got {args.tolerance}")

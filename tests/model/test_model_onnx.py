@@ -21,13 +21,13 @@ from binpose.checkpoint import load_checkpoint
 from binpose.cli import main
 from binpose.errors import BinposeError, CheckpointError
 from binpose.metrics import rotation_error_deg
+from binpose.model.onnx_export import export_onnx
 from binpose.model.onnx_model import (
     FORMAT,
     INPUT_NAME,
     METADATA_KEYS,
     OnnxCheckpoint,
     OnnxNetwork,
-    export_onnx,
     load_onnx_checkpoint,
 )
 from binpose.predictor import Predictor
