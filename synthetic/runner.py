@@ -30,7 +30,7 @@ from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
 
 if TYPE_CHECKING:
-    from synthetic.training import BenchData, Protocol
+    from synthetic.training import BenchData, BenchProtocol
 
 __all__ = ["parse_configs", "register", "run_benchmark", "write_report"]
 
@@ -149,7 +149,7 @@ def run_benchmark(
     data: str | Path,
     out: str | Path,
     config_ids: Sequence[int],
-    protocol: Protocol,
+    protocol: BenchProtocol,
     seeds: int = 1,
     device: str = "auto",
     weights_path: str | Path | None = None,
@@ -164,7 +164,7 @@ def run_benchmark(
         data: dataset folder from ``python -m synthetic generate``.
         out: results folder.
         config_ids: configuration ids.
-        protocol: a :class:`synthetic.training.Protocol`.
+        protocol: a :class:`synthetic.training.BenchProtocol`.
         seeds: seeds 0..seeds-1.
         device: ``auto`` (CUDA if available), ``cpu`` or ``cuda[:N]``.
         weights_path: optional ImageNet ``resnet18`` state-dict for the trunk.
@@ -200,7 +200,7 @@ def run_benchmark(
     return write_report(out, bench.name, plots=plots)
 
 
-def _warn_emulated_bf16(protocol: Protocol, device: str) -> None:
+def _warn_emulated_bf16(protocol: BenchProtocol, device: str) -> None:
     """Say so when the protocol's bf16 autocast would run emulated on this CPU.
 
     The ``cpu-small`` profile's bf16 was measured on a CPU with AMX (1.3-1.6x faster than
@@ -228,7 +228,7 @@ def _start_benchmark(
     data: str | Path,
     out: Path,
     config_ids: Sequence[int],
-    protocol: Protocol,
+    protocol: BenchProtocol,
     seeds: int,
     device: str,
     weights_path: str | Path | None,
@@ -294,7 +294,7 @@ def _print_result(k: int, n: int, seed: int, cid: int, result: dict[str, Any]) -
 def _train_in_process(
     tasks: list[_Task],
     bench: BenchData,
-    protocol: Protocol,
+    protocol: BenchProtocol,
     kwargs: dict[str, Any],
     progress: bool,
     report: Callable[[int, int, int, dict[str, Any]], None],
@@ -314,7 +314,7 @@ def _train_in_process(
 def _train_in_pool(
     tasks: list[_Task],
     data: str | Path,
-    protocol: Protocol,
+    protocol: BenchProtocol,
     kwargs: dict[str, Any],
     jobs: int,
     threads: int,
@@ -364,7 +364,7 @@ def _exit_with_parent(parent_pid: int, interval_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _job_init(data: str, protocol: Protocol, threads: int, parent_pid: int) -> None:
+def _job_init(data: str, protocol: BenchProtocol, threads: int, parent_pid: int) -> None:
     global _JOB_DATA
     import torch
 

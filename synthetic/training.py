@@ -4,7 +4,7 @@ The paper's protocol (``cube-benchmark.md``): ResNet18 cut after ``layer3`` with
 average pooling and one linear head (``binpose.model.build_model``), the image scaled to
 [0, 1] as pixel / 256 (no ImageNet normalisation), Adam with learning rate 1e-3, batch
 128, 100 epochs, the model after the last epoch evaluated on the test set. A
-:class:`Protocol` holds these numbers; :data:`PROFILES` has the paper's and a smaller one
+:class:`BenchProtocol` holds these numbers; :data:`PROFILES` has the paper's and a smaller one
 for CPUs.
 
 Fair comparison: for one seed every configuration starts from the same trunk weights
@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 __all__ = [
     "PROFILES",
     "BenchData",
-    "Protocol",
+    "BenchProtocol",
     "load_bench_data",
     "protocol_dict",
     "recompute_batchnorm_stats",
@@ -53,7 +53,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class Protocol:
+class BenchProtocol:
     """The training protocol of a benchmark run.
 
     Attributes:
@@ -95,14 +95,14 @@ class Protocol:
     bin_decode: str = "soft"
 
 
-def protocol_dict(protocol: Protocol | dict[str, Any]) -> dict[str, Any]:
+def protocol_dict(protocol: BenchProtocol | dict[str, Any]) -> dict[str, Any]:
     """A protocol as a dict with every field, for comparing against saved ones.
 
     Folders and checkpoints written before a field existed lack it; they get its default,
     which is what they were run with.
     """
-    defaults = asdict(Protocol(""))
-    given = asdict(protocol) if isinstance(protocol, Protocol) else dict(protocol)
+    defaults = asdict(BenchProtocol(""))
+    given = asdict(protocol) if isinstance(protocol, BenchProtocol) else dict(protocol)
     return {**defaults, **given}
 
 
@@ -142,16 +142,16 @@ def recompute_batchnorm_stats(
         model.eval()
 
 
-PROFILES: dict[str, Protocol] = {
+PROFILES: dict[str, BenchProtocol] = {
     # The paper's protocol, for a machine with a GPU (not run here: no GPU was available).
-    "paper": Protocol("paper"),
+    "paper": BenchProtocol("paper"),
     # A smaller protocol for 2 CPU cores (``--jobs 2``, one thread each): 64 x 64 input,
     # the first 4,000 training and 1,000 validation images and the whole test split of a
     # dataset generated with ``--size 64``, batch 64, 12 epochs, bf16 autocast (1.3-1.6x
     # faster on a CPU with AMX and the same accuracy in a 6-epoch check: mean e_RE 22.2°
     # against 23.1° in float32). Measured: all 23 configurations of the random set in
     # 68 min (docs/cube-benchmark.md).
-    "cpu-small": Protocol(
+    "cpu-small": BenchProtocol(
         "cpu-small",
         image_size=64,
         batch_size=64,
@@ -190,7 +190,7 @@ class BenchData:
         return float(np.median(self.test_distance_deg))
 
 
-def load_bench_data(root: str | Path, protocol: Protocol, progress: bool = True) -> BenchData:
+def load_bench_data(root: str | Path, protocol: BenchProtocol, progress: bool = True) -> BenchData:
     """Load a generated dataset's images and labels, resized to the protocol's input size.
 
     Args:
@@ -299,7 +299,7 @@ def _result_path(run_dir: Path) -> Path:
 
 def _start(
     cfg: RotationConfig,
-    protocol: Protocol,
+    protocol: BenchProtocol,
     seed: int,
     device: torch.device,
     weights_path: str | Path | None,
@@ -327,7 +327,7 @@ def _start(
 
 
 def _resume(
-    path: Path, device: torch.device, protocol: Protocol, seed: int
+    path: Path, device: torch.device, protocol: BenchProtocol, seed: int
 ) -> tuple[dict[str, Any], ResumeState] | None:
     """The weights and state of an interrupted run of this protocol and seed, or None
     (no ``last.pt``, an unreadable one, or one of another protocol or seed: start over)."""
@@ -347,7 +347,7 @@ def _resume(
 def train_config(
     cfg: Any,
     data: BenchData,
-    protocol: Protocol,
+    protocol: BenchProtocol,
     run_dir: str | Path,
     seed: int = 0,
     device: str = "cpu",
@@ -561,6 +561,6 @@ def read_predictions(run_dir: str | Path) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
-def with_overrides(protocol: Protocol, **overrides: Any) -> Protocol:
+def with_overrides(protocol: BenchProtocol, **overrides: Any) -> BenchProtocol:
     """``protocol`` with the non-None ``overrides`` applied (CLI flags)."""
     return replace(protocol, **{k: v for k, v in overrides.items() if v is not None})

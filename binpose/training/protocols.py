@@ -1,8 +1,8 @@
 """Training protocols: named presets of ``binpose train`` options (``--protocol``).
 
-A :class:`Protocol` is data: the :class:`~binpose.training.runs.TrainOptions` fields it
+A :class:`TrainPreset` is data: the :class:`~binpose.training.runs.TrainOptions` fields it
 sets and the notes a run prints at start. An option the user gives explicitly always wins
-over the preset (:meth:`Protocol.apply`); ``TrainOptions.for_protocol`` builds the
+over the preset (:meth:`TrainPreset.apply`); ``TrainOptions.for_protocol`` builds the
 options, and every run records ``{"name", "settings", "overridden"}`` in its checkpoints'
 ``meta["protocol"]``.
 
@@ -31,7 +31,7 @@ from typing import Any
 
 from binpose.errors import BinposeError
 
-__all__ = ["DEFAULT_PROTOCOL", "PAPER_PROTOCOL", "PROTOCOLS", "Protocol", "get_protocol"]
+__all__ = ["DEFAULT_PROTOCOL", "PAPER_PROTOCOL", "PROTOCOLS", "TrainPreset", "get_protocol"]
 
 IMAGENET_NOTE_RANDOM = (
     "the paper started from ImageNet weights (torchvision resnet18); binpose downloads "
@@ -41,7 +41,7 @@ IMAGENET_NOTE_GIVEN = "the paper started from ImageNet weights; this run starts 
 
 
 @dataclass(frozen=True)
-class Protocol:
+class TrainPreset:
     """A named preset of training options.
 
     Attributes:
@@ -110,9 +110,9 @@ class Protocol:
         return lines
 
 
-DEFAULT_PROTOCOL = Protocol(name="default", summary="binpose's recipe (the flags' defaults)")
+DEFAULT_PROTOCOL = TrainPreset(name="default", summary="binpose's recipe (the flags' defaults)")
 
-PAPER_PROTOCOL = Protocol(
+PAPER_PROTOCOL = TrainPreset(
     name="paper",
     summary="the rotation paper's bin experiment (github.com/kiwaikiki/3Drot, siet_for_bins)",
     settings=MappingProxyType(
@@ -146,13 +146,13 @@ PAPER_PROTOCOL = Protocol(
     ),
 )
 
-PROTOCOLS: Mapping[str, Protocol] = MappingProxyType(
+PROTOCOLS: Mapping[str, TrainPreset] = MappingProxyType(
     {p.name: p for p in (DEFAULT_PROTOCOL, PAPER_PROTOCOL)}
 )
 """The protocols by name (``binpose train --protocol NAME``)."""
 
 
-def get_protocol(name: str) -> Protocol:
+def get_protocol(name: str) -> TrainPreset:
     """The protocol called ``name``.
 
     Raises:

@@ -14,9 +14,11 @@ from synthetic.cli import main
 from synthetic.generate import GenerateSettings, generate_dataset
 from synthetic.report import markdown_table, spearman
 from synthetic.runner import parse_configs
-from synthetic.training import Protocol, load_bench_data, read_history, train_config
+from synthetic.training import BenchProtocol, load_bench_data, read_history, train_config
 
-TINY = Protocol("tiny", image_size=16, batch_size=8, epochs=2, max_train=24, max_val=8, max_test=6)
+TINY = BenchProtocol(
+    "tiny", image_size=16, batch_size=8, epochs=2, max_train=24, max_val=8, max_test=6
+)
 
 
 @pytest.fixture(scope="module")
