@@ -17,11 +17,17 @@ import numpy as np
 __all__ = [
     "BIN_SYMMETRY",
     "NO_SYMMETRY",
+    "SYMMETRY_LOSSES",
     "SymmetryGroup",
     "canonicalize_bin_rotation",
     "cyclic_z",
     "det_fix",
 ]
+
+SYMMETRY_LOSSES = ("canonical", "min")
+"""How a symmetric object's rotation loss is taken (``binpose train --symmetry-loss``):
+against the canonical label, or the smallest over the label's symmetric equivalents
+(:func:`binpose.rotations.losses.symmetric_loss_per_sample`)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,18 +17,22 @@ batch means are taken by :class:`binpose.rotations.configs.RotationConfig`.
 from __future__ import annotations
 
 import math
+from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
 from binpose.rotations._numerics import rescale, safe_atan2, safe_norm
 from binpose.rotations.conversions import check_rotmat
+from binpose.symmetry import SYMMETRY_LOSSES
 
 __all__ = [
     "chordal_sq",
     "cross_entropy",
     "geodesic_angle",
     "l2",
+    "symmetric_loss_per_sample",
     "vector_angle",
 ]
 
@@ -134,3 +138,31 @@ def chordal_sq(R_pred: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
     check_rotmat(R_pred, "R_pred")
     check_rotmat(R_gt, "R_gt")
     return ((R_pred - R_gt) ** 2).sum((-1, -2))
+
+
+def symmetric_loss_per_sample(
+    config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, mode: str = "canonical"
+) -> torch.Tensor:
+    """Each sample's rotation loss of a head, symmetry-aware.
+
+    Args:
+        config: the ``RotationConfig`` (its ``loss_per_sample``).
+        raw: (B, dim) float32 head outputs.
+        R: (B, 3, 3) float32 canonical ``R_cam_obj`` labels.
+        symmetry: the ``SymmetryGroup`` (elements ``S_k`` act on the right).
+        mode: ``"canonical"`` (the loss against ``R``) or ``"min"`` (per sample, the
+            smallest loss over ``R @ S_k``).
+
+    Returns:
+        (B,) losses.
+    """
+    if mode not in SYMMETRY_LOSSES:
+        raise ValueError(f"mode must be one of {SYMMETRY_LOSSES}, got {mode!r}")
+    if mode == "canonical" or len(symmetry) == 1:
+        return config.loss_per_sample(raw, R)
+    S = torch.as_tensor(np.array(symmetry.elements), dtype=R.dtype, device=R.device)  # (K, 3, 3)
+    targets = torch.einsum("bij,kjl->kbil", R, S)  # (K, B, 3, 3)
+    K = targets.shape[0]
+    raw_k = raw.unsqueeze(0).expand(K, *raw.shape)
+    per = config.loss_per_sample(raw_k, targets)  # (K, B)
+    return per.min(dim=0).values

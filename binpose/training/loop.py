@@ -31,6 +31,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.errors import BinposeError, CheckpointError
+from binpose.rotations.losses import symmetric_loss_per_sample
 from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 from binpose.training.core import (
     ResumeState,
@@ -345,27 +346,9 @@ def _check_resumable(
 def rotation_loss_per_sample(
     config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
 ) -> torch.Tensor:
-    """Each sample's rotation loss under ``settings.symmetry_loss``.
-
-    Args:
-        config: the ``RotationConfig`` (its ``loss_per_sample``).
-        raw: (B, dim) float32 head outputs.
-        R: (B, 3, 3) float32 canonical ``R_cam_obj`` labels.
-        symmetry: the ``SymmetryGroup`` (elements ``S_k`` act on the right).
-        settings: ``symmetry_loss`` = ``"canonical"`` (the loss against ``R``) or ``"min"``
-            (per sample, the smallest loss over ``R @ S_k``).
-
-    Returns:
-        (B,) losses.
-    """
-    if settings.symmetry_loss == "canonical" or len(symmetry) == 1:
-        return config.loss_per_sample(raw, R)
-    S = torch.as_tensor(np.array(symmetry.elements), dtype=R.dtype, device=R.device)  # (K, 3, 3)
-    targets = torch.einsum("bij,kjl->kbil", R, S)  # (K, B, 3, 3)
-    K = targets.shape[0]
-    raw_k = raw.unsqueeze(0).expand(K, *raw.shape)
-    per = config.loss_per_sample(raw_k, targets)  # (K, B)
-    return per.min(dim=0).values
+    """Each sample's rotation loss under ``settings.symmetry_loss``
+    (:func:`binpose.rotations.losses.symmetric_loss_per_sample`); (B,)."""
+    return symmetric_loss_per_sample(config, raw, R, symmetry, settings.symmetry_loss)
 
 
 def rotation_loss(

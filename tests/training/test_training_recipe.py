@@ -84,3 +84,15 @@ def test_resume_refuses_another_schedule_and_notes_another_length(tmp_path, tiny
     assert "schedule was 'cosine', now 'constant'" in capsys.readouterr().err
     assert main([*argv, "--epochs", "2", "--resume"]) == 0
     assert "the cosine schedule is recomputed for the new length" in capsys.readouterr().out
+
+
+def test_the_symmetric_loss_lives_with_the_rotations_and_names_its_modes():
+    from binpose.rotations.losses import symmetric_loss_per_sample
+
+    cfg = get_config(19)
+    R = torch.eye(3).expand(2, 3, 3).contiguous()
+    raw = cfg.representation.encode(R)
+    per = symmetric_loss_per_sample(cfg, raw, R, BIN_SYMMETRY, "min")
+    assert per.shape == (2,) and float(per.abs().max()) == pytest.approx(0.0, abs=1e-10)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        symmetric_loss_per_sample(cfg, raw, R, BIN_SYMMETRY, "mean")
