@@ -44,6 +44,7 @@ from binpose.training.core import (
 from binpose.training.distributed import DistInfo, all_gather_objects, barrier
 from binpose.training.metrics_log import plot_curves, write_metrics_csv
 from binpose.training.rng import capture_rng_state, restore_rng_state
+from binpose.training.schedule import learning_rate
 
 if TYPE_CHECKING:
     from binpose.checkpoint import Checkpoint
@@ -150,22 +151,22 @@ class FitSettings:
             raise ValueError(f"select_by must be one of {SELECT_BY}, got {self.select_by!r}")
 
     def lr_at(self, step: int, steps_per_epoch: int) -> float:
-        """The learning rate of optimisation step ``step`` (0-based, over the whole run).
+        """The learning rate of optimisation step ``step`` (0-based, over the whole run;
+        :func:`binpose.training.schedule.learning_rate` of these settings).
 
         Args:
             step: global step index, ``(epoch - 1) * steps_per_epoch + step_in_epoch``.
             steps_per_epoch: optimiser steps in one epoch (>= 1).
         """
-        if self.schedule == "constant":
-            return self.lr
-        total = max(1, self.epochs * steps_per_epoch)
-        warm = self.warmup_epochs * steps_per_epoch
-        if warm > 0 and step < warm:
-            return self.lr * min(1.0, (step + 1) / warm)
-        span = max(1.0, total - warm)
-        progress = min(1.0, max(0.0, (step - warm) / span))
-        floor = self.lr * self.min_lr_ratio
-        return floor + (self.lr - floor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        return learning_rate(
+            step,
+            steps_per_epoch,
+            lr=self.lr,
+            schedule=self.schedule,
+            epochs=self.epochs,
+            warmup_epochs=self.warmup_epochs,
+            min_lr_ratio=self.min_lr_ratio,
+        )
 
 
 @dataclass
