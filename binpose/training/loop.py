@@ -666,6 +666,39 @@ def _optimisation(
     return train_model, optimizer
 
 
+def _check_datasets(train_ds: Dataset, val_ds: Dataset) -> None:
+    if len(train_ds) == 0:  # type: ignore[arg-type]
+        raise BinposeError("the training set is empty")
+    if len(val_ds) == 0:  # type: ignore[arg-type]
+        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
+
+
+def _train_summed(
+    loop: tuple[torch.nn.Module, DataLoader, torch.optim.Optimizer],
+    config: RotationConfig,
+    symmetry: SymmetryGroup,
+    settings: FitSettings,
+    dist: DistInfo,
+    epoch: int,
+    name: str,
+) -> dict[str, float]:
+    """One epoch of :func:`train_epoch` on ``loop`` (model, loader, optimiser), its sums
+    added over every process of a distributed run."""
+    train_model, train_loader, optimizer = loop
+    sums = train_epoch(
+        train_model,
+        train_loader,
+        optimizer,
+        config,
+        symmetry,
+        settings,
+        desc=f"{name} epoch {epoch}/{settings.epochs}".strip(),
+        progress=settings.progress and dist.is_main,
+        first_step=(epoch - 1) * len(train_loader),
+    )
+    return {k: sum(s[k] for s in all_gather_objects(dist, sums)) for k in sums}
+
+
 def fit(
     model: torch.nn.Module,
     config: RotationConfig,
@@ -708,10 +741,7 @@ def fit(
     dist = dist or DistInfo()
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
-    if len(train_ds) == 0:  # type: ignore[arg-type]
-        raise BinposeError("the training set is empty")
-    if len(val_ds) == 0:  # type: ignore[arg-type]
-        raise BinposeError("the validation set is empty: nothing to select the best epoch by")
+    _check_datasets(train_ds, val_ds)
     net = unwrap_model(model).to(settings.device)
     if settings.channels_last:
         net = net.to(memory_format=torch.channels_last)
@@ -735,18 +765,8 @@ def fit(
         assert train_loader.generator is not None
         train_loader.generator.manual_seed(settings.seed * 1_000_003 + epoch)
         _set_epoch(train_ds, epoch)
-        sums = train_epoch(
-            train_model,
-            train_loader,
-            optimizer,
-            config,
-            symmetry,
-            settings,
-            desc=f"{name} epoch {epoch}/{settings.epochs}".strip(),
-            progress=settings.progress and dist.is_main,
-            first_step=(epoch - 1) * len(train_loader),
-        )
-        tot = {k: sum(s[k] for s in all_gather_objects(dist, sums)) for k in sums}
+        loop = (train_model, train_loader, optimizer)
+        tot = _train_summed(loop, config, symmetry, settings, dist, epoch, name)
         train_seconds = time.perf_counter() - t0
         val = validate(net, val_loader, config, symmetry, settings, dist)
         is_best = _improves(val, state.best_val, settings.select_by)
