@@ -1,6 +1,6 @@
 """Draw one scan's poses over its intensity image: to look at a failure, not only a mean.
 
-    .venv/bin/python bench/draw_case.py data/conditions/cond-dark/sim002_large_wooden_box/scan_002.txt \
+    .venv/bin/python bench/draw_case.py SCENE/scan_002.txt \
         --out docs/bench/conditions_failure_dark.png [--checkpoint pretrained]
 
 The scan is predicted once (``--refine icp``); the bin model's surface (the scene's
