@@ -24,6 +24,7 @@ beside it; prints each row as it finishes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -78,8 +79,9 @@ def simulate(name: str, out: Path, scenes: int, scans: int) -> None:
     (out / ".simulated").touch()
 
 
-def evaluate(predictor, root: Path, limit: int | None) -> dict:
-    """The row of one root, and its per-scan records."""
+def evaluate(predictor, root: Path, limit: int | None, positions_only: bool = False) -> dict:
+    """The row of one root, and its per-scan records (``positions_only``: every scan's
+    intensity map dropped first, as a depth camera's scan has none)."""
     from binpose.errors import ScanFormatError
     from binpose.evaluation.evaluate import select_entries
     from binpose.pose import Pose
@@ -91,6 +93,8 @@ def evaluate(predictor, root: Path, limit: int | None) -> dict:
     for e in select_entries(root)[:limit]:
         try:
             scan = read_scan(e.txt_path)
+            if positions_only:
+                scan = dataclasses.replace(scan, intensity=None, intensity_path=None)
             pose = predictor.predict(scan, refine="icp")
         except ScanFormatError as exc:  # too few points: counted as a failure, unverified
             scans.append({"path": str(e.txt_path), "failed": exc.message})
@@ -151,6 +155,12 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="at most this many scans per cond-* root (real-test-poses and held-out: all)",
     )
+    ap.add_argument(
+        "--positions-only",
+        action="store_true",
+        help="drop every scan's intensity map first (a depth camera's XYZ-only scan): "
+        "'pretrained' then answers with its positions-only companion",
+    )
     ap.add_argument("--out", type=Path, default=Path("docs/bench/conditions.md"))
     args = ap.parse_args(argv)
 
@@ -159,7 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.roots:
         root = args.data / name
         simulate(name, root, args.scenes, args.scans)
-        rows[name] = evaluate(predictor, root, args.limit if name.startswith("cond-") else None)
+        limit = args.limit if name.startswith("cond-") else None
+        rows[name] = evaluate(predictor, root, limit, args.positions_only)
         r = rows[name]
         print(
             f"{name:16s} n={r['scans']:4d} net {r['net_mean']:6.2f}/{r['net_median']:5.2f} deg "
@@ -181,6 +192,8 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         cmd += " --roots " + " ".join(args.roots)
     if args.limit is not None:
         cmd += f" --limit {args.limit}"
+    if args.positions_only:
+        cmd += " --positions-only"
     if args.out != Path("docs/bench/conditions.md"):
         cmd += f" --out {args.out}"
     lines = [
@@ -192,7 +205,8 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         "",
         f"Model: `{args.checkpoint}` (weights fingerprint `{predictor.checkpoint.fingerprint}`), "
         "`--refine icp`, its calibration. The module docstring says what each root is; correct "
-        "means < 5 deg and < 10 mm.",
+        "means < 5 deg and < 10 mm."
+        + (" Every scan's intensity map was dropped (`--positions-only`)." * args.positions_only),
         "",
         "| root | scans | network mean / median deg | network t median mm | < 2 deg refined "
         "| verified | ambiguous | verified precision | wrong verified |",
