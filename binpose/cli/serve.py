@@ -264,9 +264,10 @@ def run(args: argparse.Namespace) -> int:
         # exit: every worker writes its metrics in metrics/ (/metrics, any worker, sums
         # them) and its ready marker in ready/ (/readyz counts the warm workers)
         run_dir = tempfile.mkdtemp(prefix="binpose-serve-")
-        os.environ["PROMETHEUS_MULTIPROC_DIR"] = os.path.join(run_dir, "metrics")
+        metrics_dir = os.path.join(run_dir, "metrics")
+        os.mkdir(metrics_dir)
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
         os.environ[READY_DIR_ENV] = os.path.join(run_dir, "ready")
-        os.mkdir(os.environ["PROMETHEUS_MULTIPROC_DIR"])
 
     # uvicorn finishes the requests in flight on SIGTERM, then raises the signal again
     # with the handler it found: make that a clean exit (status 0), not a kill by signal

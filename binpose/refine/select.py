@@ -218,21 +218,25 @@ def _line_search(
     ``reach_mm`` either way (10 mm steps, then 5 mm either side of the best), when it
     scores above ``score``; else None."""
     direction = T[:3, axis].copy()  # the bin's axis, camera frame
-    found: tuple[np.ndarray, Verification] | None = None
-    coarse = np.arange(10.0, reach_mm + 1e-9, 10.0)
-    best_d = 0.0
-    for offsets in (np.concatenate([-coarse[::-1], coarse]), None):
-        if offsets is None:  # the fine step around the coarse best
-            if found is None:
-                break
-            offsets = np.array([best_d - 5.0, best_d + 5.0])
+
+    def best_of(offsets: np.ndarray, score: float) -> tuple[float, np.ndarray, Verification] | None:
+        found = None
         for d in offsets:
             S = T.copy()
             S[:3, 3] += d * direction
             v = verifier.verify(S)
             if v.score > score:
-                score, found, best_d = v.score, (S, v), float(d)
-    return found
+                score, found = v.score, (float(d), S, v)
+        return found
+
+    coarse = np.arange(10.0, reach_mm + 1e-9, 10.0)
+    found = best_of(np.concatenate([-coarse[::-1], coarse]), score)
+    if found is None:
+        return None
+    d, S, v = found
+    fine = best_of(np.array([d - 5.0, d + 5.0]), v.score)  # the fine step around it
+    _, S, v = fine or found
+    return S, v
 
 
 def _slide_search(

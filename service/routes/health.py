@@ -50,22 +50,19 @@ def readyz(state: State) -> JSONResponse:
     if state.draining:  # SIGTERM: drain_delay_s of 503 before the sockets close
         body = ReadyResponse(status="draining", detail="shutting down; finishing requests")
         return JSONResponse(body.model_dump(), status_code=503)
-    if slot.status == "ready" and slot.predictor is not None:
-        workers = state.settings.workers
-        warm = ready_workers()  # None with one worker
-        if warm is not None and warm < workers:  # a connection may reach a loading worker
-            body = ReadyResponse(status="loading", detail=f"{warm} of {workers} workers ready")
-            return JSONResponse(
-                body.model_dump(),
-                status_code=503,
-                headers={"Retry-After": str(LOADING_RETRY_AFTER_S)},
-            )
-        fingerprint = slot.predictor.checkpoint.fingerprint
-        return JSONResponse(ReadyResponse(status="ready", fingerprint=fingerprint).model_dump())
     if slot.status == "failed":
         body = ReadyResponse(status="failed", detail=f"the model could not be loaded: {slot.error}")
         return JSONResponse(body.model_dump(), status_code=503)
-    body = ReadyResponse(status="loading", detail="loading and warming up the model")
+    detail = "loading and warming up the model"
+    if slot.status == "ready" and slot.predictor is not None:
+        workers = state.settings.workers
+        warm = ready_workers()  # None with one worker
+        if warm is None or warm >= workers:
+            fingerprint = slot.predictor.checkpoint.fingerprint
+            body = ReadyResponse(status="ready", fingerprint=fingerprint)
+            return JSONResponse(body.model_dump())
+        detail = f"{warm} of {workers} workers ready"  # a connection may reach a loading one
+    body = ReadyResponse(status="loading", detail=detail)
     return JSONResponse(
         body.model_dump(), status_code=503, headers={"Retry-After": str(LOADING_RETRY_AFTER_S)}
     )
