@@ -196,6 +196,7 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         cmd += " --positions-only"
     if args.out != Path("docs/bench/conditions.md"):
         cmd += f" --out {args.out}"
+    dropped = " Every scan's intensity map was dropped (`--positions-only`)."
     lines = [
         "# Held-out conditions (`bench/bench_conditions.py`)",
         "",
@@ -206,7 +207,7 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         f"Model: `{args.checkpoint}` (weights fingerprint `{predictor.checkpoint.fingerprint}`), "
         "`--refine icp`, its calibration. The module docstring says what each root is; correct "
         "means < 5 deg and < 10 mm."
-        + (" Every scan's intensity map was dropped (`--positions-only`)." * args.positions_only),
+        + (dropped if args.positions_only else ""),
         "",
         "| root | scans | network mean / median deg | network t median mm | < 2 deg refined "
         "| verified | ambiguous | verified precision | wrong verified |",
