@@ -206,8 +206,7 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         "",
         f"Model: `{args.checkpoint}` (weights fingerprint `{predictor.checkpoint.fingerprint}`), "
         "`--refine icp`, its calibration. The module docstring says what each root is; correct "
-        "means < 5 deg and < 10 mm."
-        + (dropped if args.positions_only else ""),
+        "means < 5 deg and < 10 mm." + (dropped if args.positions_only else ""),
         "",
         "| root | scans | network mean / median deg | network t median mm | < 2 deg refined "
         "| verified | ambiguous | verified precision | wrong verified |",
