@@ -486,7 +486,8 @@ class Predictor:
     def context_for(self, scan: Scan, bin_model: BinModel | None = None) -> RefineContext:
         """The refinement context of one scan: its bin model chosen once (``bin_model``,
         else a single :attr:`default_bin`, else :meth:`bin_model_for`) with this
-        Predictor's settings and symmetry."""
+        Predictor's settings and symmetry; with a calibration, refinement stops early
+        once the network's pose refined verifies with clear margins."""
         from binpose.refine.bin_model import BinModel
         from binpose.refine.context import RefineContext
 
@@ -501,6 +502,7 @@ class Predictor:
             self.refine_config,
             self.symmetry,
             intensity=scan.intensity,
+            accept=None if self.calibration is None else (lambda v: self._judge(v)[1]),
         )
 
     def _finish(

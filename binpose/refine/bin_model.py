@@ -98,6 +98,40 @@ class BinModel:
         b = self.bounds
         return b[1] - b[0]
 
+    def invariant_under(self, rotations: np.ndarray, tol_mm: float = 0.05) -> bool:
+        """Whether the mesh maps onto itself under every rotation (the bin frame's origin
+        fixed): then a pose and its symmetric twins place the same surface, and refinement
+        and verification need to try only one of them.
+
+        Checked on 4,000 points sampled on the surface: each, rotated, must lie within
+        ``tol_mm`` of the mesh (an isometry keeps the area, so the rotated surface is then
+        the surface itself). The answer is kept per group on the (immutable) model.
+
+        Args:
+            rotations: (K, 3, 3) proper rotations in the bin frame (e.g. a
+                :class:`~binpose.symmetry.SymmetryGroup`'s ``elements``).
+            tol_mm: how far a rotated surface point may lie from the mesh, mm.
+        """
+        rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        key = (rotations.round(9).tobytes(), float(tol_mm))
+        cache: dict[tuple[bytes, float], bool] = self.__dict__.setdefault("_invariance", {})
+        if key not in cache:
+            from binpose._deps import import_open3d
+
+            o3d = import_open3d()
+            scene = o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(
+                o3d.core.Tensor(self.vertices.astype(np.float32)),
+                o3d.core.Tensor(self.triangles.astype(np.uint32)),
+            )
+            points, _ = sample_bin_model(self, 4000, seed=0)
+            worst = 0.0
+            for S in rotations:
+                query = o3d.core.Tensor((points @ S.T).astype(np.float32))
+                worst = max(worst, float(scene.compute_distance(query).numpy().max()))
+            cache[key] = worst <= tol_mm
+        return cache[key]
+
 
 def _quad(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> list[np.ndarray]:
     """Two triangles of the quad ``a b c d`` (counter-clockwise seen from its normal side)."""

@@ -15,6 +15,7 @@ camera, mm; the model in the bin frame, mm.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,11 @@ class RefineContext:
         intensity: (H, W) the scan's intensity map (any scale), or None; lets the
             verification explain the missing measurements of a dark bin
             (:func:`binpose.refine.verify.weak_returns`).
+        accept: whether a pose's verification (with margins) verifies it (the caller's
+            calibrated confidence over its threshold); lets refinement stop once the
+            network's pose refined is a clear winner
+            (:attr:`~binpose.refine.select.RefineConfig.early_stop_margin`). None tries
+            every hypothesis.
 
     Raises:
         ValueError: ``xyz`` is not (H, W, 3) or ``valid`` not (H, W).
@@ -51,6 +57,7 @@ class RefineContext:
     config: RefineConfig = field(default_factory=RefineConfig)
     symmetry: SymmetryGroup = BIN_SYMMETRY
     intensity: np.ndarray | None = None
+    accept: Callable[[Verification], bool] | None = None
     _verifier: PoseVerifier | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -87,4 +94,5 @@ class RefineContext:
             self.symmetry,
             all_margins=all_margins,
             verifier=self.verifier,
+            accept=self.accept,
         )

@@ -40,6 +40,7 @@ coordinates (mm) to camera coordinates (mm).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -84,6 +85,10 @@ class IcpConfig:
             ``min(stage distance, robust_kernel_mm)``. 0 (the default) disables it.
         pyramid_ratio: a stage of distance ``d`` runs on the crop down-sampled to
             ``max(voxel_mm, pyramid_ratio * d)`` (coarse stages are cheaper); 0 disables it.
+        max_points: at most this many crop points in each stage but the finest (every
+            k-th of the stage's down-sampled points, so spread like them): a stage's cost
+            is linear in its points, and the coarse stages only bring the pose into the
+            finest one's basin; the finest stage uses every point. 0 keeps all.
         seed: seed of the model sampling (results are deterministic).
     """
 
@@ -97,6 +102,7 @@ class IcpConfig:
     min_relative_gain: float = 0.01
     robust_kernel_mm: float = 0.0
     pyramid_ratio: float = 0.25
+    max_points: int = 3000
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -108,6 +114,8 @@ class IcpConfig:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.crop_margin_mm < 0 or self.voxel_mm < 0:
             raise ValueError("crop_margin_mm and voxel_mm must be >= 0")
+        if self.max_points < 0:
+            raise ValueError(f"max_points must be >= 0, got {self.max_points}")
         if not 0 <= self.min_relative_gain < 1:
             raise ValueError(f"min_relative_gain must be in [0, 1), got {self.min_relative_gain}")
 
@@ -342,6 +350,7 @@ def point_to_plane_icp(
     tukey_mm: float = 0.0,
     max_iterations: int = 30,
     tolerance: float = 1e-5,
+    workers: int = 1,
 ) -> tuple[np.ndarray, float, float]:
     """Point-to-plane ICP of ``source`` onto ``target``: open3d's legacy ``registration_icp``
     (same correspondences, Gauss-Newton step, update parametrisation and stopping rule),
@@ -363,6 +372,8 @@ def point_to_plane_icp(
         tukey_mm: width of a Tukey robust kernel on the residuals (0: plain least squares).
         max_iterations: at most this many steps.
         tolerance: stop when fitness and inlier RMSE both change by less than this.
+        workers: threads of the k-d tree queries (each point's answer does not depend
+            on them, so neither does the result).
 
     Returns:
         ``(T, fitness, rmse_mm)``: the (4, 4) transform F -> G, the share of source points
@@ -375,7 +386,7 @@ def point_to_plane_icp(
     pts = apply(T, source)
 
     def match(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        d, idx = tree.query(p, k=1, distance_upper_bound=max_distance_mm)
+        d, idx = tree.query(p, k=1, distance_upper_bound=max_distance_mm, workers=workers)
         ok = np.isfinite(d)
         n = int(ok.sum())
         fitness = n / len(p) if len(p) else 0.0
@@ -440,6 +451,14 @@ def fit_score(
     return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), invert(T), float(tau_mm))
 
 
+def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
+    """Every k-th of the (N, 3) points, k the least that leaves at most ``max_points``
+    (0: all)."""
+    if max_points <= 0 or len(points) <= max_points:
+        return points
+    return points[:: math.ceil(len(points) / max_points)]
+
+
 class IcpProblem:
     """One scan prepared for ICP from any number of starts (crop, voxel pyramid, model).
 
@@ -494,8 +513,10 @@ class IcpProblem:
             else:
                 coarse = source.voxel_down_sample(v)
                 self.pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
+        finest = min(cfg.distances_mm)  # the last stage sees every down-sampled point
         self.pyramid_points = {
-            d: np.asarray(pcd.points, dtype=np.float64) for d, pcd in self.pyramid.items()
+            d: _thin(np.asarray(pcd.points, dtype=np.float64), 0 if d == finest else cfg.max_points)
+            for d, pcd in self.pyramid.items()
         }
 
     def score(self, T_cam_bin: np.ndarray) -> FitScore:
@@ -503,11 +524,13 @@ class IcpProblem:
         T = _check_T(T_cam_bin, "T_cam_bin")
         return _score(self.o3d, self.source, self.full_target, invert(T), self.tau_mm)
 
-    def run(self, T_start: np.ndarray) -> tuple[np.ndarray, FitScore]:
+    def run(self, T_start: np.ndarray, workers: int = 1) -> tuple[np.ndarray, FitScore]:
         """Coarse-to-fine point-to-plane ICP from one start.
 
         Args:
             T_start: (4, 4) start pose ``T_cam_bin``, bin -> camera, mm.
+            workers: threads of the correspondence search (the result does not depend on
+                them).
 
         Returns:
             ``(T_cam_bin, score)``: the refined (4, 4) pose (rotation re-orthonormalised)
@@ -536,6 +559,7 @@ class IcpProblem:
                 tree=tree,
                 tukey_mm=min(dist, cfg.robust_kernel_mm) if cfg.robust_kernel_mm > 0 else 0.0,
                 max_iterations=cfg.max_iterations,
+                workers=workers,
             )
             if np.all(np.isfinite(T)):
                 T_bin_cam = T

@@ -35,6 +35,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
+from collections.abc import Callable
 
 import numpy as np
 
@@ -75,6 +76,10 @@ class RefineConfig:
         slide_search_mm: when the chosen pose slid along a bin axis scores higher, search
             along that axis this far either way (:func:`_slide_search`: a full bin's floor
             drawn onto its contents by ICP); 0 disables every slide search.
+        early_stop_margin: the network's pose refined once is kept without trying the
+            other hypotheses when the caller's ``accept`` verifies it and its turn and
+            slide margins are all at least this (:func:`refine_and_select`); None always
+            tries every hypothesis.
     """
 
     icp: IcpConfig = field(default_factory=IcpConfig)
@@ -83,6 +88,7 @@ class RefineConfig:
     robust_icp: IcpConfig | None = field(default_factory=lambda: ROBUST_ICP)
     max_icp_runs: int = 8
     slide_search_mm: float = 60.0
+    early_stop_margin: float | None = 0.1
 
     def __post_init__(self) -> None:
         turns = tuple(float(a) for a in self.yaw_turns_deg)
@@ -93,6 +99,9 @@ class RefineConfig:
             raise ValueError(f"max_icp_runs must be >= 0, got {self.max_icp_runs}")
         if not (self.slide_search_mm >= 0 and math.isfinite(self.slide_search_mm)):
             raise ValueError(f"slide_search_mm must be >= 0, got {self.slide_search_mm}")
+        m = self.early_stop_margin
+        if m is not None and not (m >= 0 and math.isfinite(m)):
+            raise ValueError(f"early_stop_margin must be >= 0 or None, got {m}")
 
 
 @dataclass(frozen=True)
@@ -204,11 +213,23 @@ Each run's sums stay in its own thread, in a fixed order, so the poses do not de
 def _run_all(
     problem: IcpProblem, starts: list[tuple[str, np.ndarray]]
 ) -> list[tuple[np.ndarray, FitScore]]:
-    """``problem.run`` of every start, in the starts' order."""
+    """``problem.run`` of every start, in the starts' order (side by side on
+    :data:`ICP_THREADS` threads when there are several)."""
     if ICP_THREADS <= 1 or len(starts) <= 1:
         return [problem.run(T) for _, T in starts]
     with ThreadPoolExecutor(max_workers=min(ICP_THREADS, len(starts))) as pool:
         return list(pool.map(problem.run, [T for _, T in starts]))
+
+
+def _clear_winner(
+    final: Verification, margin: float | None, accept: Callable[[Verification], bool] | None
+) -> bool:
+    """Whether a pose with margins (``final``) settles the search: ``accept`` verifies it,
+    every margin is at least ``margin`` and the slide search would not move it."""
+    if accept is None or margin is None or final.slide_margins is None:
+        return False
+    least = min(final.turn_margin or 0.0, *final.slide_margins)
+    return least >= margin and final.violation_share < 0.1 and accept(final)
 
 
 def _line_search(
@@ -287,8 +308,15 @@ def refine_and_select(
     symmetry: SymmetryGroup = BIN_SYMMETRY,
     all_margins: bool = False,
     verifier: PoseVerifier | None = None,
+    accept: Callable[[Verification], bool] | None = None,
 ) -> Selection:
     """Refine the hypotheses around ``T_init`` and keep the best-verified pose.
+
+    Work goes where it decides: the network's pose is refined first, and when the better
+    of it and its refinement is verified by ``accept`` with every margin at least
+    :attr:`RefineConfig.early_stop_margin` (a clear winner over its turned and slid
+    alternatives), the other hypotheses are not tried. Twin starts are left out when the
+    mesh is invariant under its symmetry (they would place the same surface).
 
     Args:
         xyz: (H, W, 3) the scan's points, camera frame, mm (invalid pixels ignored).
@@ -298,9 +326,12 @@ def refine_and_select(
         config: hypotheses, ICP and verification parameters.
         symmetry: the bin's symmetry group (bin frame).
         all_margins: fill the margins in every candidate's verification, not only the
-            winner's (``binpose calibrate`` learns from all candidates).
+            winner's, and try every hypothesis (``binpose calibrate`` learns from all
+            candidates).
         verifier: the :class:`PoseVerifier` of this scan and model when the caller has
             one (a :class:`~binpose.refine.context.RefineContext`); None builds it.
+        accept: whether a verification (with margins) verifies the pose, e.g. the
+            calibrated confidence over its threshold; None never stops early.
 
     Returns:
         The :class:`Selection` (the network's own pose when no ICP result verifies better).
@@ -320,7 +351,8 @@ def refine_and_select(
         hypotheses.append((f"yaw{angle:g}", T_h))
     starts = []
     for name, T_h in hypotheses:
-        for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
+        twins = symmetric_starts(T_h, symmetry)
+        for k, T_s in enumerate(twins[:1] if verifier.twins_alike else twins):
             starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
     starts = starts[: cfg.max_icp_runs]
     robust = cfg.robust_icp is not None and len(starts) < cfg.max_icp_runs
@@ -328,12 +360,35 @@ def refine_and_select(
     candidates = [Candidate("network", T_init.copy(), verifier.verify(T_init))]
     n_points = 0
     note = ""
+    settled: tuple[Candidate, Verification] | None = None  # a winner with its margins
+
+    def best_of() -> Candidate:
+        best = candidates[0]  # ties go to the earlier candidate
+        for c in candidates[1:]:
+            if c.verification.score > best.verification.score:
+                best = c
+        return best
+
+    def run(problem: IcpProblem, batch: list[tuple[str, np.ndarray]]) -> None:
+        for (name, _), (T_ref, fit) in zip(batch, _run_all(problem, batch), strict=True):
+            candidates.append(Candidate(name, T_ref, verifier.verify(T_ref), fit))
+
     if starts:
         problem = IcpProblem(xyz[valid], [T for _, T in starts], model, cfg.icp)
         n_points = problem.n_points
         if problem.enough_points:
-            for (name, _), (T_ref, fit) in zip(starts, _run_all(problem, starts), strict=True):
-                candidates.append(Candidate(name, T_ref, verifier.verify(T_ref), fit))
+            run(problem, starts[:1])
+            if not all_margins and (len(starts) > 1 or robust):
+                first = best_of()
+                settled = first, verifier.with_margins(first.verification, first.T_cam_bin)
+                if _clear_winner(settled[1], cfg.early_stop_margin, accept):
+                    skipped = len(starts) - 1 + int(robust)
+                    note = (
+                        f"; stopped early: verified with margins >= {cfg.early_stop_margin:g}, "
+                        f"{skipped} more hypotheses not tried"
+                    )
+                    robust, starts = False, starts[:1]
+            run(problem, starts[1:])
         else:
             note = f"; only {n_points} scan points near the bin (< {cfg.icp.min_points}), no ICP"
     if robust and cfg.robust_icp is not None:
@@ -341,11 +396,11 @@ def refine_and_select(
         if tight.enough_points:
             T_ref, fit = tight.run(T_init)
             candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
-    best = candidates[0]
-    for c in candidates[1:]:
-        if c.verification.score > best.verification.score:
-            best = c
-    final = verifier.with_margins(best.verification, best.T_cam_bin)
+    best = best_of()
+    if settled is not None and settled[0] is best:
+        final = settled[1]
+    else:
+        final = verifier.with_margins(best.verification, best.T_cam_bin)
     height = float(model.bounds[1, 2] - model.bounds[0, 2])
     slid = _slide_search(verifier, best, final, cfg.slide_search_mm, height)
     if slid is not None:

@@ -381,7 +381,10 @@ class PoseVerifier:
     """Verification of any number of poses of one bin model in one scan.
 
     Built once per (scan, model): the sampled rays and the model's ray-casting scene (in
-    the bin frame). :meth:`verify` then costs one ray cast per symmetry element.
+    the bin frame). :meth:`verify` then costs one ray cast per symmetry element, or one
+    in all when the mesh is invariant under its symmetry (:attr:`twins_alike`, see
+    :meth:`~binpose.refine.bin_model.BinModel.invariant_under`): the twins then place
+    the same surface.
 
     Args:
         xyz: (H, W, 3) the scan's points, camera frame, mm.
@@ -417,6 +420,10 @@ class PoseVerifier:
             o3d.core.Tensor(model.triangles.astype(np.uint32)),
         )
         self._bounds = model.bounds
+        # a mesh its symmetry maps onto itself looks the same from every twin: cast one
+        elements = list(enumerate(symmetry.elements))
+        self.twins_alike = model.invariant_under(symmetry.elements[1:])
+        self._elements = elements[:1] if self.twins_alike else elements
         # seconds spent verifying (building the verifier and every pose cast): the
         # "verify" share of a prediction's refinement time
         self.seconds = time.perf_counter() - t0
@@ -593,7 +600,7 @@ class PoseVerifier:
         """
         T = np.asarray(T_cam_bin, dtype=np.float64)
         best: Verification | None = None
-        for k, S in enumerate(self.symmetry.elements):
+        for k, S in self._elements:
             v = self._verify_one(with_rotation(T, T[:3, :3] @ S), k)
             if best is None or v.score > best.score:
                 best = v

@@ -202,7 +202,47 @@ def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
     assert sel.chosen.source.startswith("yaw90")
     assert sel.verification.score > 0.9
     assert err(old.T_cam_bin) > 45.0  # ICP alone from there stays turned
-    assert len(sel.candidates) == 6  # the network's pose + 2 hypotheses x 2 twins + robust
+    # the network's pose + 2 hypotheses + robust: the box maps onto itself under its
+    # symmetry, so the twin starts are left out (they would place the same surface)
+    assert [c.source for c in sel.candidates[:4]] == [
+        "network", "network+icp", "yaw90+icp", "network+icp-robust"
+    ]
+    assert "stopped early" not in sel.reason  # no accept given: every hypothesis tried
+
+
+def test_a_clear_winner_stops_the_search_and_a_doubtful_one_does_not(bin_scan):
+    """With an ``accept``, the network's pose refined once is kept when it is verified
+    with clear margins; the turned hypothesis is tried only when it is not."""
+    T, xyz, valid = bin_scan
+    start = T.copy()
+    start[:3, 3] += np.array([6.0, -4.0, 3.0])
+    quick = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: True)
+    assert [c.source for c in quick.candidates] == ["network", "network+icp"]
+    assert "stopped early" in quick.reason and quick.verification.free == ()
+    assert min(quick.verification.turn_margin, *quick.verification.slide_margins) >= 0.1
+    full = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
+    assert len(full.candidates) == 4 and "stopped early" not in full.reason
+    never = RefineConfig(early_stop_margin=None)
+    assert len(refine_and_select(xyz, valid, start, MODEL, never, accept=lambda v: True).candidates) == 4
+    # the full search's winner (another ICP run, a hair better) is the same pose
+    assert np.abs(quick.T_cam_bin[:3, 3] - full.T_cam_bin[:3, 3]).max() < 1.0
+    assert np.abs(quick.T_cam_bin[:3, :3] - full.T_cam_bin[:3, :3]).max() < 2e-3
+    turned = _turned(T, 90.0)  # a wrong start: never a clear winner, the search goes on
+    sel = refine_and_select(xyz, valid, turned, MODEL, accept=lambda v: True)
+    assert sel.chosen.source.startswith("yaw90") and "stopped early" not in sel.reason
+
+
+def test_twins_are_tried_only_for_a_mesh_its_symmetry_does_not_map_onto_itself(bin_scan):
+    from binpose.refine.bin_model import BinModel
+
+    T, xyz, valid = bin_scan
+    assert MODEL.invariant_under(BIN_SYMMETRY.elements)
+    off = BinModel(MODEL.vertices + np.array([3.0, 0.0, 0.0]), MODEL.triangles, "off-axis")
+    assert not off.invariant_under(BIN_SYMMETRY.elements)  # 3 mm off the axis
+    assert PoseVerifier(xyz, valid, MODEL).twins_alike
+    assert not PoseVerifier(xyz, valid, off).twins_alike
+    sel = refine_and_select(xyz, valid, T, off, RefineConfig(yaw_turns_deg=(), robust_icp=None))
+    assert [c.source for c in sel.candidates] == ["network", "network+icp", "network+icp/twin1"]
 
 
 def test_selection_work_is_bounded(bin_scan):
