@@ -205,7 +205,10 @@ def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
     # the network's pose + 2 hypotheses + robust: the box maps onto itself under its
     # symmetry, so the twin starts are left out (they would place the same surface)
     assert [c.source for c in sel.candidates[:4]] == [
-        "network", "network+icp", "yaw90+icp", "network+icp-robust"
+        "network",
+        "network+icp",
+        "yaw90+icp",
+        "network+icp-robust",
     ]
     assert "stopped early" not in sel.reason  # no accept given: every hypothesis tried
 
@@ -223,7 +226,8 @@ def test_a_clear_winner_stops_the_search_and_a_doubtful_one_does_not(bin_scan):
     full = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
     assert len(full.candidates) == 4 and "stopped early" not in full.reason
     never = RefineConfig(early_stop_margin=None)
-    assert len(refine_and_select(xyz, valid, start, MODEL, never, accept=lambda v: True).candidates) == 4
+    always = refine_and_select(xyz, valid, start, MODEL, never, accept=lambda v: True)
+    assert len(always.candidates) == 4
     # the full search's winner (another ICP run, a hair better) is the same pose
     assert np.abs(quick.T_cam_bin[:3, 3] - full.T_cam_bin[:3, 3]).max() < 1.0
     assert np.abs(quick.T_cam_bin[:3, :3] - full.T_cam_bin[:3, :3]).max() < 2e-3
