@@ -38,6 +38,7 @@ that holds every client; its peak resident memory (VmHWM) is reported too.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import shutil
@@ -81,14 +82,18 @@ def make_checkpoint(path: Path) -> Path:
     )
 
 
-def simulate(root: Path, width: int, height: int, n: int) -> list[dict[str, bytes]]:
-    """``n`` simulated scans at ``width`` x ``height``: each as {positions, intensity} bytes."""
+def simulate(
+    root: Path, width: int, height: int, n: int, bin_class: str | None = None
+) -> list[dict[str, bytes]]:
+    """``n`` simulated scans at ``width`` x ``height``: each as {positions, intensity} bytes
+    (of one scene; with ``bin_class``, a bin of exactly that catalogue class)."""
     from data_tools.simulator import simulate_dataset
 
     out = root / f"sim_{width}x{height}"
+    exact = {} if bin_class is None else {"bin_classes": [bin_class], "size_jitter": 0.0}
     simulate_dataset(
         out, scenes=1, scans_per_scene=n, width=width, height=height, seed=1,
-        synthetic_share=0.0, bad_share=0.0, progress=False,
+        synthetic_share=0.0, bad_share=0.0, progress=False, **exact,
     )  # fmt: skip
     scans = []
     for exr in sorted(out.glob("*/scan_*_positions.exr")):
@@ -113,7 +118,18 @@ def export_onnx_model(checkpoint: Path, out: Path) -> Path:
     return out
 
 
-def start_server(checkpoint: Path, threads: int, log: Path) -> tuple[subprocess.Popen, str]:
+def start_server(
+    checkpoint: Path,
+    threads: int,
+    log: Path,
+    refine: str = "none",
+    repo: Path = REPO,
+    bin_name: str | None = None,
+) -> tuple[subprocess.Popen, str]:
+    """A ``binpose serve`` of ``repo``'s code (another checkout: a baseline) on a free
+    port, once ``/readyz`` answers 200; ``refine`` is its default refinement (the
+    overhead baseline's work is ``none``; the service's own default is ``icp``) and
+    ``bin_name`` its default catalogue bin (``binpose serve --bin``)."""
     import httpx
 
     port = free_port()
@@ -123,13 +139,15 @@ def start_server(checkpoint: Path, threads: int, log: Path) -> tuple[subprocess.
         "BINPOSE_PORT": str(port),
         "BINPOSE_TORCH_THREADS": str(threads),
         "BINPOSE_MAX_QUEUE": "64",
-        # the baseline's work: no ICP (the service's default is icp since poses are verified)
-        "BINPOSE_REFINE": "none",
+        "BINPOSE_REFINE": refine,
         "BINPOSE_LOG_LEVEL": "warning",
+        "PYTHONPATH": str(repo),
     }
+    if bin_name is not None:
+        env["BINPOSE_BIN"] = bin_name
     with open(log, "wb") as fh:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "binpose", "serve"], env=env, stdout=fh, stderr=fh, cwd=REPO
+            [sys.executable, "-m", "binpose", "serve"], env=env, stdout=fh, stderr=fh, cwd=repo
         )
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 180
@@ -243,6 +261,124 @@ def throughput(url: str, scans, clients: int, per_client: int) -> tuple[float, i
     return clients * per_client / wall, failures
 
 
+def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Popen]) -> None:
+    """``--refine-cost``: what a refined and verified answer costs against the network's
+    answer (``?refine=none``: preprocessing, one forward pass and the pose's
+    verification) on the same server in the same run, sequential and with concurrent
+    clients; with ``--baseline-rev``, also a server of that commit's code (a git
+    worktree, the same model file) in the same rounds, so that "today's" figures come
+    from this run too. Prints Markdown."""
+    import httpx
+
+    from binpose.pretrained import resolve_checkpoint
+
+    ckpt = Path(resolve_checkpoint(args.checkpoint or "pretrained")).resolve()
+    w, h = parse_size(args.sizes.split(",")[0])
+    scans = simulate(work, w, h, n=args.scans, bin_class="grey_box")
+    trees = {"this tree": REPO}
+    if args.baseline_rev:
+        tree = work / "baseline"
+        subprocess.run(
+            ["git", "worktree", "add", "--detach", str(tree), args.baseline_rev],
+            cwd=REPO, check=True, capture_output=True,
+        )  # fmt: skip
+        trees[f"baseline {args.baseline_rev}"] = tree
+    urls = {}
+    for k, (name, tree) in enumerate(trees.items()):
+        proc, urls[name] = start_server(
+            ckpt, args.torch_threads, work / f"server_{k}.log", "icp", tree, "grey_box"
+        )
+        procs.append(proc)
+
+    def post(client: httpx.Client, scan: dict[str, bytes], refine: str | None) -> dict:
+        files = {
+            "positions": ("scan_positions.exr", scan["positions"]),
+            "intensity": ("scan_intensitymap.png", scan["intensity"]),
+        }
+        r = client.post("/predict", params={"refine": refine} if refine else None, files=files)
+        r.raise_for_status()
+        return r.json()
+
+    modes = {"network (?refine=none)": "none", "refined + verified (default)": None}
+    lat = {(n, m): [] for n in urls for m in modes}
+    stages: dict[str, dict[str, list[float]]] = {n: {} for n in urls}
+    verified = {n: [] for n in urls}
+    same = {n: True for n in urls}
+    with contextlib.ExitStack() as stack:
+        clients = {
+            n: stack.enter_context(httpx.Client(base_url=u, timeout=300)) for n, u in urls.items()
+        }
+        first = {}
+        for n, c in clients.items():  # warm-up; the first answers, to check determinism
+            first[n] = [post(c, s, None)["T_cam_bin"] for s in scans]
+            for s in scans:
+                post(c, s, "none")
+        for i in range(args.requests):
+            s = scans[i % len(scans)]
+            for n, c in clients.items():
+                for m, refine in modes.items():
+                    t0 = time.perf_counter()
+                    answer = post(c, s, refine)
+                    lat[(n, m)].append((time.perf_counter() - t0) * 1e3)
+                    if refine is None:
+                        verified[n].append(bool(answer["verified"]))
+                        same[n] &= answer["T_cam_bin"] == first[n][i % len(scans)]
+                        tm = answer["timing_ms"]
+                        for key in ("decode", "preprocess", "inference", "refine", "verify"):
+                            if key in tm:
+                                stages[n].setdefault(key, []).append(float(tm[key]))
+    print(f"\n## A refined and verified answer against the network's, {w}x{h}\n")
+    print(
+        f"{len(scans)} simulated scans of the grey box (exact size; the servers run with "
+        "`--bin grey_box`), "
+        f"{args.requests} interleaved rounds; model {ckpt.name}; client wall time per "
+        "request (ms).\n"
+    )
+    print("| server | answer | p50 | p95 | ratio p50 | ratio p95 | verified | same pose bits |")
+    print("|---|---|---:|---:|---:|---:|---:|---|")
+    for n in urls:
+        net = lat[(n, "network (?refine=none)")]
+        for m in modes:
+            v = lat[(n, m)]
+            refined = modes[m] is None
+            print(
+                f"| {n} | {m} | {pct(v, 50):.0f} | {pct(v, 95):.0f} | "
+                f"{pct(v, 50) / pct(net, 50):.2f} | {pct(v, 95) / pct(net, 95):.2f} | "
+                + (
+                    f"{np.mean(verified[n]):.0%} | {'yes' if same[n] else 'NO'} |"
+                    if refined
+                    else "| |"
+                )
+            )
+    print("\nServer stages of the refined answer, median ms (`timing_ms`):\n")
+    keys = sorted({k for st in stages.values() for k in st})
+    print("| server | " + " | ".join(keys) + " |")
+    print("|---|" + "---:|" * len(keys))
+    for n, st in stages.items():
+        cells = [f"{statistics.median(st[k]):.0f}" if k in st else "" for k in keys]
+        print(f"| {n} | " + " | ".join(cells) + " |")
+    print(
+        f"\n## Throughput, refined and verified, {args.throughput_requests} requests per client\n"
+    )
+    print("| server | clients | answers/s | x first server |")
+    print("|---|---:|---:|---:|")
+    rates = {}
+    for n, u in urls.items():
+        for clients_n in (int(c) for c in args.clients.split(",")):
+            rate, failures = throughput(u, scans, clients_n, args.throughput_requests)
+            rates[(n, clients_n)] = rate
+            ref = rates[(next(iter(urls)), clients_n)]
+            print(
+                f"| {n} | {clients_n} | {rate:.2f} | {rate / ref:.2f} |"
+                + (f" ({failures} failed)" if failures else "")
+            )
+    if args.baseline_rev:
+        subprocess.run(
+            ["git", "worktree", "remove", "--force", str(work / "baseline")],
+            cwd=REPO, check=False, capture_output=True,
+        )  # fmt: skip
+
+
 def vm_hwm_mib(pid: int) -> float | None:
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
@@ -270,7 +406,31 @@ def main() -> int:
     ap.add_argument("--clients", default="4,8", help="concurrent clients (default: %(default)s)")
     ap.add_argument("--throughput-requests", type=int, default=20, help="per client (default: 20)")
     ap.add_argument("--no-onnx", action="store_true", help="torch only (no exported .onnx row)")
+    ap.add_argument(
+        "--refine-cost",
+        action="store_true",
+        help="instead: a refined and verified answer against ?refine=none on the same "
+        "server (model: --checkpoint, default the shipped one; size: the first of --sizes)",
+    )
+    ap.add_argument(
+        "--baseline-rev",
+        default=None,
+        help="with --refine-cost: also serve this commit's code (a git worktree) in the "
+        "same rounds",
+    )
     args = ap.parse_args()
+    if args.refine_cost:
+        work = Path(tempfile.mkdtemp(prefix="bench_refine_"))
+        procs: list[subprocess.Popen] = []
+        try:
+            refine_cost(args, work, procs)
+        finally:
+            for proc in procs:
+                if proc.poll() is None:
+                    os.kill(proc.pid, signal.SIGTERM)
+                    proc.wait(timeout=60)
+            shutil.rmtree(work, ignore_errors=True)
+        return 0
 
     import torch
 

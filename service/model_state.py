@@ -63,7 +63,8 @@ class ModelSlot:
     Args:
         factory: builds the Predictor (in the loading thread).
         refine: the refinement used for the warm-up ("none" or "icp").
-        torch_threads: torch intra-op threads to set before loading (None: unchanged).
+        torch_threads: torch intra-op threads to set before loading, and the ICP starts
+            a refinement runs side by side (None: unchanged).
     """
 
     def __init__(
@@ -108,7 +109,10 @@ class ModelSlot:
             if self._torch_threads is not None:
                 import torch
 
+                from binpose.refine.select import set_icp_threads
+
                 torch.set_num_threads(int(self._torch_threads))
+                set_icp_threads(int(self._torch_threads))  # the same share of the cores
             t0 = time.perf_counter()
             predictor = self._factory()
             t1 = time.perf_counter()

@@ -78,7 +78,8 @@ class Settings(BaseSettings):
     torch_threads: int | None = Field(
         default=None,
         ge=1,
-        description="torch intra-op threads; default: CPU cores // max_concurrency (>= 1)",
+        description="torch intra-op threads, and ICP starts side by side, per inference; "
+        "default: CPU cores // max_concurrency (>= 1)",
     )
     host: str = Field(default="127.0.0.1", description="interface to listen on")
     port: int = Field(default=8000, ge=0, le=65535, description="TCP port to listen on")

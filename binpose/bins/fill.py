@@ -223,6 +223,23 @@ class FillLevel:
         }
 
 
+def _percentile_sorted(
+    values: np.ndarray, starts: np.ndarray, counts: np.ndarray, q: float
+) -> np.ndarray:
+    """The ``q``-th percentile of each group of ``values`` (K groups, each sorted, starting
+    at ``starts`` with ``counts`` values): numpy's default (linear) percentile of every
+    group at once, computed as numpy computes it."""
+    if len(starts) == 0:
+        return np.zeros(0)
+    pos = (counts - 1) * (q / 100.0)
+    below = np.floor(pos).astype(np.int64)
+    above = np.minimum(below + 1, counts - 1)
+    a, b = values[starts + below], values[starts + above]
+    t = pos - below
+    diff = b - a
+    return np.where(t >= 0.5, b - diff * (1 - t), a + diff * t)  # numpy's _lerp
+
+
 def fill_from_points(
     points_bin: np.ndarray,
     cavity: Cavity,
@@ -270,12 +287,11 @@ def fill_from_points(
     ix = np.clip(((p[:, 0] - x0) / cell).astype(np.int64), 0, nx - 1)
     iy = np.clip(((p[:, 1] - y0) / cell).astype(np.int64), 0, ny - 1)
     key = iy * nx + ix
-    order = np.argsort(key, kind="stable")
-    key, h_all = key[order], np.maximum(p[order, 2] - cavity.floor_z, 0.0)
-    cells, starts = np.unique(key, return_index=True)
-    tops = np.array(
-        [np.percentile(part, 90) for part in np.split(h_all, starts[1:])] if len(cells) else []
-    )
+    h_all = np.maximum(p[:, 2] - cavity.floor_z, 0.0)
+    order = np.lexsort((h_all, key))  # by cell, then by height within a cell
+    key, h_all = key[order], h_all[order]
+    cells, starts, counts = np.unique(key, return_index=True, return_counts=True)
+    tops = _percentile_sorted(h_all, starts, counts, 90.0)
     if hidden_xy is not None and len(hidden_xy) and len(cells):
         hx = np.asarray(hidden_xy, dtype=np.float64).reshape(-1, 2)
         hkey = np.unique(

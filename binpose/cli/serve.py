@@ -155,7 +155,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--torch-threads",
         type=int,
         metavar="N",
-        help=f"torch intra-op threads {_default('torch_threads', 'cores // max-concurrency')}",
+        help="torch intra-op threads and ICP starts side by side, per inference "
+        + _default("torch_threads", "cores // max-concurrency"),
     )
     p.add_argument(
         "--log-level",

@@ -311,11 +311,15 @@ def _pcd(o3d: Any, points: np.ndarray, normals: np.ndarray | None = None) -> Any
     return pcd
 
 
-def _score(o3d: Any, source: Any, target: Any, T_target_source: np.ndarray, tau: float) -> FitScore:
-    reg = o3d.pipelines.registration
-    ev = reg.evaluate_registration(source, target, tau, T_target_source)
-    fitness = float(ev.fitness)
-    rmse = float(ev.inlier_rmse) if fitness > 0 else 0.0
+def _score(source: np.ndarray, tree: Any, T_target_source: np.ndarray, tau: float) -> FitScore:
+    """The :class:`FitScore` of the (N, 3) ``source`` points moved by ``T_target_source``
+    against the target points of ``tree`` (a ``scipy.spatial.cKDTree``): a point within
+    ``tau`` mm of its nearest target point is an inlier (open3d's
+    ``evaluate_registration``, with the target's tree built once, not per call)."""
+    d, _ = tree.query(apply(T_target_source, source), k=1, distance_upper_bound=tau)
+    inliers = d[np.isfinite(d)]
+    fitness = len(inliers) / len(source) if len(source) else 0.0
+    rmse = float(np.sqrt(np.mean(inliers**2))) if len(inliers) else 0.0
     return FitScore(
         fitness=fitness,
         rmse_mm=rmse,
@@ -443,12 +447,12 @@ def fit_score(
     Returns:
         The :class:`FitScore` (fitness, inlier RMSE, truncated least-squares cost).
     """
-    from binpose._deps import import_open3d
+    from scipy.spatial import cKDTree
 
-    o3d = import_open3d()
-    mp, mn = sample_bin_model(model, model_points, seed)
+    mp, _ = sample_bin_model(model, model_points, seed)
     T = _check_T(T_cam_bin, "T_cam_bin")
-    return _score(o3d, _pcd(o3d, points_cam), _pcd(o3d, mp, mn), invert(T), float(tau_mm))
+    points = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    return _score(points, cKDTree(mp), invert(T), float(tau_mm))
 
 
 def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
@@ -481,6 +485,8 @@ class IcpProblem:
         model: BinModel,
         config: IcpConfig | None = None,
     ) -> None:
+        from scipy.spatial import cKDTree
+
         from binpose._deps import import_open3d
 
         self.config = cfg = config or IcpConfig()
@@ -496,13 +502,14 @@ class IcpProblem:
         if cfg.voxel_mm > 0 and len(crop) > 0:
             source = source.voxel_down_sample(cfg.voxel_mm)
         self.source = source
+        self.source_points = np.asarray(source.points, dtype=np.float64)
         self.n_points = len(source.points)
         self.enough_points = self.n_points >= cfg.min_points
         self.tau_mm = cfg.tau_mm
         if not self.enough_points:
             return
         self.model_points, self.model_normals = sample_bin_model(model, cfg.model_points, cfg.seed)
-        self.full_target = _pcd(o3d, self.model_points, self.model_normals)
+        self.full_tree = cKDTree(self.model_points)  # the whole model, for the scores
         # coarse stages work on a coarser copy of the crop (a voxel pyramid): a stage with
         # correspondence distance d needs no finer detail than about d / 4
         self.pyramid = {}
@@ -522,7 +529,7 @@ class IcpProblem:
     def score(self, T_cam_bin: np.ndarray) -> FitScore:
         """The truncated least-squares :class:`FitScore` of a pose on the cropped points."""
         T = _check_T(T_cam_bin, "T_cam_bin")
-        return _score(self.o3d, self.source, self.full_target, invert(T), self.tau_mm)
+        return _score(self.source_points, self.full_tree, invert(T), self.tau_mm)
 
     def run(self, T_start: np.ndarray, workers: int = 1) -> tuple[np.ndarray, FitScore]:
         """Coarse-to-fine point-to-plane ICP from one start.
@@ -563,7 +570,7 @@ class IcpProblem:
             )
             if np.all(np.isfinite(T)):
                 T_bin_cam = T
-        score = _score(self.o3d, self.source, self.full_target, T_bin_cam, self.tau_mm)
+        score = _score(self.source_points, self.full_tree, T_bin_cam, self.tau_mm)
         T_ref = invert(T_bin_cam)
         # re-orthonormalise (ICP's transforms are rigid up to round-off)
         return with_rotation(T_ref, orthonormalize(T_ref[:3, :3])), score

@@ -51,6 +51,7 @@ __all__ = [
     "RefineConfig",
     "Selection",
     "refine_and_select",
+    "set_icp_threads",
     "verify_pose",
 ]
 
@@ -207,7 +208,18 @@ def verify_pose(
 
 ICP_THREADS = min(4, os.cpu_count() or 1)
 """ICP starts run side by side on this many threads (the k-d tree queries release the GIL).
-Each run's sums stay in its own thread, in a fixed order, so the poses do not depend on it."""
+Each run's sums stay in its own thread, in a fixed order, so the poses do not depend on it.
+A server with several inference slots gives each its share (:func:`set_icp_threads`)."""
+
+
+def set_icp_threads(n: int) -> None:
+    """Run at most ``n`` (>= 1) ICP starts side by side (:data:`ICP_THREADS`): a server
+    running two inferences at once on two cores sets 1, so that the refinements do not
+    fight the other slot's work over the cores. The poses do not depend on it."""
+    global ICP_THREADS
+    if int(n) < 1:
+        raise ValueError(f"ICP threads must be >= 1, got {n}")
+    ICP_THREADS = int(n)
 
 
 def _run_all(

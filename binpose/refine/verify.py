@@ -413,6 +413,7 @@ class PoseVerifier:
         self.rays = scan_rays(
             xyz, valid, self.config.max_rays, intensity, self.config.weak_valid_rate
         )
+        self._directions = self.rays.directions.astype(np.float64)  # cast per pose
         self._o3d = o3d = import_open3d()
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
@@ -446,7 +447,7 @@ class PoseVerifier:
         # rays into the bin frame: origin R^T (0 - t), direction R^T d (unit, so t_hit is mm)
         rays = np.empty((len(self.rays.directions), 6), dtype=np.float32)
         rays[:, :3] = -R.T @ t
-        rays[:, 3:] = self.rays.directions @ R  # row form of R^T d
+        rays[:, 3:] = self._directions @ R  # row form of R^T d
         out = self._scene.cast_rays(self._o3d.core.Tensor(rays))
         return out["t_hit"].numpy().astype(np.float64), out["primitive_normals"].numpy()
 
