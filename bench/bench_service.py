@@ -261,6 +261,92 @@ def throughput(url: str, scans, clients: int, per_client: int) -> tuple[float, i
     return clients * per_client / wall, failures
 
 
+def profile(args: argparse.Namespace, work: Path) -> None:
+    """``--profile``: where one refined request's time goes, in process, stage by stage
+    (the Predictor's own timers, and wrappers around each ICP start, each verification
+    and the fill level); median ms over ``--requests`` rounds of the simulated scans.
+    Prints Markdown."""
+    import json
+    from collections import defaultdict
+
+    import binpose.bins.fill as fill_module
+    from binpose.bins.catalogue import resolve_bin
+    from binpose.predictor import Predictor
+    from binpose.pretrained import resolve_checkpoint
+    from binpose.refine import icp, verify
+    from binpose.scans import decode_intensity_png, decode_positions_exr, scan_from_arrays
+
+    w, h = parse_size(args.sizes.split(",")[0])
+    scans = simulate(work, w, h, n=args.scans, bin_class="grey_box")
+    predictor = Predictor.from_checkpoint(
+        resolve_checkpoint(args.checkpoint or "pretrained"), refine="icp"
+    )
+    predictor.set_defaults(bin_model=resolve_bin("grey_box").model())
+    calls: dict[str, list[float]] = defaultdict(list)
+
+    def timed(name: str, fn):
+        def wrapper(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                calls[name].append((time.perf_counter() - t0) * 1e3)
+
+        return wrapper
+
+    patches = [
+        (icp.IcpProblem, "run", "ICP start"),
+        (icp.IcpProblem, "__init__", "ICP set-up (crop, voxel pyramid, model samples)"),
+        (verify.PoseVerifier, "_verify_one", "verification cast (one pose, one twin)"),
+        (verify.PoseVerifier, "__init__", "verifier set-up (rays, pinhole, weak returns)"),
+        (fill_module, "fill_level", "fill level"),
+    ]
+    originals = [(obj, attr, getattr(obj, attr)) for obj, attr, _ in patches]
+    for obj, attr, name in patches:
+        setattr(obj, attr, timed(name, getattr(obj, attr)))
+    rows: dict[str, list[float]] = defaultdict(list)
+    counts: dict[str, list[int]] = defaultdict(list)
+    try:
+        for s in scans:  # warm-up
+            predictor.predict(scan_from_arrays(*decode_positions_exr(s["positions"])[:1],
+                                               decode_intensity_png(s["intensity"])))  # fmt: skip
+        for i in range(args.requests):
+            s = scans[i % len(scans)]
+            calls.clear()
+            t0 = time.perf_counter()
+            xyz, _ = decode_positions_exr(s["positions"])
+            scan = scan_from_arrays(xyz, decode_intensity_png(s["intensity"]))
+            t1 = time.perf_counter()
+            pose = predictor.predict(scan)
+            t2 = time.perf_counter()
+            json.dumps(pose.to_dict())
+            t3 = time.perf_counter()
+            tm = pose.timing_ms
+            rows["decode (EXR + PNG)"].append((t1 - t0) * 1e3)
+            rows["preprocess (normals, resize)"].append(tm["preprocess"])
+            rows["network"].append(tm["inference"])
+            for name, values in calls.items():
+                rows[name].append(sum(values))
+                counts[name].append(len(values))
+            known = sum(sum(v) for v in calls.values())  # all inside the refine timer
+            rows["selection and the rest of refinement"].append(tm["refine"] - known)
+            rows["response (Pose.to_dict + JSON)"].append((t3 - t2) * 1e3)
+            rows["total"].append((t3 - t0) * 1e3)
+    finally:
+        for obj, attr, fn in originals:
+            setattr(obj, attr, fn)
+    print(f"\n## Where one refined request's time goes, {w}x{h}, in process\n")
+    print(
+        f"{len(scans)} simulated grey-box scans, bin grey_box, {args.requests} rounds, "
+        f"torch threads {args.torch_threads}; median ms per request (calls per request).\n"
+    )
+    print("| stage | ms | calls |")
+    print("|---|---:|---:|")
+    for name, values in rows.items():
+        n = f"{statistics.median(counts[name]):.0f}" if name in counts else ""
+        print(f"| {name} | {statistics.median(values):.1f} | {n} |")
+
+
 def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Popen]) -> None:
     """``--refine-cost``: what a refined and verified answer costs against the network's
     answer (``?refine=none``: preprocessing, one forward pass and the pose's
@@ -372,11 +458,48 @@ def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Pop
                 f"| {n} | {clients_n} | {rate:.2f} | {rate / ref:.2f} |"
                 + (f" ({failures} failed)" if failures else "")
             )
+    evaluate_per_scan(work / f"sim_{w}x{h}", work / "evaluate", lat)
     if args.baseline_rev:
         subprocess.run(
             ["git", "worktree", "remove", "--force", str(work / "baseline")],
             cwd=REPO, check=False, capture_output=True,
         )  # fmt: skip
+
+
+def evaluate_per_scan(root: Path, out: Path, lat: dict) -> None:
+    """``binpose evaluate --refine icp --bin grey_box`` of this tree on the same scans (a
+    subprocess, torch's default threads): its per-scan work (``per_scan.csv``'s
+    ``time_total_ms``: the Predictor's preprocessing, network and refinement; the first
+    scan pays the refinement's one-time set-up) against the service's refined answer of
+    the same scans, client wall time."""
+    import csv
+
+    cmd = [
+        sys.executable, "-m", "binpose", "evaluate", "pretrained", "--data", str(root),
+        "--refine", "icp", "--bin", "grey_box", "--out", str(out), "--no-progress",
+    ]  # fmt: skip
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=REPO, check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    with open(out / "per_scan.csv", newline="") as fh:
+        per_scan = [float(row["time_total_ms"]) for row in csv.DictReader(fh)]
+    served = next(v for (n, m), v in lat.items() if n == "this tree" and "default" in m)
+    print("\n## `binpose evaluate --refine icp` per scan against the service per request\n")
+    print("| ms | p50 | mean |")
+    print("|---|---:|---:|")
+    print(
+        f"| evaluate: the Predictor's work per scan (per_scan.csv time_total_ms) | "
+        f"{pct(per_scan, 50):.0f} | {np.mean(per_scan):.0f} |"
+    )
+    print(
+        f"| service: a refined answer, client wall time | {pct(served, 50):.0f} | "
+        f"{np.mean(served):.0f} |"
+    )
+    print(
+        f"\n(`binpose evaluate` took {wall:.1f} s in all for the "
+        f"{len(list(root.glob('*/scan_*.txt')))} scans, with loading the model and writing "
+        "its reports.)"
+    )
 
 
 def vm_hwm_mib(pid: int) -> float | None:
@@ -413,12 +536,27 @@ def main() -> int:
         "server (model: --checkpoint, default the shipped one; size: the first of --sizes)",
     )
     ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="instead: one refined request's time, stage by stage, in process",
+    )
+    ap.add_argument(
         "--baseline-rev",
         default=None,
         help="with --refine-cost: also serve this commit's code (a git worktree) in the "
         "same rounds",
     )
     args = ap.parse_args()
+    if args.profile:
+        import torch
+
+        torch.set_num_threads(args.torch_threads)
+        work = Path(tempfile.mkdtemp(prefix="bench_profile_"))
+        try:
+            profile(args, work)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        return 0
     if args.refine_cost:
         work = Path(tempfile.mkdtemp(prefix="bench_refine_"))
         procs: list[subprocess.Popen] = []

@@ -77,10 +77,20 @@ class BinModel:
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
 
     def named(self, name: str, source: str | None = None) -> BinModel:
-        """This mesh under another ``name`` (and ``source``); the arrays are shared."""
-        return BinModel(
+        """This mesh under another ``name`` (and ``source``); the arrays and the caches
+        (:meth:`cache`) are shared."""
+        out = BinModel(
             self.vertices, self.triangles, self.source if source is None else source, name
         )
+        out.__dict__["_caches"] = self.__dict__.setdefault("_caches", {})
+        return out
+
+    def cache(self, name: str) -> dict:
+        """A dictionary kept with this (immutable) mesh for what is derived from it once
+        and reused by every scan: its symmetry invariance, ICP's model samples. Shared by
+        the copies :meth:`named` makes."""
+        caches: dict[str, dict] = self.__dict__.setdefault("_caches", {})
+        return caches.setdefault(name, {})
 
     @property
     def info(self) -> dict[str, object]:
@@ -114,7 +124,7 @@ class BinModel:
         """
         rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
         key = (rotations.round(9).tobytes(), float(tol_mm))
-        cache: dict[tuple[bytes, float], bool] = self.__dict__.setdefault("_invariance", {})
+        cache = self.cache("invariance")
         if key not in cache:
             from binpose._deps import import_open3d
 

@@ -455,6 +455,22 @@ def fit_score(
     return _score(points, cKDTree(mp), invert(T), float(tau_mm))
 
 
+def _model_samples(model: BinModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, Any]:
+    """``(points, normals, tree)``: :func:`sample_bin_model` of ``model`` and the
+    ``cKDTree`` of the points, made once per (model, n, seed) and kept on the immutable
+    model (read-only arrays), so that every scan of a bin reuses them."""
+    cache = model.cache("icp_samples")
+    key = (int(n), int(seed))
+    if key not in cache:
+        from scipy.spatial import cKDTree
+
+        points, normals = sample_bin_model(model, n, seed)
+        points.setflags(write=False)
+        normals.setflags(write=False)
+        cache[key] = points, normals, cKDTree(points)
+    return cache[key]
+
+
 def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
     """Every k-th of the (N, 3) points, k the least that leaves at most ``max_points``
     (0: all)."""
@@ -485,7 +501,6 @@ class IcpProblem:
         model: BinModel,
         config: IcpConfig | None = None,
     ) -> None:
-        from scipy.spatial import cKDTree
 
         from binpose._deps import import_open3d
 
@@ -508,8 +523,9 @@ class IcpProblem:
         self.tau_mm = cfg.tau_mm
         if not self.enough_points:
             return
-        self.model_points, self.model_normals = sample_bin_model(model, cfg.model_points, cfg.seed)
-        self.full_tree = cKDTree(self.model_points)  # the whole model, for the scores
+        self.model_points, self.model_normals, self.full_tree = _model_samples(
+            model, cfg.model_points, cfg.seed
+        )
         # coarse stages work on a coarser copy of the crop (a voxel pyramid): a stage with
         # correspondence distance d needs no finer detail than about d / 4
         self.pyramid = {}
