@@ -33,6 +33,21 @@ Throughput: ``--clients`` concurrent clients (threads, one keep-alive connection
 post 516 x 386 scans; answers per second over the wall time, against the sequential
 in-process rate. The server runs with ``--max-concurrency 2`` (the default) and a queue
 that holds every client; its peak resident memory (VmHWM) is reported too.
+
+Two other questions, each its own run:
+
+    .venv/bin/python bench/bench_service.py --refine-cost [--baseline-rev REV]
+        [--requests 40] [--clients 8] [--throughput-requests 6]
+    .venv/bin/python bench/bench_service.py --profile [--requests 12]
+
+- ``--refine-cost``: what a refined and verified answer (the service's default) costs
+  against the network's answer (``?refine=none``: preprocessing, one forward pass and the
+  pose's verification) on the same server, the two interleaved request by request, with
+  the shipped model on exact grey-box scans (``--bin grey_box``); whether the same request
+  gives the same pose bits; the throughput of concurrent clients; ``binpose evaluate
+  --refine icp`` per scan on the same scans. ``--baseline-rev`` serves a commit's code
+  (a git worktree, the same model file) in the same rounds: today's figures, this run.
+- ``--profile``: where one refined request's time goes, stage by stage, in process.
 """
 
 from __future__ import annotations

@@ -40,7 +40,6 @@ coordinates (mm) to camera coordinates (mm).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -85,10 +84,6 @@ class IcpConfig:
             ``min(stage distance, robust_kernel_mm)``. 0 (the default) disables it.
         pyramid_ratio: a stage of distance ``d`` runs on the crop down-sampled to
             ``max(voxel_mm, pyramid_ratio * d)`` (coarse stages are cheaper); 0 disables it.
-        max_points: at most this many crop points in each stage but the finest (every
-            k-th of the stage's down-sampled points, so spread like them): a stage's cost
-            is linear in its points, and the coarse stages only bring the pose into the
-            finest one's basin; the finest stage uses every point. 0 keeps all.
         seed: seed of the model sampling (results are deterministic).
     """
 
@@ -102,7 +97,6 @@ class IcpConfig:
     min_relative_gain: float = 0.01
     robust_kernel_mm: float = 0.0
     pyramid_ratio: float = 0.25
-    max_points: int = 3000
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -114,8 +108,6 @@ class IcpConfig:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.crop_margin_mm < 0 or self.voxel_mm < 0:
             raise ValueError("crop_margin_mm and voxel_mm must be >= 0")
-        if self.max_points < 0:
-            raise ValueError(f"max_points must be >= 0, got {self.max_points}")
         if not 0 <= self.min_relative_gain < 1:
             raise ValueError(f"min_relative_gain must be in [0, 1), got {self.min_relative_gain}")
 
@@ -471,14 +463,6 @@ def _model_samples(model: BinModel, n: int, seed: int) -> tuple[np.ndarray, np.n
     return cache[key]
 
 
-def _thin(points: np.ndarray, max_points: int) -> np.ndarray:
-    """Every k-th of the (N, 3) points, k the least that leaves at most ``max_points``
-    (0: all)."""
-    if max_points <= 0 or len(points) <= max_points:
-        return points
-    return points[:: math.ceil(len(points) / max_points)]
-
-
 class IcpProblem:
     """One scan prepared for ICP from any number of starts (crop, voxel pyramid, model).
 
@@ -536,10 +520,8 @@ class IcpProblem:
             else:
                 coarse = source.voxel_down_sample(v)
                 self.pyramid[dist] = coarse if len(coarse.points) >= cfg.min_points else source
-        finest = min(cfg.distances_mm)  # the last stage sees every down-sampled point
         self.pyramid_points = {
-            d: _thin(np.asarray(pcd.points, dtype=np.float64), 0 if d == finest else cfg.max_points)
-            for d, pcd in self.pyramid.items()
+            d: np.asarray(pcd.points, dtype=np.float64) for d, pcd in self.pyramid.items()
         }
 
     def score(self, T_cam_bin: np.ndarray) -> FitScore:

@@ -327,8 +327,9 @@ def refine_and_select(
     Work goes where it decides: the network's pose is refined first, and when the better
     of it and its refinement is verified by ``accept`` with every margin at least
     :attr:`RefineConfig.early_stop_margin` (a clear winner over its turned and slid
-    alternatives), the other hypotheses are not tried. Twin starts are left out when the
-    mesh is invariant under its symmetry (they would place the same surface).
+    alternatives), the other hypotheses are not tried. Otherwise every start runs, the
+    twins too: on a mesh its symmetry maps onto itself a twin start lands on the same
+    surface, but from other model samples, a second chance that the hard scans need.
 
     Args:
         xyz: (H, W, 3) the scan's points, camera frame, mm (invalid pixels ignored).
@@ -363,8 +364,7 @@ def refine_and_select(
         hypotheses.append((f"yaw{angle:g}", T_h))
     starts = []
     for name, T_h in hypotheses:
-        twins = symmetric_starts(T_h, symmetry)
-        for k, T_s in enumerate(twins[:1] if verifier.twins_alike else twins):
+        for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
             starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
     starts = starts[: cfg.max_icp_runs]
     robust = cfg.robust_icp is not None and len(starts) < cfg.max_icp_runs

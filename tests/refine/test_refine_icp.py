@@ -136,7 +136,7 @@ def test_symmetric_start_is_tried_and_the_better_kept(sim_scan):
     alone = refine_pose_icp(pts, T0, shifted, symmetry=NO_SYMMETRY)
     assert len(alone.candidates) == 1
     assert physical_errors(alone.T_cam_bin)[1] > 50.0
-    assert alone.refined.cost_mm2 > res.refined.cost_mm2  # "better": the fit's cost
+    assert alone.fitness < res.fitness
 
 
 def test_too_few_points_near_the_bin_skips_icp(sim_scan):

@@ -202,14 +202,7 @@ def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
     assert sel.chosen.source.startswith("yaw90")
     assert sel.verification.score > 0.9
     assert err(old.T_cam_bin) > 45.0  # ICP alone from there stays turned
-    # the network's pose + 2 hypotheses + robust: the box maps onto itself under its
-    # symmetry, so the twin starts are left out (they would place the same surface)
-    assert [c.source for c in sel.candidates[:4]] == [
-        "network",
-        "network+icp",
-        "yaw90+icp",
-        "network+icp-robust",
-    ]
+    assert len(sel.candidates) == 6  # the network's pose + 2 hypotheses x 2 twins + robust
     assert "stopped early" not in sel.reason  # no accept given: every hypothesis tried
 
 
@@ -224,10 +217,10 @@ def test_a_clear_winner_stops_the_search_and_a_doubtful_one_does_not(bin_scan):
     assert "stopped early" in quick.reason and quick.verification.free == ()
     assert min(quick.verification.turn_margin, *quick.verification.slide_margins) >= 0.1
     full = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
-    assert len(full.candidates) == 4 and "stopped early" not in full.reason
+    assert len(full.candidates) == 6 and "stopped early" not in full.reason
     never = RefineConfig(early_stop_margin=None)
     always = refine_and_select(xyz, valid, start, MODEL, never, accept=lambda v: True)
-    assert len(always.candidates) == 4
+    assert len(always.candidates) == 6
     # the full search's winner (another ICP run, a hair better) is the same pose
     assert np.abs(quick.T_cam_bin[:3, 3] - full.T_cam_bin[:3, 3]).max() < 1.0
     assert np.abs(quick.T_cam_bin[:3, :3] - full.T_cam_bin[:3, :3]).max() < 2e-3
@@ -236,17 +229,26 @@ def test_a_clear_winner_stops_the_search_and_a_doubtful_one_does_not(bin_scan):
     assert sel.chosen.source.startswith("yaw90") and "stopped early" not in sel.reason
 
 
-def test_twins_are_tried_only_for_a_mesh_its_symmetry_does_not_map_onto_itself(bin_scan):
+def test_a_mesh_its_symmetry_maps_onto_itself_is_cast_once_per_pose(bin_scan):
+    """The box is invariant under its symmetry: one cast per pose gives the score of both
+    twins. A mesh 3 mm off the axis is not: both twins are cast."""
     from binpose.refine.bin_model import BinModel
 
     T, xyz, valid = bin_scan
     assert MODEL.invariant_under(BIN_SYMMETRY.elements)
     off = BinModel(MODEL.vertices + np.array([3.0, 0.0, 0.0]), MODEL.triangles, "off-axis")
-    assert not off.invariant_under(BIN_SYMMETRY.elements)  # 3 mm off the axis
-    assert PoseVerifier(xyz, valid, MODEL).twins_alike
-    assert not PoseVerifier(xyz, valid, off).twins_alike
-    sel = refine_and_select(xyz, valid, T, off, RefineConfig(yaw_turns_deg=(), robust_icp=None))
-    assert [c.source for c in sel.candidates] == ["network", "network+icp", "network+icp/twin1"]
+    assert not off.invariant_under(BIN_SYMMETRY.elements)
+    assert off.named("again").invariant_under(BIN_SYMMETRY.elements) is False  # cached
+    fast, both = PoseVerifier(xyz, valid, MODEL), PoseVerifier(xyz, valid, off)
+    assert fast.twins_alike and not both.twins_alike
+    twin = T.copy()
+    twin[:3, :3] = T[:3, :3] @ BIN_SYMMETRY.elements[1]
+    assert fast.verify(twin).score == fast.verify(T).score
+    # the same verdict as casting every twin (the verifier of the box, made to cast both)
+    every = PoseVerifier(xyz, valid, MODEL)
+    every._elements = list(enumerate(BIN_SYMMETRY.elements))
+    for pose in (T, twin, _turned(T, 90.0)):
+        assert every.verify(pose).score == fast.verify(pose).score
 
 
 def test_selection_work_is_bounded(bin_scan):
@@ -433,3 +435,24 @@ def test_a_pose_shifted_along_the_bins_axis_is_searched_back(bin_scan):
 def test_refine_config_refuses_a_negative_slide_search():
     with pytest.raises(ValueError, match="slide_search_mm"):
         RefineConfig(slide_search_mm=-1.0)
+
+
+def test_the_pose_does_not_depend_on_the_icp_threads(bin_scan):
+    """Several ICP starts side by side or one after the other: the same bits."""
+    from binpose.refine import select
+
+    T, xyz, valid = bin_scan
+    start = _turned(T, 90.0)
+    start[:3, 3] += np.array([10.0, -5.0, 8.0])
+    before = select.ICP_THREADS
+    try:
+        select.set_icp_threads(1)
+        one = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
+        select.set_icp_threads(2)
+        two = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
+    finally:
+        select.ICP_THREADS = before
+    assert np.array_equal(one.T_cam_bin, two.T_cam_bin)
+    assert [c.source for c in one.candidates] == [c.source for c in two.candidates]
+    with pytest.raises(ValueError, match=">= 1"):
+        select.set_icp_threads(0)
