@@ -39,9 +39,12 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-BASE: dict[str, Any] = {
+if TYPE_CHECKING:
+    from binpose.jsontypes import JsonDict
+
+BASE: JsonDict = {
     "root": "train",
     "scans": 2000,
     "width": 128,
@@ -53,7 +56,7 @@ BASE: dict[str, Any] = {
     "budget": 1.0,
 }
 
-ROWS: dict[str, dict[str, Any]] = {
+ROWS: dict[str, JsonDict] = {
     "base": {},
     "data-500": {"scans": 500},
     "data-10k": {"scans": 10000},
@@ -91,7 +94,7 @@ def subset_root(train: Path, scans: int, out: Path) -> tuple[Path, int]:
     return root, total
 
 
-def run_row(name: str, cfg: dict[str, Any], args: argparse.Namespace, seed: int) -> dict[str, Any]:
+def run_row(name: str, cfg: JsonDict, args: argparse.Namespace, seed: int) -> JsonDict:
     """Train one row with ``seed`` and score its best.pt on the held-out root (network alone)."""
     from binpose.evaluation import evaluate_checkpoints, select_entries
     from binpose.scans.splits import make_splits
@@ -182,7 +185,7 @@ def cpu_description() -> str:
     return f"{name}, {os.cpu_count()} CPUs, torch {torch.backends.cpu.get_cpu_capability()}"
 
 
-def train_minutes(result: dict[str, Any]) -> float:
+def train_minutes(result: JsonDict) -> float:
     """Wall minutes of the row's training epochs (train + validation), summed over every
     process that ran it (an interrupted row resumes: its CPU time above would miss the
     first part), from the run's metrics.csv."""
@@ -196,7 +199,7 @@ def train_minutes(result: dict[str, Any]) -> float:
     return sum(float(r["seconds"]) for r in read_metrics_csv(path)) / 60.0
 
 
-def table(results: list[dict[str, Any]]) -> str:
+def table(results: list[JsonDict]) -> str:
     head = (
         "| row | scans (train) | input | channels | symmetry | head | schedule | epochs "
         "| test mean ° | test median ° | test mAA(5/10/20) | test t mean mm | val mean ° "
@@ -216,7 +219,7 @@ def table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def heads_table(results: list[dict[str, Any]]) -> str:
+def heads_table(results: list[JsonDict]) -> str:
     """Our held-out figures beside the paper's (real scans, its Tables real-only/all data)."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_accuracy import PAPER
@@ -247,7 +250,7 @@ def heads_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def seam_split(test: Path, results: list[dict[str, Any]], band: float = 0.2) -> str:
+def seam_split(test: Path, results: list[JsonDict], band: float = 0.2) -> str:
     """Test errors near the canonical labels' seam (|R[0, 1]| < band) and elsewhere, per row.
 
     The bin paper's rule flips the label's first two columns where ``R[0, 1]`` changes sign:
@@ -285,13 +288,13 @@ def row_name(name: str, seed: int) -> str:
     return name if seed == 0 else f"{name}-seed{seed}"
 
 
-def seeds_table(results: list[dict[str, Any]]) -> str:
+def seeds_table(results: list[JsonDict]) -> str:
     """Per configuration, the held-out figures over its seeds: mean ± sample std (n - 1)."""
     import numpy as np
 
     from binpose.rotations import get_config
 
-    groups: dict[str, list[dict[str, Any]]] = {}
+    groups: dict[str, list[JsonDict]] = {}
     for r in results:
         groups.setdefault(r["row"].split("-seed")[0], []).append(r)
     lines = [
@@ -302,7 +305,7 @@ def seeds_table(results: list[dict[str, Any]]) -> str:
     for name, rows in groups.items():
         cfg = get_config(rows[0]["head"])
 
-        def ms(key: str, rows: list[dict[str, Any]] = rows, digits: int = 2) -> str:
+        def ms(key: str, rows: list[JsonDict] = rows, digits: int = 2) -> str:
             v = np.array([float(r["test"][key]) for r in rows])
             sd = float(np.std(v, ddof=1)) if len(v) > 1 else float("nan")
             return f"{v.mean():.{digits}f} ± {sd:.{digits}f}"
@@ -319,8 +322,8 @@ def seeds_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _parse_set(items: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
+def _parse_set(items: list[str]) -> JsonDict:
+    out: JsonDict = {}
     for item in items:
         key, _, value = item.partition("=")
         if key not in BASE or not value:

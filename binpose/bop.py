@@ -27,11 +27,16 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from binpose.io_utils import atomic_write_text
+from binpose.jsontypes import JsonDict
+
+if TYPE_CHECKING:
+    from binpose.refine.bin_model import BinModel
+    from binpose.symmetry import SymmetryGroup
 
 __all__ = ["BOP_HEADER", "BinBopWriter", "models_info"]
 
@@ -40,7 +45,9 @@ BIN_OBJ_ID = 1
 _SCAN_NUMBER = re.compile(r"scan_(\d+)")
 
 
-def models_info(model: Any, symmetry: Any, obj_id: int = BIN_OBJ_ID) -> dict[str, Any]:
+def models_info(
+    model: BinModel, symmetry: SymmetryGroup, obj_id: int = BIN_OBJ_ID
+) -> dict[str, JsonDict]:
     """BOP's ``models_info.json`` entry of one bin.
 
     Args:
@@ -77,7 +84,7 @@ def models_info(model: Any, symmetry: Any, obj_id: int = BIN_OBJ_ID) -> dict[str
     return {str(obj_id): entry}
 
 
-def _mesh_key(model: Any) -> str:
+def _mesh_key(model: BinModel) -> str:
     """A mesh's identity: the hash of its vertices and triangles."""
     import hashlib
 
@@ -110,11 +117,13 @@ class BinBopWriter:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.rows: list[_Row] = []
-        self.info: dict[str, Any] = {}
+        self.info: dict[str, JsonDict] = {}
         self.objects: dict[str, int] = {}  # mesh key -> obj_id
-        self.described: dict[str, dict[str, Any]] = {}  # obj_id -> name, source, size
+        self.described: dict[str, JsonDict] = {}  # obj_id -> name, source, size
 
-    def add(self, scan_path: str | Path, pose: Any, model: Any, symmetry: Any) -> None:
+    def add(
+        self, scan_path: str | Path, pose: Any, model: BinModel, symmetry: SymmetryGroup
+    ) -> None:
         """Record the final pose of one scan.
 
         Args:

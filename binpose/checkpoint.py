@@ -30,12 +30,23 @@ import datetime as _dt
 import hashlib
 import json
 import subprocess
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from binpose.errors import CheckpointError
 from binpose.io_utils import atomic_path
+from binpose.jsontypes import JsonDict
+
+if TYPE_CHECKING:
+    import torch
+    from torch.optim.optimizer import StateDict
+
+    from binpose.data.spec import InputSpec
+    from binpose.model.network import PoseNet
+    from binpose.rotations.configs import RotationConfig
+    from binpose.symmetry import SymmetryGroup
 
 __all__ = [
     "FORMAT",
@@ -63,18 +74,18 @@ _REQUIRED = (
 )
 
 
-def unwrap_model(model: Any) -> Any:
+def unwrap_model(model: torch.nn.Module) -> torch.nn.Module:
     """The bare module inside DistributedDataParallel / DataParallel / torch.compile."""
     while True:
         if hasattr(model, "module"):
-            model = model.module
+            model = model.module  # type: ignore[assignment]  # a wrapper holds a Module
         elif hasattr(model, "_orig_mod"):
-            model = model._orig_mod
+            model = model._orig_mod  # type: ignore[assignment]
         else:
             return model
 
 
-def weights_fingerprint(state_dict: dict[str, Any]) -> str:
+def weights_fingerprint(state_dict: Mapping[str, object]) -> str:
     """Short (16 hex digits) sha256 over the sorted names, dtypes, shapes and bytes."""
     import torch
 
@@ -91,7 +102,7 @@ def weights_fingerprint(state_dict: dict[str, Any]) -> str:
     return h.hexdigest()[:16]
 
 
-def to_jsonable(obj: Any) -> Any:
+def to_jsonable(obj: object) -> Any:
     """Convert numpy scalars/arrays, tuples and paths to plain JSON-able Python values.
 
     Tensors are kept (they are safe under ``weights_only``) only where a caller passes
@@ -125,10 +136,10 @@ def to_jsonable(obj: Any) -> Any:
     raise TypeError(f"{type(obj).__name__} has no JSON form: {obj!r}"[:200])
 
 
-_GIT_COMMIT: list[Any] = []  # [commit sha | None, dirty | None], filled once
+_GIT_COMMIT: list[str | bool | None] = []  # [commit sha | None, dirty | None], filled once
 
 
-def code_version() -> dict[str, Any]:
+def code_version() -> dict[str, str | bool | None]:
     """``{"binpose": __version__, "git_commit": sha | None, "git_dirty": bool | None}``."""
     from binpose import __version__
 
@@ -157,7 +168,7 @@ def code_version() -> dict[str, Any]:
     return {"binpose": __version__, "git_commit": _GIT_COMMIT[0], "git_dirty": _GIT_COMMIT[1]}
 
 
-def _config_to_dict(config: Any) -> dict[str, Any]:
+def _config_to_dict(config: RotationConfig) -> dict[str, int | str]:
     try:
         rep = config.representation
         return {
@@ -176,14 +187,14 @@ def _config_to_dict(config: Any) -> dict[str, Any]:
 
 def save_checkpoint(
     path: str | Path,
-    model: Any,
+    model: torch.nn.Module,
     *,
-    config: Any,
-    input_spec: Any,
-    symmetry: Any,
-    metrics: dict[str, Any],
-    meta: dict[str, Any],
-    optimizer: Any = None,
+    config: RotationConfig,
+    input_spec: InputSpec | JsonDict,
+    symmetry: SymmetryGroup | Mapping[str, object],
+    metrics: JsonDict,
+    meta: JsonDict,
+    optimizer: torch.optim.Optimizer | None = None,
     epoch: int | None = None,
     rng_state: dict[str, Any] | None = None,
 ) -> Path:
@@ -225,7 +236,7 @@ def save_checkpoint(
     meta.setdefault("created", _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"))
     meta.setdefault("code_version", code_version())
     try:
-        payload: dict[str, Any] = {
+        payload: dict[str, object] = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             "weights": weights,
@@ -271,13 +282,13 @@ class Checkpoint:
 
     # -- descriptive parts --------------------------------------------------------------
     @property
-    def config_dict(self) -> dict[str, Any]:
+    def config_dict(self) -> JsonDict:
         """``{"id", "name", "representation", "loss_label", "dim", "bin_decode"}`` as stored
         (``bin_decode`` absent in checkpoints written before it: ``soft``)."""
         return dict(self.data["config"])
 
     @property
-    def config(self) -> Any:
+    def config(self) -> RotationConfig:
         """The ``RotationConfig`` from ``binpose.rotations`` (looked up by name, checked)."""
         from binpose.rotations import get_config
 
@@ -302,7 +313,7 @@ class Checkpoint:
             raise CheckpointError(f"{self.path}: rotation config {name!r}: {exc}") from exc
 
     @property
-    def input_spec(self) -> Any:
+    def input_spec(self) -> InputSpec:
         """The ``binpose.data.InputSpec`` (size, channels, normalisation statistics)."""
         from binpose.data import InputSpec
 
@@ -312,7 +323,7 @@ class Checkpoint:
             raise CheckpointError(f"{self.path}: bad input spec ({exc})") from exc
 
     @property
-    def symmetry(self) -> Any:
+    def symmetry(self) -> SymmetryGroup:
         """The ``binpose.symmetry.SymmetryGroup`` used for labels and evaluation."""
         from binpose.symmetry import SymmetryGroup
 
@@ -322,16 +333,16 @@ class Checkpoint:
             raise CheckpointError(f"{self.path}: bad symmetry group ({exc})") from exc
 
     @property
-    def model_kwargs(self) -> dict[str, Any]:
+    def model_kwargs(self) -> JsonDict:
         """``build_model`` arguments: in_channels, trunk, head, translation."""
         return dict(self.data["model_kwargs"])
 
     @property
-    def metrics(self) -> dict[str, Any]:
+    def metrics(self) -> JsonDict:
         return self.data["metrics"]
 
     @property
-    def meta(self) -> dict[str, Any]:
+    def meta(self) -> JsonDict:
         return self.data["meta"]
 
     @property
@@ -341,11 +352,11 @@ class Checkpoint:
 
     # -- weights and training state --------------------------------------------------------
     @property
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self) -> dict[str, torch.Tensor]:
         return self.data["weights"]
 
     @property
-    def optimizer_state(self) -> dict[str, Any] | None:
+    def optimizer_state(self) -> StateDict | None:
         return self.data.get("optimizer")
 
     @property
@@ -356,7 +367,7 @@ class Checkpoint:
     def rng_state(self) -> dict[str, Any] | None:
         return self.data.get("rng_state")
 
-    def build_model(self, device: str = "cpu") -> Any:
+    def build_model(self, device: str = "cpu") -> PoseNet:
         """The network with these weights, in eval mode, on ``device`` (default CPU)."""
         # the builder module alone (not the binpose.model package, whose onnx_model imports
         # this module), imported here because it imports torch (about 1 s) and reading a

@@ -14,10 +14,8 @@ lower number for the same errors (e.g. exponential errors of mean 4 deg: ~0.68 a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Any
-
 import numpy as np
+from numpy.typing import ArrayLike
 
 from binpose.symmetry import SymmetryGroup
 
@@ -35,7 +33,7 @@ __all__ = [
 ]
 
 
-def _as_float64(x: Any, name: str) -> np.ndarray:
+def _as_float64(x: ArrayLike, name: str) -> np.ndarray:
     if hasattr(x, "detach") and hasattr(x, "cpu"):  # a torch tensor
         x = x.detach().cpu().double().numpy()
     try:
@@ -44,7 +42,7 @@ def _as_float64(x: Any, name: str) -> np.ndarray:
         raise ValueError(f"{name} must be numeric array-like, got {type(x).__name__}") from exc
 
 
-def _symmetry_elements(symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None) -> np.ndarray:
+def _symmetry_elements(symmetries: SymmetryGroup | ArrayLike | None) -> np.ndarray:
     """(K, 3, 3) float64 right-acting elements, the identity first (always included)."""
     eye = np.eye(3)[None]
     if symmetries is None:
@@ -70,9 +68,9 @@ def _geodesic_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
 
 
 def rotation_error_deg(
-    R_pred: Any,
-    R_gt: Any,
-    symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None = None,
+    R_pred: ArrayLike,
+    R_gt: ArrayLike,
+    symmetries: SymmetryGroup | ArrayLike | None = None,
 ) -> np.ndarray:
     """The geodesic rotation error e_RE in degrees, optionally symmetry-aware.
 
@@ -98,7 +96,7 @@ def rotation_error_deg(
     return err.min(axis=-1)
 
 
-def translation_error_mm(t_pred: Any, t_gt: Any) -> np.ndarray:
+def translation_error_mm(t_pred: ArrayLike, t_gt: ArrayLike) -> np.ndarray:
     """Euclidean distance between translations.
 
     Args:
@@ -116,7 +114,7 @@ def translation_error_mm(t_pred: Any, t_gt: Any) -> np.ndarray:
     return np.linalg.norm(tp - tg, axis=-1)
 
 
-def _errors(errors_deg: Any) -> np.ndarray:
+def _errors(errors_deg: ArrayLike) -> np.ndarray:
     e = _as_float64(errors_deg, "errors_deg").reshape(-1)
     if e.size == 0:
         raise ValueError("errors_deg is empty")
@@ -127,7 +125,7 @@ def _errors(errors_deg: Any) -> np.ndarray:
     return e
 
 
-def accuracy_curve(errors_deg: Any, thresholds_deg: Any) -> np.ndarray:
+def accuracy_curve(errors_deg: ArrayLike, thresholds_deg: ArrayLike) -> np.ndarray:
     """The share of errors strictly below each threshold.
 
     Args:
@@ -143,7 +141,7 @@ def accuracy_curve(errors_deg: Any, thresholds_deg: Any) -> np.ndarray:
     return np.searchsorted(e, t, side="left") / e.size
 
 
-def maa(errors_deg: Any, alpha: float, exact: bool = False) -> float:
+def maa(errors_deg: ArrayLike, alpha: float, exact: bool = False) -> float:
     """Mean average accuracy mAA(alpha) of errors in degrees.
 
     Args:
@@ -167,7 +165,7 @@ def maa(errors_deg: Any, alpha: float, exact: bool = False) -> float:
     return float(accuracy_curve(e, thresholds).mean())
 
 
-def summarize_rotation_errors(errors_deg: Any) -> dict[str, float]:
+def summarize_rotation_errors(errors_deg: ArrayLike) -> dict[str, float]:
     """Mean, median (degrees) and mAA at 5, 10 and 20 degrees (threshold mean) of errors.
 
     Args:
@@ -191,7 +189,7 @@ BOP_MSSD_THRESHOLDS = np.arange(0.05, 0.51, 0.05)
 """Thresholds of BOP's AR_MSSD, as fractions of the object's diameter."""
 
 
-def model_diameter_mm(points_mm: Any) -> float:
+def model_diameter_mm(points_mm: ArrayLike) -> float:
     """The largest distance between two points of a model (BOP's ``diameter``), mm.
 
     Args:
@@ -209,12 +207,12 @@ def model_diameter_mm(points_mm: Any) -> float:
 
 
 def add_s_mm(
-    R_est: Any,
-    t_est: Any,
-    R_gt: Any,
-    t_gt: Any,
-    points_mm: Any,
-    surface: tuple[Any, Any] | None = None,
+    R_est: ArrayLike,
+    t_est: ArrayLike,
+    R_gt: ArrayLike,
+    t_gt: ArrayLike,
+    points_mm: ArrayLike,
+    surface: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> float:
     """ADD-S (BOP's ``e_ADI``): the mean distance from each model point at the estimated
     pose to the closest point of the model at the ground-truth pose, mm.
@@ -256,12 +254,12 @@ def add_s_mm(
 
 
 def mssd_mm(
-    R_est: Any,
-    t_est: Any,
-    R_gt: Any,
-    t_gt: Any,
-    vertices_mm: Any,
-    symmetries: SymmetryGroup | Sequence[Any] | np.ndarray | None = None,
+    R_est: ArrayLike,
+    t_est: ArrayLike,
+    R_gt: ArrayLike,
+    t_gt: ArrayLike,
+    vertices_mm: ArrayLike,
+    symmetries: SymmetryGroup | ArrayLike | None = None,
 ) -> float:
     """MSSD (BOP): the maximum symmetry-aware surface distance, mm.
 
@@ -284,7 +282,7 @@ def mssd_mm(
     return best
 
 
-def ar_mssd(mssd: Any, diameter_mm: float) -> float:
+def ar_mssd(mssd: ArrayLike, diameter_mm: float) -> float:
     """BOP's average recall of MSSD: the mean over thresholds 0.05, 0.10, ..., 0.50 of the
     diameter of the share of errors below the threshold.
 

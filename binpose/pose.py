@@ -23,7 +23,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, cast, get_args
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from binpose.jsontypes import JsonDict
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
@@ -134,16 +136,16 @@ class Pose:
     network: Pose | None = None
     valid_pixel_fraction: float | None = None
     timing_ms: dict[str, float] = field(default_factory=dict)
-    refinement: dict[str, Any] | None = None
-    verification: dict[str, Any] | None = None
+    refinement: JsonDict | None = None
+    verification: JsonDict | None = None
     head_confidence: float | None = None
-    dropped_pixels: dict[str, Any] | None = None
-    calibration: dict[str, Any] | None = None
+    dropped_pixels: JsonDict | None = None
+    calibration: JsonDict | None = None
     path: str | None = None
     config: str = ""
     translation_source: str = "network"
-    bin: dict[str, Any] | None = None
-    fill: dict[str, Any] | None = None
+    bin: JsonDict | None = None
+    fill: JsonDict | None = None
 
     def __post_init__(self) -> None:
         R = np.array(self.R_cam_bin, dtype=np.float64)
@@ -156,7 +158,7 @@ class Pose:
         object.__setattr__(self, "t_cam_bin_mm", t)
 
     @classmethod
-    def from_transform(cls, T_cam_bin: Any, source: str, **kwargs: Any) -> Pose:
+    def from_transform(cls, T_cam_bin: ArrayLike, source: str, **kwargs: Any) -> Pose:
         """The pose of a (4, 4) homogeneous transform, bin -> camera, mm.
 
         Args:
@@ -274,7 +276,7 @@ class Pose:
         trans = translation_error_mm(self.t_cam_bin_mm, ref.t_cam_bin_mm)
         return PoseErrors(rotation_deg=float(rot), translation_mm=float(trans))
 
-    def to_dict(self, frame: OutputFrame | None = None) -> dict[str, Any]:
+    def to_dict(self, frame: OutputFrame | None = None) -> JsonDict:
         """A JSON-able dict (lists of floats; the keys of ``binpose predict --json``, and
         the pose fields of the service's ``PredictResponse``: one serialiser for both).
 
@@ -287,7 +289,7 @@ class Pose:
             frame: the output frame of a cell (:func:`binpose.frames.load_extrinsic`), or
                 None (camera frame only).
         """
-        d: dict[str, Any] = {
+        d: JsonDict = {
             "path": self.path,
             "config": self.config,
             "frame": "camera",

@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Any
+from collections.abc import Iterable
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -22,6 +22,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
+from binpose.jsontypes import JsonDict
 from service.limits import body_limit_detail
 
 __all__ = ["ServiceError", "error_response", "install_error_handlers"]
@@ -58,15 +59,15 @@ def error_response(
     detail: str,
     field: str | None = None,
     headers: dict[str, str] | None = None,
-    errors: list[dict[str, Any]] | None = None,
+    errors: list[JsonDict] | None = None,
 ) -> JSONResponse:
-    body: dict[str, Any] = {"detail": detail, "field": field}
+    body: JsonDict = {"detail": detail, "field": field}
     if errors is not None:
         body["errors"] = errors
     return JSONResponse(body, status_code=status_code, headers=headers)
 
 
-def _jsonable_errors(errors: Any) -> list[dict[str, Any]]:
+def _jsonable_errors(errors: Iterable[JsonDict]) -> list[JsonDict]:
     out = []
     for e in errors:
         out.append(
@@ -79,7 +80,7 @@ def _jsonable_errors(errors: Any) -> list[dict[str, Any]]:
     return out
 
 
-def _validation_detail(errors: list[dict[str, Any]]) -> tuple[str, str | None]:
+def _validation_detail(errors: list[JsonDict]) -> tuple[str, str | None]:
     if not errors:
         return "invalid request", None
     first = errors[0]

@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from binpose.jsontypes import JsonDict
 from binpose.pose import RefineMode
 
 __all__ = [
@@ -50,7 +51,7 @@ class ErrorResponse(_Model):
     field: str | None = Field(
         default=None, description="the form field or query parameter at fault, when there is one"
     )
-    errors: list[dict[str, Any]] | None = Field(
+    errors: list[JsonDict] | None = Field(
         default=None, description="request validation errors (FastAPI's list), when there are any"
     )
 
@@ -96,7 +97,7 @@ class InputSize(_Model):
 class ModelSummary(_Model):
     fingerprint: str = Field(description="short sha256 of the checkpoint's weights")
     config: str = Field(description="rotation config name, e.g. gs6d-ere")
-    metrics: dict[str, Any] = Field(description="the checkpoint's training/validation metrics")
+    metrics: JsonDict = Field(description="the checkpoint's training/validation metrics")
 
 
 class NetworkPose(_Model):
@@ -190,7 +191,7 @@ class BinInfo(_Model):
     )
     source: str = Field(description="built-in, catalogue, or the box's description")
     size_mm: Row3 = Field(description="outer length, width, height of its mesh, mm")
-    auto: list[dict[str, Any]] | None = Field(
+    auto: list[JsonDict] | None = Field(
         default=None,
         description="with bin=auto: each catalogue bin tried, its confidence and verified flag",
     )
@@ -217,7 +218,7 @@ class FillInfo(_Model):
     )
     points: int = Field(description="measured points over the floor region")
     depth_mm: float = Field(description="inner depth: rim plane minus inner floor, mm")
-    region_mm: dict[str, Any] = Field(
+    region_mm: JsonDict = Field(
         description="the floor region the grid covers, bin frame, mm: x, y ranges, floor_z, rim_z"
     )
 
@@ -227,7 +228,7 @@ class BinList(_Model):
 
     folder: str = Field(description="where the user's bins live (BINPOSE_BINS)")
     default: str | None = Field(description="the bin POST /predict uses without ?bin=")
-    bins: list[dict[str, Any]] = Field(description="name, source, size_mm (and file, params)")
+    bins: list[JsonDict] = Field(description="name, source, size_mm (and file, params)")
 
 
 class PredictResponse(_Model):
@@ -280,7 +281,7 @@ class PredictResponse(_Model):
         "confidence below the threshold, ...); null when verified",
     )
     verification: Verification = Field(description="the final pose checked against the scan")
-    calibration: dict[str, Any] = Field(
+    calibration: JsonDict = Field(
         description="source: the calibration file of the confidence; fitted_for_this_model: "
         "false when it is binpose's default for another model (fit one: binpose calibrate)"
     )
@@ -292,7 +293,7 @@ class PredictResponse(_Model):
     )
     refined: bool = Field(description="whether an ICP result replaced the network's pose")
     refine: RefineMode = Field(description="the refinement that was asked for")
-    refinement: dict[str, Any] | None = Field(
+    refinement: JsonDict | None = Field(
         default=None, description="ICP diagnostics when refinement was asked for"
     )
     network: NetworkPose = Field(description="the network's pose before refinement")
@@ -317,21 +318,21 @@ class ModelInfo(_Model):
         "(binpose/models/pretrained.pt, served when no checkpoint is configured)"
     )
     fingerprint: str
-    config: dict[str, Any] = Field(description="rotation config: id, name, representation, ...")
-    representation: dict[str, Any] = Field(description="name, label, output dim, confidence")
-    input_spec: dict[str, Any] = Field(description="network input: size, channels, statistics")
-    symmetry: dict[str, Any] = Field(description="the symmetry group used for labels/metrics")
-    model_kwargs: dict[str, Any] = Field(description="build_model arguments")
-    metrics: dict[str, Any]
-    meta: dict[str, Any] = Field(description="training arguments, data fingerprint, versions")
+    config: JsonDict = Field(description="rotation config: id, name, representation, ...")
+    representation: JsonDict = Field(description="name, label, output dim, confidence")
+    input_spec: JsonDict = Field(description="network input: size, channels, statistics")
+    symmetry: JsonDict = Field(description="the symmetry group used for labels/metrics")
+    model_kwargs: JsonDict = Field(description="build_model arguments")
+    metrics: JsonDict
+    meta: JsonDict = Field(description="training arguments, data fingerprint, versions")
     device: str
     refine_default: RefineMode
     load_ms: float = Field(description="time to load the checkpoint and build the network")
     warmup_ms: float = Field(description="time of the warm-up inference")
-    limits: dict[str, Any] = Field(description="upload limit, concurrency, queue")
+    limits: JsonDict = Field(description="upload limit, concurrency, queue")
 
 
-def finite_json(obj: Any) -> Any:
+def finite_json(obj: object) -> Any:
     """A copy of a JSON-able value with NaN / inf floats replaced by None (JSON has none)."""
     if isinstance(obj, float):
         return obj if obj == obj and obj not in (float("inf"), float("-inf")) else None

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from binpose.io_utils import atomic_path
+
+if TYPE_CHECKING:
+    from synthetic.report import TableRow
 
 __all__ = [
     "contact_sheet",
@@ -141,7 +144,7 @@ def contact_sheet(
     return sheet
 
 
-def _config_label(row: Any) -> str:
+def _config_label(row: TableRow) -> str:
     return f"{row.id} {row.representation} {row.loss}"
 
 
@@ -151,7 +154,7 @@ def _colors(n: int) -> list:
     return [cmap(i % cmap.N) for i in range(n)]
 
 
-def plot_accuracy_curves(rows: Sequence[Any], path: str | Path, title: str = "") -> Path:
+def plot_accuracy_curves(rows: Sequence[TableRow], path: str | Path, title: str = "") -> Path:
     """Accuracy curves: share of test errors below each threshold, log x-axis.
 
     Args:
@@ -195,7 +198,7 @@ def plot_accuracy_curves(rows: Sequence[Any], path: str | Path, title: str = "")
     return _save(fig, path)
 
 
-def plot_training_curves(rows: Sequence[Any], path: str | Path, title: str = "") -> Path:
+def plot_training_curves(rows: Sequence[TableRow], path: str | Path, title: str = "") -> Path:
     """Mean training (dashed) and validation (solid) e_RE per epoch, one panel per
     representation, first seed.
 
@@ -210,7 +213,7 @@ def plot_training_curves(rows: Sequence[Any], path: str | Path, title: str = "")
     from synthetic.training import read_history
 
     plt = _pyplot()
-    reps: dict[str, list[Any]] = {}
+    reps: dict[str, list[TableRow]] = {}
     for row in rows:
         reps.setdefault(row.representation, []).append(row)
     n = len(reps)
@@ -244,7 +247,7 @@ def plot_training_curves(rows: Sequence[Any], path: str | Path, title: str = "")
 
 
 def plot_error_vs_distance(
-    rows: Sequence[Any], path: str | Path, top: int = 6, title: str = ""
+    rows: Sequence[TableRow], path: str | Path, top: int = 6, title: str = ""
 ) -> Path:
     """Test error against distance to the training set, with a least-squares line per
     method, for the ``top`` configurations with the lowest mean error (first seed).
@@ -284,7 +287,7 @@ def plot_error_vs_distance(
     return _save(fig, path)
 
 
-def plot_vs_paper(rows: Sequence[Any], dataset: str, path: str | Path) -> Path | None:
+def plot_vs_paper(rows: Sequence[TableRow], dataset: str, path: str | Path) -> Path | None:
     """Our mean test error per configuration against the paper's, log-log.
 
     Each configuration the paper reports is a numbered point at (paper's mean, our mean

@@ -24,13 +24,22 @@ import sys
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
+from binpose.jsontypes import JsonDict
 
 if TYPE_CHECKING:
+    from synthetic.report import TableRow
     from synthetic.training import BenchData, BenchProtocol
+
+    class _TrainKwargs(TypedDict):
+        """The :func:`synthetic.training.train_config` arguments every run shares."""
+
+        device: str
+        weights_path: str | Path | None
+
 
 __all__ = ["parse_configs", "register", "run_benchmark", "write_report"]
 
@@ -76,7 +85,7 @@ def parse_configs(spec: str, beyond: bool = False) -> list[int]:
     return sorted(ids)
 
 
-def _check_plan(out: Path, plan: dict[str, Any]) -> None:
+def _check_plan(out: Path, plan: JsonDict) -> None:
     """Refuse to add runs to ``out`` whose protocol or data differ from its first runs'.
 
     The data are the same when the dataset's generator settings (``dataset.json``: kind,
@@ -104,7 +113,7 @@ def _check_plan(out: Path, plan: dict[str, Any]) -> None:
             )
 
 
-def _describe_difference(key: str, old: Any, now: Any) -> str:
+def _describe_difference(key: str, old: object, now: object) -> str:
     """``"palette ('random-hue', now 'reference')"``; for settings only the keys that differ."""
     if isinstance(old, dict) and isinstance(now, dict):
         keys = sorted(k for k in old.keys() | now.keys() if old.get(k) != now.get(k))
@@ -122,7 +131,7 @@ def dataset_palette(data: str | Path) -> str:
     return str(read_settings(data)["palette"])
 
 
-def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[Any]:
+def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[TableRow]:
     """Tables (and figures) from the completed runs under ``out``."""
     from synthetic.report import write_tables
 
@@ -157,7 +166,7 @@ def run_benchmark(
     plots: bool = True,
     jobs: int = 1,
     threads: int = 0,
-) -> list[Any]:
+) -> list[TableRow]:
     """Train every configuration for every seed (skipping finished runs), then report.
 
     Args:
@@ -187,9 +196,9 @@ def run_benchmark(
     _warn_emulated_bf16(protocol, device)
     bench = _start_benchmark(data, out, config_ids, protocol, seeds, device, weights_path, progress)
     tasks = _tasks(out, config_ids, seeds)
-    kwargs: dict[str, Any] = {"device": device, "weights_path": weights_path}
+    kwargs: _TrainKwargs = {"device": device, "weights_path": weights_path}
 
-    def report(k: int, seed: int, cid: int, result: dict[str, Any]) -> None:
+    def report(k: int, seed: int, cid: int, result: JsonDict) -> None:
         _print_result(k, len(tasks), seed, cid, result)
         write_report(out, bench.name, plots=False)
 
@@ -243,7 +252,7 @@ def _start_benchmark(
     from synthetic.training import load_bench_data
 
     settings = read_settings(data)
-    plan: dict[str, Any] = {
+    plan: JsonDict = {
         "data": str(Path(data).resolve()),
         "data_settings": settings,
         "palette": settings["palette"],
@@ -278,7 +287,7 @@ def _tasks(out: Path, config_ids: Sequence[int], seeds: int) -> list[_Task]:
     ]
 
 
-def _print_result(k: int, n: int, seed: int, cid: int, result: dict[str, Any]) -> None:
+def _print_result(k: int, n: int, seed: int, cid: int, result: JsonDict) -> None:
     """One line per finished run: its errors and training time."""
     from binpose.rotations import get_config
 
@@ -295,9 +304,9 @@ def _train_in_process(
     tasks: list[_Task],
     bench: BenchData,
     protocol: BenchProtocol,
-    kwargs: dict[str, Any],
+    kwargs: _TrainKwargs,
     progress: bool,
-    report: Callable[[int, int, int, dict[str, Any]], None],
+    report: Callable[[int, int, int, JsonDict], None],
 ) -> None:
     """The runs one after the other, in this process."""
     from binpose.rotations import get_config
@@ -315,10 +324,10 @@ def _train_in_pool(
     tasks: list[_Task],
     data: str | Path,
     protocol: BenchProtocol,
-    kwargs: dict[str, Any],
+    kwargs: _TrainKwargs,
     jobs: int,
     threads: int,
-    report: Callable[[int, int, int, dict[str, Any]], None],
+    report: Callable[[int, int, int, JsonDict], None],
 ) -> None:
     """The runs in ``jobs`` worker processes, reported as they finish."""
     import multiprocessing as mp
@@ -375,7 +384,7 @@ def _job_init(data: str, protocol: BenchProtocol, threads: int, parent_pid: int)
     _JOB_DATA = (load_bench_data(data, protocol, progress=False), protocol)
 
 
-def _job_run(cid: int, seed: int, run_dir: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+def _job_run(cid: int, seed: int, run_dir: str, kwargs: _TrainKwargs) -> JsonDict:
     from binpose.rotations import get_config
     from synthetic.training import train_config
 
@@ -460,7 +469,7 @@ steadily with --precise-bn 1024 (docs/cube-benchmark.md); no profile turns it on
 the paper's rule."""
 
 
-def register(sub: Any) -> None:
+def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``benchmark`` subcommand to ``python -m synthetic``."""
     from binpose.rotations.representations import BIN_DECODES
 

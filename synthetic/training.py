@@ -32,6 +32,7 @@ import numpy as np
 
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write, atomic_write_text
+from binpose.jsontypes import JsonDict
 from synthetic.sampling import nearest_rotation_deg
 from synthetic.storage import image_path, read_labels, read_manifest
 
@@ -95,7 +96,7 @@ class BenchProtocol:
     bin_decode: str = "soft"
 
 
-def protocol_dict(protocol: BenchProtocol | dict[str, Any]) -> dict[str, Any]:
+def protocol_dict(protocol: BenchProtocol | JsonDict) -> JsonDict:
     """A protocol as a dict with every field, for comparing against saved ones.
 
     Folders and checkpoints written before a field existed lack it; they get its default,
@@ -107,7 +108,7 @@ def protocol_dict(protocol: BenchProtocol | dict[str, Any]) -> dict[str, Any]:
 
 
 def recompute_batchnorm_stats(
-    model: Any, images: Any, batch_size: int, device: Any, bf16: bool
+    model: torch.nn.Module, images: torch.Tensor, batch_size: int, device: torch.device, bf16: bool
 ) -> None:
     """Replace every batch-norm layer's running statistics by their average over ``images``.
 
@@ -179,7 +180,7 @@ class BenchData:
 
     root: Path
     name: str
-    images: dict[str, Any]
+    images: dict[str, torch.Tensor]
     rotations: dict[str, np.ndarray]
     ids: dict[str, np.ndarray]
     test_distance_deg: np.ndarray
@@ -321,14 +322,14 @@ def _start(
         head=protocol.head,
         translation=False,
         weights_path=weights_path,
-    ).to(device, memory_format=torch.channels_last)
+    ).to(device, memory_format=torch.channels_last)  # type: ignore[call-overload]  # torch's stub
     opt = torch.optim.Adam(model.parameters(), lr=protocol.lr)
     return model, opt, torch.Generator().manual_seed(seed)
 
 
 def _resume(
     path: Path, device: torch.device, protocol: BenchProtocol, seed: int
-) -> tuple[dict[str, Any], ResumeState] | None:
+) -> tuple[dict[str, torch.Tensor], ResumeState] | None:
     """The weights and state of an interrupted run of this protocol and seed, or None
     (no ``last.pt``, an unreadable one, or one of another protocol or seed: start over)."""
     from binpose.errors import CheckpointError
@@ -345,7 +346,7 @@ def _resume(
 
 
 def train_config(
-    cfg: Any,
+    cfg: RotationConfig,
     data: BenchData,
     protocol: BenchProtocol,
     run_dir: str | Path,
@@ -354,7 +355,7 @@ def train_config(
     weights_path: str | Path | None = None,
     progress: bool = True,
     epoch_budget: int | None = None,
-) -> dict[str, Any] | None:
+) -> JsonDict | None:
     """Train one configuration, evaluate it on the test set, write its results.
 
     Writes into ``run_dir``: ``history.csv`` (per epoch: train loss, train and validation
@@ -419,7 +420,9 @@ def train_config(
         else min(protocol.epochs, start_epoch + epoch_budget)
     )
 
-    def loss_fn(out: dict[str, Any], b: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    def loss_fn(
+        out: dict[str, torch.Tensor], b: dict[str, Any]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         return cfg.loss(out["rotation"].float(), b["R"]), {}
 
     for epoch in range(start_epoch, stop):
@@ -483,7 +486,7 @@ def train_config(
     return result
 
 
-def _config_summary(cfg: RotationConfig) -> dict[str, Any]:
+def _config_summary(cfg: RotationConfig) -> dict[str, int | str]:
     """The configuration block of ``result.json``."""
     return {
         "id": cfg.id,

@@ -24,17 +24,17 @@ import functools
 import json
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from binpose.bins.shapes import BIN_CLASSES, BinSpec, make_bin_mesh, open_box_spec
 from binpose.errors import BinposeError, ScanFormatError
 from binpose.io_utils import atomic_write
+from binpose.jsontypes import JsonDict
 from binpose.refine.bin_model import BinModel, load_bin_model, load_bin_model_cached
 
 __all__ = [
@@ -97,10 +97,10 @@ class CatalogueBin:
         model = load_bin_model_cached(self.path)
         return model.named(self.name, str(self.path) if self.source == "file" else "catalogue")
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         """JSON-able: ``name``, ``source``, ``size_mm`` and, where known, ``file``,
         ``params`` (a ``--size`` bin's arguments) and ``added``."""
-        d: dict[str, Any] = {
+        d: JsonDict = {
             "name": self.name,
             "source": self.source,
             "size_mm": [round(float(v), 3) for v in self.size_mm],
@@ -151,7 +151,7 @@ class BinCatalogue:
         return self.folder / INDEX_NAME
 
     # ---------------------------------------------------------------- reading
-    def _read_index(self) -> dict[str, dict[str, Any]]:
+    def _read_index(self) -> dict[str, JsonDict]:
         path = self.index_path
         if not path.is_file():
             return {}
@@ -166,7 +166,7 @@ class BinCatalogue:
             raise BinposeError(f"{path}: the catalogue index has no 'bins' table")
         return bins
 
-    def _entry(self, name: str, row: dict[str, Any]) -> CatalogueBin:
+    def _entry(self, name: str, row: JsonDict) -> CatalogueBin:
         try:
             size = tuple(float(v) for v in row["size_mm"])
             path = self.folder / str(row["file"])
@@ -236,7 +236,7 @@ class BinCatalogue:
             )
         return key
 
-    def _write_index(self, bins: dict[str, dict[str, Any]]) -> None:
+    def _write_index(self, bins: dict[str, JsonDict]) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         with atomic_write(self.index_path) as f:
             json.dump({"format": FORMAT, "bins": bins}, f, indent=2, sort_keys=True)
@@ -257,13 +257,13 @@ class BinCatalogue:
                 fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
     def _add(
-        self, name: str, source: str, write_stl: Any, params: dict[str, float]
+        self, name: str, source: str, write_stl: Callable[[Path], object], params: dict[str, float]
     ) -> CatalogueBin:
         with self._locked():
             return self._add_locked(name, source, write_stl, params)
 
     def _add_locked(
-        self, name: str, source: str, write_stl: Any, params: dict[str, float]
+        self, name: str, source: str, write_stl: Callable[[Path], object], params: dict[str, float]
     ) -> CatalogueBin:
         key = self._check_new_name(name)
         stl = self.folder / f"{key}.stl"

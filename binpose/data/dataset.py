@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
 import torch
@@ -38,13 +38,19 @@ from binpose.data.spec import CHANNEL_SETS, InputSpec
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
 
+if TYPE_CHECKING:
+    from binpose.scans.discovery import ScanEntry
+
+    ScanItem: TypeAlias = Scan | str | os.PathLike[str] | ScanEntry
+    """What :func:`load_item` reads: a scan, an annotation/EXR path or a scan entry."""
+
 __all__ = ["BinScanDataset", "ResizedScans", "compute_spec", "load_item"]
 
 AUTO_PROGRESS_MIN = 16
 """With ``progress=None`` a bar is shown when at least this many scans are cached."""
 
 
-def load_item(item: Any) -> Scan:
+def load_item(item: ScanItem) -> Scan:
     """A :class:`~binpose.scans.Scan` from a Scan, an annotation/EXR path, or a scan entry.
 
     Args:
@@ -116,7 +122,7 @@ class ResizedScans:
     @classmethod
     def from_items(
         cls,
-        items: Sequence[Any],
+        items: Sequence[ScanItem],
         width: int,
         height: int,
         *,
@@ -184,7 +190,14 @@ class ResizedScans:
         return cls(xyz, valid, intensity, R, t, paths, synthetic, rule)
 
     @classmethod
-    def for_spec(cls, items: Sequence[Any], spec: InputSpec, **kwargs: Any) -> ResizedScans:
+    def for_spec(
+        cls,
+        items: Sequence[ScanItem],
+        spec: InputSpec,
+        *,
+        progress: bool | None = None,
+        workers: int | None = None,
+    ) -> ResizedScans:
         """:meth:`from_items` with the size, channels and resize rule of ``spec``."""
         return cls.from_items(
             items,
@@ -192,7 +205,8 @@ class ResizedScans:
             spec.height,
             with_intensity=spec.uses_intensity,
             rule=spec.resize_rule,
-            **kwargs,
+            progress=progress,
+            workers=workers,
         )
 
     def check_matches(self, spec: InputSpec) -> None:
@@ -220,7 +234,7 @@ class ResizedScans:
 
 
 def compute_spec(
-    train_items: Sequence[Any] | ResizedScans,
+    train_items: Sequence[ScanItem] | ResizedScans,
     width: int,
     height: int,
     channels: str = "xyz",
@@ -283,7 +297,7 @@ class BinScanDataset(Dataset):
 
     def __init__(
         self,
-        items: Sequence[Any] | ResizedScans,
+        items: Sequence[ScanItem] | ResizedScans,
         spec: InputSpec,
         augment: AugmentConfig | None = None,
         seed: int = 0,
@@ -330,7 +344,7 @@ class BinScanDataset(Dataset):
         e = self.epoch if epoch is None else int(epoch)
         return np.random.default_rng([self.seed, e, int(index)])
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
         n = len(self)
         i = int(index)
         if i < 0:

@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from binpose.errors import BinposeError
+
+if TYPE_CHECKING:
+    import torch
+    from numpy.typing import ArrayLike
+
+    from binpose.model.network import PoseNet
+    from binpose.rotations.configs import RotationConfig
 
 __all__ = ["build_model", "load_imagenet_state_dict"]
 
@@ -14,15 +21,15 @@ log = logging.getLogger(__name__)
 
 
 def build_model(
-    rotation_config: Any,
+    rotation_config: RotationConfig,
     in_channels: int,
     trunk: str = "layer3",
     head: str = "linear",
     translation: bool = True,
     weights_path: str | Path | None = None,
-    t_mean: Any = None,
-    t_std: Any = None,
-):
+    t_mean: ArrayLike | None = None,
+    t_std: ArrayLike | None = None,
+) -> PoseNet:
     """Build the pose network for one rotation config.
 
     Args:
@@ -87,7 +94,7 @@ def build_model(
     return model
 
 
-def load_imagenet_state_dict(path: str | Path) -> dict[str, Any]:
+def load_imagenet_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
     """Read a torchvision resnet18 state-dict file safely (``weights_only=True``).
 
     Raises:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
 from binpose.model.heads import make_head
 from binpose.model.resnet import ResNetTrunk
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["PoseNet"]
 
@@ -38,8 +41,8 @@ class PoseNet(nn.Module):
         trunk: str = "layer3",
         head: str = "linear",
         translation: bool = True,
-        t_mean: Any = None,
-        t_std: Any = None,
+        t_mean: ArrayLike | None = None,
+        t_std: ArrayLike | None = None,
     ) -> None:
         super().__init__()
         self.trunk = ResNetTrunk(in_channels, trunk)
@@ -58,7 +61,7 @@ class PoseNet(nn.Module):
         self.t_std: torch.Tensor
         self.register_buffer("t_mean", mean.clone())
         self.register_buffer("t_std", std.clone())
-        self.model_kwargs: dict[str, Any] = {
+        self.model_kwargs: dict[str, int | str | bool] = {
             "in_channels": int(in_channels),
             "trunk": trunk,
             "head": head,

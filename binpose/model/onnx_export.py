@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from binpose.checkpoint import Checkpoint, load_checkpoint, to_jsonable
 from binpose.errors import BinposeError
+from binpose.jsontypes import JsonDict
 from binpose.model.onnx_model import (
     FORMAT,
     INPUT_NAME,
@@ -41,8 +42,8 @@ def _first_line(exc: BaseException) -> str:
 
 
 def _torch_to_onnx(
-    net: Any, names: tuple[str, ...], example: torch.Tensor, opset: int | None
-) -> Any:
+    net: torch.nn.Module, names: tuple[str, ...], example: torch.Tensor, opset: int | None
+) -> ModelProto:
     """``torch.onnx.export`` (dynamo) of ``net`` with a dynamic batch axis -> ModelProto.
 
     Args:
@@ -87,7 +88,9 @@ def _torch_to_onnx(
     return program.model_proto
 
 
-def _compare(net: Any, onnx_net: OnnxNetwork, x: torch.Tensor, tolerance: float) -> dict[str, Any]:
+def _compare(
+    net: torch.nn.Module, onnx_net: OnnxNetwork, x: torch.Tensor, tolerance: float
+) -> JsonDict:
     """Both networks on ``x`` ((N, C, H, W) float32): per output, the largest absolute
     difference (raw units; mm for ``"translation"``), its value relative to the output's
     largest magnitude (at least 1), and whether every output is within ``tolerance``."""
@@ -96,7 +99,7 @@ def _compare(net: Any, onnx_net: OnnxNetwork, x: torch.Tensor, tolerance: float)
     with torch.no_grad():
         ref = net(x)
     got = onnx_net(x)
-    check: dict[str, Any] = {"batch": int(x.shape[0]), "tolerance": float(tolerance)}
+    check: JsonDict = {"batch": int(x.shape[0]), "tolerance": float(tolerance)}
     diffs, rel = {}, {}
     for name, r in ref.items():
         if name not in got or tuple(got[name].shape) != tuple(r.shape):
@@ -114,7 +117,7 @@ def _compare(net: Any, onnx_net: OnnxNetwork, x: torch.Tensor, tolerance: float)
     return check
 
 
-def _set_metadata(proto: Any, values: dict[str, str]) -> None:
+def _set_metadata(proto: ModelProto, values: dict[str, str]) -> None:
     """Replace the ``binpose.*`` entries of ``proto.metadata_props`` by ``values``.
 
     They go last, ``graph_sha256`` the very last: a file cut at an entry's boundary lacks
@@ -261,7 +264,7 @@ def _check_export(
     check_batch: int,
     seed: int,
     tolerance: float,
-) -> dict[str, Any]:
+) -> JsonDict:
     """onnxruntime on the serialised ``proto`` against torch on a seeded random batch.
 
     Raises:

@@ -42,9 +42,12 @@ from typing import TYPE_CHECKING, Any
 
 from binpose.checkpoint import Checkpoint
 from binpose.errors import BinposeError, CheckpointError
+from binpose.jsontypes import JsonDict
 
 if TYPE_CHECKING:
     import torch
+    from onnx import ModelProto
+    from torch.optim.optimizer import StateDict
 
 __all__ = [
     "FORMAT",
@@ -91,7 +94,7 @@ def is_onnx_path(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".onnx"
 
 
-def graph_fingerprint(model_proto: Any) -> str:
+def graph_fingerprint(model_proto: ModelProto) -> str:
     """Short (16 hex digits) sha256 of an ``onnx.ModelProto``'s serialised graph."""
     data = model_proto.graph.SerializeToString(deterministic=True)
     return hashlib.sha256(data).hexdigest()[:16]
@@ -134,7 +137,7 @@ class OnnxNetwork:
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
             raise CheckpointError(f"{name}: expected one (N, C, H, W) input, got {inputs}")
         self.input_name = inputs[0].name
-        self.input_shape: tuple[Any, ...] = tuple(inputs[0].shape)
+        self.input_shape: tuple[int | str | None, ...] = tuple(inputs[0].shape)
         self.output_names = [o.name for o in self.session.get_outputs()]
         self.threads = opts.intra_op_num_threads
 
@@ -193,18 +196,18 @@ class OnnxCheckpoint(Checkpoint):
     """
 
     model_bytes: bytes = field(default=b"", repr=False)
-    export: dict[str, Any] = field(default_factory=dict)
+    export: JsonDict = field(default_factory=dict)
     binpose_version: str = ""
 
     @property
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self) -> dict[str, torch.Tensor]:
         raise CheckpointError(
             f"{self.path}: an exported ONNX model holds no torch weights (use the .pt it was "
             "exported from)"
         )
 
     @property
-    def optimizer_state(self) -> dict[str, Any] | None:
+    def optimizer_state(self) -> StateDict | None:
         return None
 
     @property
@@ -215,7 +218,7 @@ class OnnxCheckpoint(Checkpoint):
     def rng_state(self) -> dict[str, Any] | None:
         return None
 
-    def build_model(self, device: str = "cpu") -> OnnxNetwork:
+    def build_model(self, device: str = "cpu") -> OnnxNetwork:  # type: ignore[override]
         """The network as an onnxruntime session on the CPU (see :class:`OnnxNetwork`).
 
         Raises:
@@ -230,7 +233,7 @@ class OnnxCheckpoint(Checkpoint):
         return OnnxNetwork(self.model_bytes, self.path)
 
 
-def _metadata(proto: Any) -> dict[str, str]:
+def _metadata(proto: ModelProto) -> dict[str, str]:
     return {p.key[len(PREFIX) :]: p.value for p in proto.metadata_props if p.key.startswith(PREFIX)}
 
 
@@ -286,7 +289,7 @@ def parse_onnx_checkpoint(data: bytes, path: str | Path) -> OnnxCheckpoint:
             f"{path}: graph fingerprint {actual} does not match the stored "
             f"{meta['graph_sha256']} (the file is corrupt)"
         )
-    decoded: dict[str, Any] = {}
+    decoded: JsonDict = {}
     for key in _JSON_KEYS:
         try:
             decoded[key] = json.loads(meta[key])

@@ -154,26 +154,26 @@ class RotationConfig:
 # --- per-sample loss functions (rep, raw (..., dim), R_gt (..., 3, 3)) -> (...) -----------
 
 
-def _ere(rep: Representation, raw: Any, R: Any) -> Any:
+def _ere(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import geodesic_angle
 
     return geodesic_angle(rep.decode_for_loss(raw), R)
 
 
-def _l2(rep: Representation, raw: Any, R: Any) -> Any:
+def _l2(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import l2
 
     return l2(raw, rep.encode(R))
 
 
-def _euler_bin_ce(rep: Any, raw: Any, R: Any) -> Any:
+def _euler_bin_ce(rep: Any, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import cross_entropy
 
     logits = raw.reshape(*raw.shape[:-1], 3, 360)
     return cross_entropy(logits, rep.classes(R)).sum(-1)
 
 
-def _aa3d_ete_l2(rep: Representation, raw: Any, R: Any) -> Any:
+def _aa3d_ete_l2(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations._numerics import safe_norm
     from binpose.rotations.losses import vector_angle
 
@@ -181,28 +181,28 @@ def _aa3d_ete_l2(rep: Representation, raw: Any, R: Any) -> Any:
     return vector_angle(raw, rotvec) + (safe_norm(raw) - safe_norm(rotvec)) ** 2
 
 
-def _aa4d_ete_l2(rep: Representation, raw: Any, R: Any) -> Any:
+def _aa4d_ete_l2(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import vector_angle
 
     t = rep.encode(R)
     return vector_angle(raw[..., :3], t[..., :3]) + (raw[..., 3] - t[..., 3]) ** 2
 
 
-def _aa_bin_ce_l2(rep: Any, raw: Any, R: Any) -> Any:
+def _aa_bin_ce_l2(rep: Any, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import cross_entropy, l2
 
     axis = rep.encode(R)[..., :3]
     return cross_entropy(raw[..., 3:], rep.classes(R)) + l2(raw[..., :3], axis)
 
 
-def _aa_bin_ce_ete(rep: Any, raw: Any, R: Any) -> Any:
+def _aa_bin_ce_ete(rep: Any, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import cross_entropy, vector_angle
 
     axis = rep.encode(R)[..., :3]
     return cross_entropy(raw[..., 3:], rep.classes(R)) + vector_angle(raw[..., :3], axis)
 
 
-def _stereo_l2l2(rep: Representation, raw: Any, R: Any) -> Any:
+def _stereo_l2l2(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.conversions import stereo5d_to_gs6d
     from binpose.rotations.losses import l2
 
@@ -210,7 +210,7 @@ def _stereo_l2l2(rep: Representation, raw: Any, R: Any) -> Any:
     return l2(c[..., :3], R[..., :, 0]) + l2(c[..., 3:], R[..., :, 1])
 
 
-def _stereo_ete_ete(rep: Representation, raw: Any, R: Any) -> Any:
+def _stereo_ete_ete(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.conversions import stereo5d_columns
     from binpose.rotations.losses import vector_angle
 
@@ -218,19 +218,19 @@ def _stereo_ete_ete(rep: Representation, raw: Any, R: Any) -> Any:
     return vector_angle(c1, R[..., :, 0]) + vector_angle(c2, R[..., :, 1])
 
 
-def _gs6d_l2l2(rep: Representation, raw: Any, R: Any) -> Any:
+def _gs6d_l2l2(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import l2
 
     return l2(raw[..., :3], R[..., :, 0]) + l2(raw[..., 3:], R[..., :, 1])
 
 
-def _gs6d_ete_ete(rep: Representation, raw: Any, R: Any) -> Any:
+def _gs6d_ete_ete(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import vector_angle
 
     return vector_angle(raw[..., :3], R[..., :, 0]) + vector_angle(raw[..., 3:], R[..., :, 1])
 
 
-def _chordal(rep: Representation, raw: Any, R: Any) -> Any:
+def _chordal(rep: Representation, raw: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     from binpose.rotations.losses import chordal_sq
 
     return chordal_sq(rep.decode_for_loss(raw), R)

@@ -36,8 +36,11 @@ import torch
 
 from binpose.errors import BinposeError, CheckpointError
 from binpose.io_utils import atomic_path
+from binpose.jsontypes import JsonDict
 
 if TYPE_CHECKING:
+    from torch.optim.optimizer import StateDict
+
     from binpose.rotations.configs import RotationConfig
     from binpose.symmetry import SymmetryGroup
 
@@ -65,7 +68,9 @@ _BAR = {"dynamic_ncols": True, "mininterval": 0.5}
 TRAIN_STATE_FORMAT = "binpose-train-state"
 TRAIN_STATE_VERSION = 1
 
-LossFn = Callable[[dict[str, torch.Tensor], dict[str, Any]], tuple[torch.Tensor, dict[str, Any]]]
+LossFn = Callable[
+    [dict[str, torch.Tensor], dict[str, Any]], tuple[torch.Tensor, dict[str, torch.Tensor]]
+]
 """``loss_fn(out, batch) -> (loss, parts)``: ``out`` the model's outputs (``"rotation"``
 (B, dim), optionally ``"translation"`` (B, 3) mm), ``batch`` the batch on the device; ``loss``
 the scalar to minimise, ``parts`` named scalar tensors summed per sample (e.g. ``"rot"``)."""
@@ -287,12 +292,12 @@ class ResumeState:
     """
 
     epoch: int
-    history: list[dict[str, Any]]
-    optimizer_state: dict[str, Any]
+    history: list[JsonDict]
+    optimizer_state: StateDict
     rng_state: dict[str, Any]
     best_epoch: int = 0
-    best_val: dict[str, Any] | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
+    best_val: JsonDict | None = None
+    extra: JsonDict = field(default_factory=dict)
 
     @classmethod
     def from_payload(cls, payload: Mapping[str, Any]) -> ResumeState:
@@ -315,7 +320,7 @@ class ResumeState:
             extra=dict(meta.get("extra") or {}),
         )
 
-    def metrics(self) -> dict[str, Any]:
+    def metrics(self) -> JsonDict:
         """The ``metrics`` block of the file (history and best epoch)."""
         return {
             "epoch": self.epoch,
@@ -326,7 +331,7 @@ class ResumeState:
 
 
 def save_train_state(
-    path: str | Path, model: torch.nn.Module, state: ResumeState, meta: Mapping[str, Any]
+    path: str | Path, model: torch.nn.Module, state: ResumeState, meta: Mapping[str, object]
 ) -> Path:
     """Write a resumable training state atomically (the cube benchmark's ``last.pt``).
 
@@ -359,7 +364,7 @@ def save_train_state(
 
 def load_train_state(
     path: str | Path, map_location: str | torch.device = "cpu"
-) -> tuple[dict[str, torch.Tensor], ResumeState, dict[str, Any]]:
+) -> tuple[dict[str, torch.Tensor], ResumeState, JsonDict]:
     """Read ``(weights, ResumeState, meta)`` from a train state or a bin ``last.pt``.
 
     Loaded with ``weights_only=True`` (no pickled code runs).

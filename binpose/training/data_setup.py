@@ -10,11 +10,18 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from binpose.errors import DataRootError
+from binpose.jsontypes import JsonDict
+
+if TYPE_CHECKING:
+    from binpose.data.augment import AugmentConfig
+    from binpose.data.dataset import BinScanDataset, ResizedScans
+    from binpose.data.spec import InputSpec
+    from binpose.scans.discovery import ScanEntry
 
 __all__ = ["MIN_T_STD_MM", "TrainingData", "data_fingerprint", "prepare_training_data"]
 
@@ -36,15 +43,17 @@ class TrainingData:
         summary: JSON-able description (roots, counts, real_only, skipped files).
     """
 
-    spec: Any
-    train_cache: Any
-    val_cache: Any
+    spec: InputSpec
+    train_cache: ResizedScans
+    val_cache: ResizedScans
     t_mean: np.ndarray
     t_std: np.ndarray
     fingerprint: str
-    summary: dict[str, Any]
+    summary: JsonDict
 
-    def datasets(self, augment: Any, seed: int) -> tuple[Any, Any]:
+    def datasets(
+        self, augment: AugmentConfig | None, seed: int
+    ) -> tuple[BinScanDataset, BinScanDataset]:
         """``(train_ds, val_ds)`` over the shared caches; augmentation seeded by ``seed``."""
         from binpose.data import BinScanDataset
 
@@ -68,7 +77,7 @@ def _file_record(path: Path | None, root: Path) -> str:
         return f"{rel.as_posix()}:missing"
 
 
-def data_fingerprint(entries: Sequence[Any]) -> str:
+def data_fingerprint(entries: Sequence[ScanEntry]) -> str:
     """Short sha256 over the sorted (split, root name, relative path, size, mtime) records.
 
     Covers each entry's annotation, positions EXR and intensity PNG: a changed, added or
@@ -84,7 +93,7 @@ def data_fingerprint(entries: Sequence[Any]) -> str:
     return h.hexdigest()[:16]
 
 
-def resolve_channels(channels: str, entries: Sequence[Any]) -> str:
+def resolve_channels(channels: str, entries: Sequence[ScanEntry]) -> str:
     """``auto`` -> ``xyzin`` (XYZ, intensity, surface normals) when every scan has an
     intensity image, else ``xyzn``: the normals were worth up to 12 % of the error in the
     training-recipe benchmark (docs/benchmarks.md, "Training recipe")."""
@@ -101,7 +110,7 @@ def prepare_training_data(
     channels: str = "auto",
     real_only: bool = False,
     progress: bool = True,
-    spec: Any = None,
+    spec: InputSpec | None = None,
 ) -> TrainingData:
     """Discover, split (``i % 5 == 0`` -> validation), cache and describe the training data.
 

@@ -10,14 +10,21 @@ contradicts them is refused with both sides named.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 from binpose.errors import BinposeError, CheckpointError
+
+if TYPE_CHECKING:
+    import torch
+
+    from binpose.checkpoint import Checkpoint
+    from binpose.rotations.configs import RotationConfig
+    from binpose.training.runs import TrainOptions
 
 __all__ = ["check_init_compatible", "init_state_dict", "load_init_checkpoint"]
 
 
-def load_init_checkpoint(ref: str) -> Any:
+def load_init_checkpoint(ref: str) -> Checkpoint:
     """The checkpoint ``--init`` names (a file, or ``pretrained``).
 
     Raises:
@@ -38,7 +45,9 @@ def load_init_checkpoint(ref: str) -> Any:
     return ckpt
 
 
-def check_init_compatible(ckpt: Any, opts: Any, configs: Sequence[Any]) -> None:
+def check_init_compatible(
+    ckpt: Checkpoint, opts: TrainOptions, configs: Sequence[RotationConfig]
+) -> None:
     """Refuse an ``--init`` checkpoint whose head, network or input differs from the run's.
 
     Args:
@@ -82,7 +91,7 @@ def check_init_compatible(ckpt: Any, opts: Any, configs: Sequence[Any]) -> None:
         raise BinposeError(f"{ref} does not fit this run: " + "; ".join(problems))
 
 
-def init_state_dict(ckpt: Any, channels: str) -> dict[str, Any]:
+def init_state_dict(ckpt: Checkpoint, channels: str) -> dict[str, torch.Tensor]:
     """The initial checkpoint's weights for a run on ``channels``.
 
     With the checkpoint's own channels this is its state-dict; with a subset of them (an

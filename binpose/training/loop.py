@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
 import torch
@@ -31,6 +31,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
 from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
 from binpose.errors import BinposeError, CheckpointError
+from binpose.jsontypes import JsonDict
 from binpose.rotations.losses import symmetric_loss_per_sample
 from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 from binpose.training.core import (
@@ -49,8 +50,18 @@ from binpose.training.schedule import learning_rate
 if TYPE_CHECKING:
     from binpose.checkpoint import Checkpoint
     from binpose.data.spec import InputSpec
+    from binpose.model.network import PoseNet
     from binpose.rotations.configs import RotationConfig
     from binpose.symmetry import SymmetryGroup
+
+    class _CheckpointCommon(TypedDict):
+        """The :func:`save_checkpoint` arguments every checkpoint of a run shares."""
+
+        config: RotationConfig
+        input_spec: InputSpec
+        symmetry: SymmetryGroup
+        meta: JsonDict
+
 
 __all__ = [
     "SCHEDULES",
@@ -175,13 +186,13 @@ class FitResult:
 
     out_dir: Path
     best_epoch: int
-    best: dict[str, Any]
-    last: dict[str, Any]
-    history: list[dict[str, Any]]
+    best: JsonDict
+    last: JsonDict
+    history: list[JsonDict]
     epochs_run: int
     resumed_from: int | None = None
     seconds: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
+    extra: JsonDict = field(default_factory=dict)
 
     @property
     def best_path(self) -> Path:
@@ -192,7 +203,7 @@ class FitResult:
         return self.out_dir / LAST_NAME
 
 
-def _set_epoch(ds: Any, epoch: int) -> None:
+def _set_epoch(ds: object, epoch: int) -> None:
     """Tell a dataset (or the dataset inside a Subset) which epoch it is (augmentation)."""
     target = ds
     while target is not None:
@@ -204,7 +215,7 @@ def _set_epoch(ds: Any, epoch: int) -> None:
 
 
 def _loader(
-    ds: Any, settings: FitSettings, dist: DistInfo, *, shuffle: bool, drop_last_one: bool
+    ds: Dataset, settings: FitSettings, dist: DistInfo, *, shuffle: bool, drop_last_one: bool
 ) -> tuple[DataLoader, DistributedSampler]:
     sampler: DistributedSampler = DistributedSampler(
         ds,
@@ -234,10 +245,10 @@ def _loader(
 
 
 def validate(
-    model: Any,
+    model: torch.nn.Module,
     loader: DataLoader,
-    config: Any,
-    symmetry: Any,
+    config: RotationConfig,
+    symmetry: SymmetryGroup,
     settings: FitSettings,
     dist: DistInfo | None = None,
 ) -> dict[str, Any]:
@@ -253,7 +264,7 @@ def validate(
     from binpose.metrics import summarize_rotation_errors, translation_error_mm
 
     dist = dist or DistInfo()
-    net = unwrap_model(model)
+    net = cast("PoseNet", unwrap_model(model))
     idx_l, rot_l, t_l, loss_l = [], [], [], []
     for b, out in eval_batches(net, loader, step_settings(settings)):
         # decoded under the forward pass's autocast, as the bin trainer always validated
@@ -297,16 +308,16 @@ def validate(
     return result
 
 
-def _public(val: dict[str, Any]) -> dict[str, Any]:
+def _public(val: dict[str, Any]) -> JsonDict:
     return {k: v for k, v in val.items() if k not in ("rot_errors", "t_errors")}
 
 
 def _check_resumable(
     ckpt: Checkpoint,
     config: RotationConfig,
-    net: Any,
+    net: PoseNet,
     input_spec: InputSpec,
-    meta: dict,
+    meta: JsonDict,
     settings: FitSettings,
 ) -> None:
     """Refuse to resume a run whose model, data, optimisation or selection settings changed."""
@@ -345,7 +356,11 @@ def _check_resumable(
 
 
 def rotation_loss_per_sample(
-    config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
+    config: RotationConfig,
+    raw: torch.Tensor,
+    R: torch.Tensor,
+    symmetry: SymmetryGroup,
+    settings: FitSettings,
 ) -> torch.Tensor:
     """Each sample's rotation loss under ``settings.symmetry_loss``
     (:func:`binpose.rotations.losses.symmetric_loss_per_sample`); (B,)."""
@@ -353,18 +368,22 @@ def rotation_loss_per_sample(
 
 
 def rotation_loss(
-    config: Any, raw: torch.Tensor, R: torch.Tensor, symmetry: Any, settings: FitSettings
+    config: RotationConfig,
+    raw: torch.Tensor,
+    R: torch.Tensor,
+    symmetry: SymmetryGroup,
+    settings: FitSettings,
 ) -> torch.Tensor:
     """The batch mean of :func:`rotation_loss_per_sample` (same arguments); a scalar."""
     return rotation_loss_per_sample(config, raw, R, symmetry, settings).mean()
 
 
 def sample_losses(
-    net: Any,
-    config: Any,
+    net: PoseNet,
+    config: RotationConfig,
     out: dict[str, torch.Tensor],
     b: dict[str, Any],
-    symmetry: Any,
+    symmetry: SymmetryGroup,
     settings: FitSettings,
 ) -> torch.Tensor:
     """Each sample's training loss (what :func:`train_epoch` minimises, per sample).
@@ -445,7 +464,7 @@ def train_epoch(
     Raises:
         BinposeError: when the loss is not finite.
     """
-    net = unwrap_model(model)
+    net = cast("PoseNet", unwrap_model(model))
     has_t = net.has_translation
     steps_per_epoch = max(1, len(loader) if max_steps is None else min(len(loader), max_steps))
 
@@ -490,9 +509,9 @@ class _RunState:
     """Where a run stands: its history and best epoch so far, and the state it resumed
     from (None for a fresh run)."""
 
-    history: list[dict[str, Any]] = field(default_factory=list)
+    history: list[JsonDict] = field(default_factory=list)
     best_epoch: int = 0
-    best_val: dict[str, Any] | None = None
+    best_val: JsonDict | None = None
     resumed: ResumeState | None = None
 
     @classmethod
@@ -513,10 +532,10 @@ class _RunState:
 
 def _resume(
     last_path: Path,
-    net: Any,
+    net: PoseNet,
     config: RotationConfig,
     input_spec: InputSpec,
-    meta: dict[str, Any],
+    meta: JsonDict,
     settings: FitSettings,
     say: Callable[[str], None],
     name: str,
@@ -543,7 +562,7 @@ def _resume(
     return resume
 
 
-def _improves(val: dict[str, Any], best_val: dict[str, Any] | None, select_by: str) -> bool:
+def _improves(val: dict[str, Any], best_val: JsonDict | None, select_by: str) -> bool:
     """Whether ``val`` beats the best so far by ``select_by`` (strictly lower; the first
     epoch always, and an old best without the criterion's key)."""
     key = SELECT_KEYS[select_by]
@@ -562,7 +581,7 @@ def _epoch_row(
     seconds: float,
     train_seconds: float,
     is_best: bool,
-) -> dict[str, Any]:
+) -> JsonDict:
     """One row of ``metrics.csv`` (means over the samples; degrees, mm, seconds)."""
     nn_ = max(tot["n"], 1)
     return {
@@ -587,7 +606,7 @@ def _epoch_row(
     }
 
 
-def _epoch_log(name: str, epochs: int, row: dict[str, Any], val: dict[str, Any]) -> str:
+def _epoch_log(name: str, epochs: int, row: JsonDict, val: dict[str, Any]) -> str:
     """The log line of one epoch."""
     t_txt = "" if val["t_mean_mm"] is None else f"  t {val['t_mean_mm']:.1f} mm"
     return (
@@ -602,12 +621,12 @@ def _epoch_log(name: str, epochs: int, row: dict[str, Any], val: dict[str, Any])
 
 def _save_epoch(
     out_dir: Path,
-    net: Any,
+    net: PoseNet,
     optimizer: torch.optim.Optimizer,
     state: _RunState,
     epoch: int,
     val: dict[str, Any],
-    common: dict[str, Any],
+    common: _CheckpointCommon,
     select_by: str,
 ) -> None:
     """``best.pt`` (when this epoch is the best), the resumable ``last.pt``, metrics.csv.
@@ -637,7 +656,7 @@ def _save_epoch(
 
 
 def _maybe_plot(
-    out_dir: Path, history: list[dict[str, Any]], name: str, last_plot: float, *, force: bool
+    out_dir: Path, history: list[JsonDict], name: str, last_plot: float, *, force: bool
 ) -> float:
     """Redraw ``curves.png`` (about 0.2 s) at most every PLOT_EVERY_S, and when ``force``;
     returns the time of the last drawing."""
@@ -709,7 +728,7 @@ def fit(
     *,
     input_spec: InputSpec,
     symmetry: SymmetryGroup,
-    meta: dict[str, Any],
+    meta: JsonDict,
     dist: DistInfo | None = None,
     resume: bool = False,
     log: Callable[[str], None] = print,
@@ -742,7 +761,7 @@ def fit(
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
     _check_datasets(train_ds, val_ds)
-    net = unwrap_model(model).to(settings.device)
+    net = cast("PoseNet", unwrap_model(model)).to(settings.device)
     if settings.channels_last:
         net = net.to(memory_format=torch.channels_last)
     say = log if dist.is_main else (lambda _msg: None)
@@ -756,7 +775,12 @@ def fit(
         train_ds, settings, dist, shuffle=True, drop_last_one=True
     )
     val_loader, _ = _loader(val_ds, settings, dist, shuffle=False, drop_last_one=False)
-    common = {"config": config, "input_spec": input_spec, "symmetry": symmetry, "meta": meta}
+    common: _CheckpointCommon = {
+        "config": config,
+        "input_spec": input_spec,
+        "symmetry": symmetry,
+        "meta": meta,
+    }
     last_plot = time.perf_counter()
 
     for epoch in range(state.start_epoch + 1, settings.epochs + 1):

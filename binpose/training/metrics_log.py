@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from binpose.io_utils import atomic_path, atomic_write_text
+from binpose.jsontypes import JsonDict
 
 __all__ = ["CSV_COLUMNS", "plot_curves", "read_metrics_csv", "write_metrics_csv"]
 
@@ -41,7 +42,7 @@ epoch improved on the run's selection criterion, ``val_rot_mean_deg`` or ``val_l
 training loss on the validation set)."""
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: object) -> str:
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -51,7 +52,7 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def write_metrics_csv(path: str | Path, history: Sequence[dict[str, Any]]) -> None:
+def write_metrics_csv(path: str | Path, history: Sequence[JsonDict]) -> None:
     """Write one row per epoch (columns :data:`CSV_COLUMNS`; empty = not measured)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -78,7 +79,7 @@ def read_metrics_csv(path: str | Path) -> list[dict[str, float | int | None]]:
     return rows
 
 
-def plot_curves(path: str | Path, history: Sequence[dict[str, Any]], title: str = "") -> None:
+def plot_curves(path: str | Path, history: Sequence[JsonDict], title: str = "") -> None:
     """Train and validation rotation error (mean, degrees) per epoch; translation beside.
 
     Uses matplotlib's Agg backend (no display needed). Without matplotlib (the viz extra)

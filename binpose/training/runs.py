@@ -16,9 +16,10 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from binpose.errors import BinposeError
+from binpose.jsontypes import JsonDict
 
 if TYPE_CHECKING:
     from binpose.checkpoint import Checkpoint
@@ -99,7 +100,7 @@ class TrainOptions:
     protocol_overrides: list[str] = field(default_factory=list)
 
     @classmethod
-    def for_protocol(cls, name: str, **explicit: Any) -> TrainOptions:
+    def for_protocol(cls, name: str, **explicit: object) -> TrainOptions:
         """The options of protocol ``name`` with the ``explicit`` ones on top.
 
         Args:
@@ -122,10 +123,10 @@ class TrainOptions:
         values, overridden = protocol.apply(explicit)
         return cls(**values, protocol=protocol.name, protocol_overrides=list(overridden))
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         return asdict(self)
 
-    def resolved(self, init_ckpt: Any = None) -> TrainOptions:
+    def resolved(self, init_ckpt: Checkpoint | None = None) -> TrainOptions:
         """A copy with every ``None`` default filled (from ``init_ckpt`` where given)."""
         import dataclasses
 
@@ -191,7 +192,7 @@ def resolve_precision(precision: str, device: str) -> str:
     return precision
 
 
-def resolve_heads(heads: Sequence[str | int]) -> list[Any]:
+def resolve_heads(heads: Sequence[str | int]) -> list[RotationConfig]:
     """Rotation configs for paper ids or names (``18``, ``gs6d-ere``), duplicates dropped.
 
     Raises:
@@ -235,9 +236,9 @@ SUMMARY_KEYS = (
 )
 
 
-def summary_table(rows: list[dict[str, Any]]) -> str:
+def summary_table(rows: list[JsonDict]) -> str:
     """The paper's table over the runs' best-validation metrics (mean ± std over seeds)."""
-    by_head: dict[int, list[dict[str, Any]]] = {}
+    by_head: dict[int, list[JsonDict]] = {}
     for r in rows:
         by_head.setdefault(r["config_id"], []).append(r)
     header = ["Id", "Representation", "Loss", "Seeds", "Best ep."] + [k[1] for k in SUMMARY_KEYS]
@@ -261,7 +262,7 @@ def summary_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(out)
 
 
-def _write_summary(out: Path, rows: list[dict[str, Any]]) -> None:
+def _write_summary(out: Path, rows: list[JsonDict]) -> None:
     import csv
     import io
 
@@ -423,7 +424,7 @@ def _run_meta(
     device: str,
     precision: str,
     dist: DistInfo,
-) -> dict[str, Any]:
+) -> JsonDict:
     """The JSON-able run description stored in every checkpoint of one run."""
     import torch
 
@@ -480,7 +481,7 @@ def _train_one(
     precision: str,
     dist: DistInfo,
     say: Callable[[str], None],
-) -> dict[str, Any]:
+) -> JsonDict:
     """Train one (head, seed) run into its folder; its summary row."""
     from binpose.model import build_model
     from binpose.symmetry import BIN_SYMMETRY
@@ -556,7 +557,7 @@ def _say_protocol(say: Callable[[str], None], opts: TrainOptions) -> None:
         say("\n".join(lines))
 
 
-def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[dict[str, Any]]:
+def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[JsonDict]:
     """Train every (head, seed) of ``opts``; returns one summary row per run.
 
     Rows: ``config_id``, ``config``, ``representation``, ``loss_label``, ``seed``,
