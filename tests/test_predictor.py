@@ -197,7 +197,10 @@ def test_pretrained_refined_poses_are_verified_and_a_bare_floor_is_not(tmp_path)
     pose = p.predict(scan)
     err = float(rotation_error_deg(pose.R_cam_bin, scan.T_cam_bin[:3, :3], symmetries=p.symmetry))
     assert err < 2.0 and pose.verified and pose.confidence > 0.9, (err, pose.confidence)
-    assert pose.refinement["chosen"] != "network" and len(pose.refinement["candidates"]) == 6
+    # a clear winner: the network's pose refined once, the other hypotheses not tried
+    assert pose.refinement["chosen"] == "network+icp", pose.refinement["reason"]
+    assert len(pose.refinement["candidates"]) == 2
+    assert "stopped early" in pose.refinement["reason"]
 
     # a flat floor 1.2 m away: the network still answers, verification says no
     v, u = np.mgrid[0:193, 0:258].astype(np.float32)

@@ -297,3 +297,19 @@ def test_icp_as_the_server_default(checkpoint: Path, scans: list[Path]):
         assert status == 200 and body["refine"] == "icp" and body["refinement"] is not None
         status, body = post_predict(c, scan_upload(scans[2]), params={"refine": "none"})
         assert status == 200 and body["refine"] == "none" and body["refinement"] is None
+
+
+def test_each_inference_slot_gets_its_share_of_icp_threads(checkpoint):
+    """torch's threads and the refinement's ICP starts side by side come from one budget
+    per inference slot, so two slots on two cores do not fight over them."""
+    from binpose.refine import select
+
+    before = select.ICP_THREADS
+    try:
+        select.set_icp_threads(4)
+        settings = Settings(checkpoint=checkpoint, torch_threads=1, refine="none")
+        with TestClient(create_app(settings)) as c:
+            wait_client_ready(c)
+            assert select.ICP_THREADS == 1
+    finally:
+        select.ICP_THREADS = before
