@@ -320,6 +320,12 @@ def _score(source: np.ndarray, tree: Any, T_target_source: np.ndarray, tau: floa
     )
 
 
+CYCLE_STATES = 4
+"""How many past iterations :func:`point_to_plane_icp` compares with to see that it has
+converged (1: open3d's rule; 4 catches the cycles of 2 to 4 states seen in the coarse
+stages)."""
+
+
 def _euler_zyx_update(x: np.ndarray) -> np.ndarray:
     """(4, 4) transform of a point-to-plane step ``x = (a, b, c, tx, ty, tz)``: rotation
     ``Rz(c) Ry(b) Rx(a)`` (radians), translation mm (open3d's ``TransformVector6dToMatrix4d``)."""
@@ -367,7 +373,11 @@ def point_to_plane_icp(
         tree: a ``scipy.spatial.cKDTree`` of ``target`` (built when None).
         tukey_mm: width of a Tukey robust kernel on the residuals (0: plain least squares).
         max_iterations: at most this many steps.
-        tolerance: stop when fitness and inlier RMSE both change by less than this.
+        tolerance: stop when fitness and inlier RMSE both come within this of those of
+            one of the last :data:`CYCLE_STATES` iterations: the previous one (open3d's
+            rule: converged to a point), or an earlier one (converged to a cycle: with a
+            large correspondence distance the matches can flip back and forth between a
+            few sets for ever, a waste of every further iteration).
         workers: threads of the k-d tree queries (each point's answer does not depend
             on them, so neither does the result).
 
@@ -390,6 +400,7 @@ def point_to_plane_icp(
         return ok, idx, fitness, rmse
 
     ok, idx, fitness, rmse = match(pts)
+    recent = [(fitness, rmse)]  # the last states: a return to one of them is a cycle
     for _ in range(max_iterations):
         if not ok.any():
             break  # no correspondence: open3d's step is the identity, and it stops
@@ -410,11 +421,13 @@ def point_to_plane_icp(
         step = _euler_zyx_update(x)
         T = step @ T
         pts = apply(step, pts)
-        ok, idx, new_fitness, new_rmse = match(pts)
-        converged = abs(new_fitness - fitness) < tolerance and abs(new_rmse - rmse) < tolerance
-        fitness, rmse = new_fitness, new_rmse
+        ok, idx, fitness, rmse = match(pts)
+        converged = any(
+            abs(fitness - f) < tolerance and abs(rmse - r) < tolerance for f, r in recent
+        )
         if converged:
             break
+        recent = [*recent[-(CYCLE_STATES - 1) :], (fitness, rmse)]
     return T, fitness, rmse
 
 
@@ -493,9 +506,17 @@ class IcpProblem:
         self.o3d = o3d = import_open3d()
         pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
         pts = pts[np.all(np.isfinite(pts), axis=1) & np.any(pts != 0, axis=1)]
+        # a ball around each start's box first (one distance per point), then the box on
+        # the points inside it: the same crop, at a fraction of the cost for a large scan
+        lo, hi = model.bounds[0] - cfg.crop_margin_mm, model.bounds[1] + cfg.crop_margin_mm
+        centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2 + 1e-6
         keep = np.zeros(len(pts), dtype=bool)
         for T_start in starts:
-            keep |= crop_mask(pts, _check_T(T_start, "start"), model.bounds, cfg.crop_margin_mm)
+            T = _check_T(T_start, "start")
+            near = np.flatnonzero(
+                np.sum((pts - (T[:3, :3] @ centre + T[:3, 3])) ** 2, axis=1) <= radius**2
+            )
+            keep[near[crop_mask(pts[near], T, model.bounds, cfg.crop_margin_mm)]] = True
         crop = pts[keep]
         source = _pcd(o3d, crop)
         if cfg.voxel_mm > 0 and len(crop) > 0:
