@@ -383,7 +383,7 @@ def train_config(
     """
     import torch
 
-    from binpose.metrics import rotation_error_deg, summarize_rotation_errors
+    from binpose.metrics import rotation_error_deg
     from binpose.rotations import get_config
     from binpose.symmetry import NO_SYMMETRY
     from binpose.training.core import ResumeState, save_train_state, train_epoch_core
@@ -458,13 +458,38 @@ def train_config(
 
     if stop < protocol.epochs:
         return None
+    result = _test_and_write(model, cfg, data, protocol, run_dir, history, dev)
+    result |= {
+        "seed": seed,
+        "pretrained": weights_path is not None,
+        "train_seconds": round(train_seconds, 2),
+    }
+    atomic_write_text(done, json.dumps(result, indent=2) + "\n")
+    ckpt.unlink(missing_ok=True)
+    return result
+
+
+def _test_and_write(
+    model: torch.nn.Module,
+    cfg: RotationConfig,
+    data: BenchData,
+    protocol: BenchProtocol,
+    run_dir: Path,
+    history: list[dict[str, float]],
+    dev: torch.device,
+) -> JsonDict:
+    """A trained configuration on the test set: ``history.csv`` and
+    ``test_predictions.csv`` written, and the body of its ``result.json`` (without the
+    seed, the weights' origin and the training time, which the caller knows)."""
+    from binpose.metrics import rotation_error_deg, summarize_rotation_errors
+
     t0 = time.perf_counter()
     pred = _predict(model, data.images["test"], cfg, 256, dev, protocol.bf16)
     errors = rotation_error_deg(pred, data.rotations["test"])
     test_seconds = time.perf_counter() - t0
     _write_history(run_dir / "history.csv", history)
     _write_predictions(run_dir / "test_predictions.csv", data, errors, pred)
-    result = {
+    return {
         "complete": True,
         "config": _config_summary(cfg),
         "dataset": data.name,
@@ -472,18 +497,12 @@ def train_config(
         "sizes": {k: len(v) for k, v in data.rotations.items()},
         "zeta_deg": data.zeta_deg,
         "protocol": asdict(protocol),
-        "seed": seed,
         "device": str(dev),
-        "pretrained": weights_path is not None,
         "metrics": summarize_rotation_errors(errors),
         "final_val_mean_deg": history[-1]["val_mean_deg"] if history else None,
         "skipped_steps": int(sum(h["skipped_steps"] for h in history)),
-        "train_seconds": round(train_seconds, 2),
         "test_seconds": round(test_seconds, 2),
     }
-    atomic_write_text(done, json.dumps(result, indent=2) + "\n")
-    ckpt.unlink(missing_ok=True)
-    return result
 
 
 def _config_summary(cfg: RotationConfig) -> dict[str, int | str]:
