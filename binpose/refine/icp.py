@@ -40,6 +40,7 @@ coordinates (mm) to camera coordinates (mm).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -84,6 +85,11 @@ class IcpConfig:
             ``min(stage distance, robust_kernel_mm)``. 0 (the default) disables it.
         pyramid_ratio: a stage of distance ``d`` runs on the crop down-sampled to
             ``max(voxel_mm, pyramid_ratio * d)`` (coarse stages are cheaper); 0 disables it.
+        max_points: when the ``voxel_mm`` grid leaves more crop points than this (a fine
+            scan of a large bin: 516 x 386 and up, or a near bin), the grid is made coarser
+            by the square root of the excess, which leaves about this many (within some
+            10 % on the condition roots), so that ICP's cost stops growing with the
+            scanner's resolution; 0 keeps ``voxel_mm`` whatever the count.
         seed: seed of the model sampling (results are deterministic).
     """
 
@@ -97,6 +103,7 @@ class IcpConfig:
     min_relative_gain: float = 0.01
     robust_kernel_mm: float = 0.0
     pyramid_ratio: float = 0.25
+    max_points: int = 12_000
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -108,6 +115,8 @@ class IcpConfig:
             raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.crop_margin_mm < 0 or self.voxel_mm < 0:
             raise ValueError("crop_margin_mm and voxel_mm must be >= 0")
+        if self.max_points < 0:
+            raise ValueError(f"max_points must be >= 0, got {self.max_points}")
         if not 0 <= self.min_relative_gain < 1:
             raise ValueError(f"min_relative_gain must be in [0, 1), got {self.min_relative_gain}")
 
@@ -519,8 +528,15 @@ class IcpProblem:
             keep[near[crop_mask(pts[near], T, model.bounds, cfg.crop_margin_mm)]] = True
         crop = pts[keep]
         source = _pcd(o3d, crop)
+        self.voxel_mm = cfg.voxel_mm
         if cfg.voxel_mm > 0 and len(crop) > 0:
             source = source.voxel_down_sample(cfg.voxel_mm)
+            if cfg.max_points > 0 and len(source.points) > cfg.max_points:
+                # a fine scan of a large bin: a grid as much coarser as holds about
+                # max_points (a surface's points fall with the voxel squared, where the
+                # scan is denser than the grid)
+                self.voxel_mm *= math.sqrt(len(source.points) / cfg.max_points) * 1.05
+                source = _pcd(o3d, crop).voxel_down_sample(self.voxel_mm)
         self.source = source
         self.source_points = np.asarray(source.points, dtype=np.float64)
         self.n_points = len(source.points)
@@ -535,8 +551,8 @@ class IcpProblem:
         # correspondence distance d needs no finer detail than about d / 4
         self.pyramid = {}
         for dist in cfg.distances_mm:
-            v = max(cfg.voxel_mm, dist * cfg.pyramid_ratio) if cfg.pyramid_ratio > 0 else 0.0
-            if v <= cfg.voxel_mm:
+            v = max(self.voxel_mm, dist * cfg.pyramid_ratio) if cfg.pyramid_ratio > 0 else 0.0
+            if v <= self.voxel_mm:
                 self.pyramid[dist] = source
             else:
                 coarse = source.voxel_down_sample(v)

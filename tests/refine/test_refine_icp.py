@@ -269,3 +269,23 @@ def test_point_to_plane_icp_tukey_kernel_ignores_far_outliers():
     err_plain = _errors(plain, T_true)[1]
     err_robust = _errors(robust, T_true)[1]
     assert err_robust < 0.5 < err_plain, (err_robust, err_plain)
+
+
+def test_a_fine_crop_gets_a_coarser_grid_and_the_same_pose(sim_scan):
+    """Over IcpConfig.max_points, the voxel grid grows by the square root of the excess
+    (ICP's cost stops growing with the resolution); the pose stays where it was."""
+    from binpose.refine.icp import IcpConfig, IcpProblem
+
+    scan, model = sim_scan
+    pts, T_gt = scan.xyz[scan.valid], scan.T_cam_bin
+    full = IcpProblem(pts, [T_gt], model, IcpConfig(max_points=0))
+    assert full.voxel_mm == 5.0 and full.n_points > 1500
+    budget = IcpProblem(pts, [T_gt], model, IcpConfig(max_points=1000))
+    # this scan is sparser than the 5 mm grid, so fewer points merge than the rule says
+    assert budget.voxel_mm > 5.0 and budget.n_points < full.n_points / 2
+    T0 = _perturb(T_gt, 3.0, 10.0, seed=5)
+    for problem in (full, budget):
+        rot, t = _errors(problem.run(T0)[0], T_gt)
+        assert rot < 0.5 and t < 6.0, (rot, t, problem.n_points)
+    with pytest.raises(ValueError, match="max_points"):
+        IcpConfig(max_points=-1)
