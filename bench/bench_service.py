@@ -500,15 +500,22 @@ def evaluate_per_scan(root: Path, out: Path, lat: dict) -> None:
         per_scan = [float(row["time_total_ms"]) for row in csv.DictReader(fh)]
     served = next(v for (n, m), v in lat.items() if n == "this tree" and "default" in m)
     print("\n## `binpose evaluate --refine icp` per scan against the service per request\n")
-    print("| ms | p50 | mean |")
-    print("|---|---:|---:|")
+    print("| ms | p50 | mean | every scan |")
+    print("|---|---:|---:|---|")
+    later = per_scan[1:] or per_scan
     print(
-        f"| evaluate: the Predictor's work per scan (per_scan.csv time_total_ms) | "
-        f"{pct(per_scan, 50):.0f} | {np.mean(per_scan):.0f} |"
+        "| evaluate: the Predictor's work per scan after the first (per_scan.csv "
+        f"time_total_ms) | {pct(later, 50):.0f} | {np.mean(later):.0f} | "
+        + ", ".join(f"{v:.0f}" for v in per_scan)
+        + " |"
     )
     print(
         f"| service: a refined answer, client wall time | {pct(served, 50):.0f} | "
-        f"{np.mean(served):.0f} |"
+        f"{np.mean(served):.0f} | |"
+    )
+    print(
+        "\nThe first scan of a `binpose evaluate` run also pays the refinement's one-time "
+        "set-up (the service pays it in its warm-up, before `/readyz` says ready)."
     )
     print(
         f"\n(`binpose evaluate` took {wall:.1f} s in all for the "
