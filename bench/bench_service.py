@@ -473,7 +473,8 @@ def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Pop
                 f"| {n} | {clients_n} | {rate:.2f} | {rate / ref:.2f} |"
                 + (f" ({failures} failed)" if failures else "")
             )
-    evaluate_per_scan(work / f"sim_{w}x{h}", work / "evaluate", lat)
+    simulate(work / "evaluate", w, h, n=3 * args.scans, bin_class="grey_box")
+    evaluate_per_scan(work / "evaluate" / f"sim_{w}x{h}", work / "evaluate" / "out", lat)
     if args.baseline_rev:
         subprocess.run(
             ["git", "worktree", "remove", "--force", str(work / "baseline")],
@@ -482,11 +483,12 @@ def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Pop
 
 
 def evaluate_per_scan(root: Path, out: Path, lat: dict) -> None:
-    """``binpose evaluate --refine icp --bin grey_box`` of this tree on the same scans (a
-    subprocess, torch's default threads): its per-scan work (``per_scan.csv``'s
-    ``time_total_ms``: the Predictor's preprocessing, network and refinement; the first
-    scan pays the refinement's one-time set-up) against the service's refined answer of
-    the same scans, client wall time."""
+    """``binpose evaluate --refine icp --bin grey_box`` of this tree on ``root`` (three
+    times as many scans of the same kind as the service got; a subprocess, torch's
+    default threads): its per-scan work (``per_scan.csv``'s ``time_total_ms``: the
+    Predictor's preprocessing, network and refinement; the first scan pays the
+    refinement's one-time set-up) against the service's refined answer, client wall
+    time."""
     import csv
 
     cmd = [
