@@ -587,11 +587,7 @@ def main() -> int:
         try:
             refine_cost(args, work, procs)
         finally:
-            for proc in procs:
-                if proc.poll() is None:
-                    os.kill(proc.pid, signal.SIGTERM)
-                    proc.wait(timeout=60)
-            shutil.rmtree(work, ignore_errors=True)
+            stop_servers(procs, work)
         return 0
 
     import torch
@@ -669,12 +665,17 @@ def main() -> int:
             if hwm is not None:
                 print(f"\n{name} server peak resident memory (VmHWM): {hwm:.0f} MiB")
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                os.kill(proc.pid, signal.SIGTERM)
-                proc.wait(timeout=60)
-        shutil.rmtree(work, ignore_errors=True)
+        stop_servers(procs, work)
     return 0
+
+
+def stop_servers(procs: list[subprocess.Popen], work: Path) -> None:
+    """SIGTERM every server still running, wait for each, and remove the work folder."""
+    for proc in procs:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=60)
+    shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":
