@@ -23,10 +23,10 @@ import logging
 import re
 import time
 import uuid
-from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from binpose.jsontypes import JsonDict
 from service.limits import send_json_error
 
 __all__ = [
@@ -127,7 +127,7 @@ class RequestContextMiddleware:
         try:
             await self.app(scope, receive, send_with_id)
         finally:
-            record: dict[str, Any] = {
+            record: JsonDict = {
                 "request_id": rid,
                 "method": scope.get("method"),
                 "route": scope.get("path"),
@@ -145,7 +145,7 @@ class JsonFormatter(logging.Formatter):
     """One JSON object per line: time, level, logger, message, and a record's ``fields``."""
 
     def format(self, record: logging.LogRecord) -> str:
-        out: dict[str, Any] = {
+        out: JsonDict = {
             "time": self.formatTime(record, "%Y-%m-%dT%H:%M:%S"),
             "level": record.levelname.lower(),
             "logger": record.name,

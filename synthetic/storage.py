@@ -17,12 +17,12 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write, atomic_write_text
+from binpose.jsontypes import JsonDict
 
 __all__ = [
     "LABEL_COLUMNS",
@@ -130,7 +130,7 @@ def png_is_valid(path: str | Path, width: int, height: int) -> bool:
     return (w, h) == (width, height) and tail[4:8] == b"IEND"
 
 
-def read_manifest(root: str | Path) -> dict[str, Any]:
+def read_manifest(root: str | Path) -> JsonDict:
     """The dataset's ``dataset.json``.
 
     Raises:
@@ -152,7 +152,7 @@ def read_manifest(root: str | Path) -> dict[str, Any]:
 SETTINGS_BEFORE_THEY_WERE_RECORDED = {"palette": "random-hue"}
 
 
-def read_settings(root: str | Path) -> dict[str, Any]:
+def read_settings(root: str | Path) -> JsonDict:
     """The generator settings the dataset was made with (``dataset.json``'s ``settings``),
     with :data:`SETTINGS_BEFORE_THEY_WERE_RECORDED` filled in where a manifest lacks them.
 
@@ -162,7 +162,7 @@ def read_settings(root: str | Path) -> dict[str, Any]:
     return {**SETTINGS_BEFORE_THEY_WERE_RECORDED, **read_manifest(root).get("settings", {})}
 
 
-def write_manifest(root: str | Path, manifest: dict[str, Any]) -> Path:
+def write_manifest(root: str | Path, manifest: JsonDict) -> Path:
     """Write ``dataset.json`` atomically."""
     path = Path(root) / MANIFEST
     atomic_write_text(path, json.dumps(manifest, indent=2, sort_keys=False) + "\n")

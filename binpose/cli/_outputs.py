@@ -5,7 +5,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from binpose.frames import OutputFrame
+    from binpose.predictor import BinChoice, Predictor
+    from binpose.scans.roi import Roi
 
 CHECKPOINT_HELP = (
     "a binpose .pt file, an .onnx from binpose export, or 'pretrained' (the model shipped "
@@ -66,7 +71,7 @@ def add_frame_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def frame_from_args(args: argparse.Namespace) -> Any:
+def frame_from_args(args: argparse.Namespace) -> OutputFrame:
     """The :class:`binpose.frames.OutputFrame` the options ask for (camera, mm by default)."""
     from binpose.frames import load_extrinsic
 
@@ -162,7 +167,7 @@ def add_bin_args(p: argparse.ArgumentParser, *, roi: bool = True, fill: bool = T
         )
 
 
-def bin_choice(ref: str | None) -> Any:
+def bin_choice(ref: str | None) -> BinChoice:
     """The :class:`~binpose.refine.BinModel` (or, for ``auto``, the list of every
     catalogue bin's) that ``--bin REF`` names; None for None.
 
@@ -178,13 +183,15 @@ def bin_choice(ref: str | None) -> Any:
     return resolve_bin(ref).model()
 
 
-def apply_bin_args(predictor: Any, args: argparse.Namespace, frame: Any = None) -> Any:
+def apply_bin_args(
+    predictor: Predictor, args: argparse.Namespace, frame: OutputFrame | None = None
+) -> Predictor:
     """Set ``--bin``, ``--fill-grid`` and ``--roi`` as the predictor's defaults."""
     from binpose.bins.fill import parse_grid
     from binpose.errors import BinposeError
     from binpose.scans.roi import parse_roi
 
-    grid: Any = None
+    grid: tuple[int, int] | None = None
     if getattr(args, "fill_grid", None) is not None:
         try:
             grid = parse_grid(args.fill_grid)
@@ -192,7 +199,10 @@ def apply_bin_args(predictor: Any, args: argparse.Namespace, frame: Any = None) 
             raise BinposeError(f"--fill-grid: {exc}") from None
     roi_text = getattr(args, "roi", None)
     roi = None if roi_text is None else parse_roi(roi_text, frame)
-    defaults: dict[str, Any] = {"bin_model": bin_choice(args.bin), "roi": roi}
+    defaults: dict[str, BinChoice | Roi | tuple[int, int]] = {
+        "bin_model": bin_choice(args.bin),
+        "roi": roi,
+    }
     if grid is not None:
         defaults["fill_grid"] = grid
     return predictor.set_defaults(**defaults)

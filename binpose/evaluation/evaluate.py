@@ -19,12 +19,13 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from binpose.errors import DataRootError
-from binpose.evaluation.tables import summarize_errors
+from binpose.evaluation.tables import Cell, summarize_errors
+from binpose.jsontypes import JsonDict
 from binpose.pose import Pose, RefineMode
 
 if TYPE_CHECKING:
@@ -244,7 +245,7 @@ class CheckpointEvaluation:
             raise ValueError(f"{self.checkpoint} was evaluated without ICP")
         return summarize_errors(self.rot_errors(icp), self.t_errors(icp))
 
-    def table_row(self, icp: bool = False) -> dict[str, Any]:
+    def table_row(self, icp: bool = False) -> dict[str, Cell]:
         """A row for :func:`binpose.evaluation.tables.format_markdown_table`."""
         return {
             "id": self.config_id,
@@ -253,10 +254,10 @@ class CheckpointEvaluation:
             **self.summary(icp),
         }
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         """The JSON object of ``binpose evaluate --json``: network numbers at the top level,
         after-ICP numbers under ``"icp"`` (None without ICP)."""
-        d: dict[str, Any] = {
+        d: JsonDict = {
             "checkpoint": self.checkpoint,
             "config": self.config_name,
             "id": self.config_id,
@@ -503,7 +504,7 @@ def evaluate_checkpoints(
     on_pose: Callable[[Predictor, Scan, Pose], None] | None = None,
     z_range_mm: tuple[float, float] | None = None,
     bin_decode: str | None = None,
-    configure: Callable[[Predictor], Any] | None = None,
+    configure: Callable[[Predictor], object] | None = None,
 ) -> list[CheckpointEvaluation]:
     """Load each checkpoint into a Predictor and run :func:`evaluate_predictors`, reading
     every scan with the working range ``z_range_mm`` (None: the PhoXi range); binned heads

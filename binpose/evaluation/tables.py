@@ -15,11 +15,17 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Literal, TypeAlias
 
 import numpy as np
+
+Cell: TypeAlias = "str | float | None"
+"""The value of one table cell: text, a number (int or float), or None (an empty cell)."""
+
+Row: TypeAlias = "Mapping[str, Cell]"
+"""One table row: column key -> cell value."""
 
 __all__ = [
     "PAPER_COLUMNS",
@@ -47,7 +53,7 @@ class Column:
     fmt: str = ""
     better: Literal["min", "max"] | None = None
 
-    def show(self, value: Any) -> str:
+    def show(self, value: Cell) -> str:
         """The cell text for ``value`` (empty for None, ``nan`` for NaN)."""
         if value is None:
             return ""
@@ -103,7 +109,7 @@ def summarize_errors(rot_err_deg: np.ndarray, t_err_mm: np.ndarray | None) -> di
     return out
 
 
-def best_flags(rows: Sequence[dict[str, Any]], columns: Sequence[Column]) -> list[set[str]]:
+def best_flags(rows: Sequence[Row], columns: Sequence[Column]) -> list[set[str]]:
     """For each row, the keys of the columns in which it holds the best displayed value.
 
     Values are compared as displayed (rounded by the column's format), so ties at the shown
@@ -133,7 +139,7 @@ def best_flags(rows: Sequence[dict[str, Any]], columns: Sequence[Column]) -> lis
 
 
 def format_markdown_table(
-    rows: Sequence[dict[str, Any]],
+    rows: Sequence[Row],
     columns: Sequence[Column] = PAPER_COLUMNS,
     mark_best: bool = True,
     emphasis: Callable[[str], str] = lambda s: f"**{s}**",
@@ -162,9 +168,7 @@ def format_markdown_table(
     return "\n".join(lines) + "\n"
 
 
-def format_csv_table(
-    rows: Sequence[dict[str, Any]], columns: Sequence[Column] = PAPER_COLUMNS
-) -> str:
+def format_csv_table(rows: Sequence[Row], columns: Sequence[Column] = PAPER_COLUMNS) -> str:
     """The table as CSV (full precision, no marking); the header holds the column keys."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")

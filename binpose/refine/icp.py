@@ -43,14 +43,21 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from binpose.jsontypes import JsonDict
 from binpose.pose import Pose
 from binpose.refine.bin_model import BinModel, sample_bin_model
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import apply, invert, orthonormalize, with_rotation
+
+if TYPE_CHECKING:
+    from types import ModuleType
+
+    from open3d.pybind.geometry import PointCloud
+    from scipy.spatial import cKDTree
 
 __all__ = [
     "FitScore",
@@ -195,7 +202,7 @@ class RefineResult:
         s = self.refined if self.accepted else self.initial
         return None if s is None else s.rmse_mm
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         """JSON-able diagnostics (without the pose itself)."""
         return {
             "accepted": bool(self.accepted),
@@ -304,7 +311,7 @@ def accept_refinement(initial: FitScore, refined: FitScore, min_relative_gain: f
     return bool(refined.cost_mm2 < initial.cost_mm2 * (1.0 - min_relative_gain))
 
 
-def _pcd(o3d: Any, points: np.ndarray, normals: np.ndarray | None = None) -> Any:
+def _pcd(o3d: ModuleType, points: np.ndarray, normals: np.ndarray | None = None) -> PointCloud:
     pcd = o3d.geometry.PointCloud()
     pcd.points = o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=np.float64))
     if normals is not None:
@@ -312,7 +319,7 @@ def _pcd(o3d: Any, points: np.ndarray, normals: np.ndarray | None = None) -> Any
     return pcd
 
 
-def _score(source: np.ndarray, tree: Any, T_target_source: np.ndarray, tau: float) -> FitScore:
+def _score(source: np.ndarray, tree: cKDTree, T_target_source: np.ndarray, tau: float) -> FitScore:
     """The :class:`FitScore` of the (N, 3) ``source`` points moved by ``T_target_source``
     against the target points of ``tree`` (a ``scipy.spatial.cKDTree``): a point within
     ``tau`` mm of its nearest target point is an inlier (open3d's
@@ -357,7 +364,7 @@ def point_to_plane_icp(
     max_distance_mm: float,
     T_init: np.ndarray,
     *,
-    tree: Any = None,
+    tree: cKDTree | None = None,
     tukey_mm: float = 0.0,
     max_iterations: int = 30,
     tolerance: float = 1e-5,
@@ -469,7 +476,7 @@ def fit_score(
     return _score(points, cKDTree(mp), invert(T), float(tau_mm))
 
 
-def _model_samples(model: BinModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, Any]:
+def _model_samples(model: BinModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, cKDTree]:
     """``(points, normals, tree)``: :func:`sample_bin_model` of ``model`` and the
     ``cKDTree`` of the points, made once per (model, n, seed) and kept on the immutable
     model (read-only arrays), so that every scan of a bin reuses them."""

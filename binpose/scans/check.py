@@ -23,11 +23,11 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from binpose.errors import ScanFormatError
+from binpose.jsontypes import JsonDict
 from binpose.scans.annotation import Annotation, read_annotation
 from binpose.scans.discovery import Discovery, ScanEntry, SkippedFile, discover
 from binpose.scans.exr import positions_to_valid, read_positions_exr
@@ -68,7 +68,7 @@ class Problem:
             path=exc.path or fallback, message=exc.message, line=int(m.group(1)) if m else None
         )
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         return {"path": str(self.path), "line": self.line, "message": self.message}
 
     def __str__(self) -> str:
@@ -116,7 +116,7 @@ class CheckReport:
     def usable(self) -> bool:
         return not self.problems
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         return {
             "usable": self.usable,
             "train_roots": [str(r) for r in self.train_roots],

@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
 
 from binpose.errors import DataRootError, ScanFormatError
 from binpose.io_utils import atomic_write_text
+from binpose.jsontypes import JsonDict
 from binpose.scans.annotation import read_annotation
 from binpose.scans.discovery import ScanEntry
 from binpose.scans.paths import scan_files
@@ -50,7 +50,7 @@ def _rel(path: Path, base: Path) -> str:
     return Path(rel).as_posix()
 
 
-def build_index(splits: Splits, index_dir: str | Path) -> list[dict[str, Any]]:
+def build_index(splits: Splits, index_dir: str | Path) -> list[JsonDict]:
     """The index entries (JSON-able dicts) with paths relative to ``index_dir``.
 
     Raises:

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from binpose.errors import BinposeError, ScanFormatError
 from binpose.frames import UNITS, OutputFrame
+from binpose.jsontypes import JsonDict
 from binpose.scans.types import Scan
 
 __all__ = ["Roi", "parse_roi"]
@@ -83,7 +83,7 @@ class Roi:
         assert self.box is not None
         return f"box {','.join(f'{v:g}' for v in self.box)} ({self.frame.name}, {self.frame.units})"
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         if self.rect is not None:
             return {"rect_px": list(self.rect)}
         assert self.box is not None

@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 
 __all__ = ["DistInfo", "all_gather_objects", "barrier", "init_distributed", "shutdown"]
+
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,7 @@ def all_gather_objects(info: DistInfo, obj: Any) -> list[Any]:
     return out
 
 
-def broadcast_object(info: DistInfo, obj: Any) -> Any:
+def broadcast_object(info: DistInfo, obj: _T) -> _T:
     """Rank 0's ``obj`` on every rank."""
     if not info.enabled:
         return obj

@@ -27,9 +27,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from binpose.errors import BinposeError
+from binpose.jsontypes import JsonDict
+
+if TYPE_CHECKING:
+    from binpose.training.runs import TrainOptions
 
 __all__ = ["DEFAULT_PROTOCOL", "PAPER_PROTOCOL", "PROTOCOLS", "TrainPreset", "get_protocol"]
 
@@ -75,7 +79,7 @@ class TrainPreset:
         )
         return values, overridden
 
-    def record(self, opts: Any) -> dict[str, Any]:
+    def record(self, opts: TrainOptions) -> JsonDict:
         """The JSON-able ``meta["protocol"]`` of a run with the resolved options ``opts``:
         ``{"name", "settings": {key: the run's value}, "overridden": [keys]}``."""
         return {
@@ -84,7 +88,7 @@ class TrainPreset:
             "overridden": list(getattr(opts, "protocol_overrides", ())),
         }
 
-    def describe(self, opts: Any) -> list[str]:
+    def describe(self, opts: TrainOptions) -> list[str]:
         """The start-up block of a run with the resolved options ``opts`` (one line each):
         the name, every preset value as the run uses it (marked where the user overrode
         it), the ImageNet note and the known differences. Empty for a preset that sets

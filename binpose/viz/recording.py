@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from binpose.jsontypes import JsonDict
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.viz.geometry import BinBox, downsample_valid, intensity_to_uint8
 from binpose.viz.review import ReviewThresholds, ScanReview, scan_markdown
@@ -293,7 +294,7 @@ def fill_color(level: float | None) -> tuple[int, int, int]:
     return (int(c[0]), int(c[1]), int(c[2]))
 
 
-def log_fill(rec: rr.RecordingStream, entity: str, fill: dict[str, Any]) -> list[str]:
+def log_fill(rec: rr.RecordingStream, entity: str, fill: JsonDict) -> list[str]:
     """The fill of a posed bin: the grid as a coloured patch of cells on the rim plane
     (each cell's colour its level, :func:`fill_color`) and the level as a label.
 

@@ -31,11 +31,11 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from binpose.io_utils import atomic_write_text
+from binpose.jsontypes import JsonDict
 from binpose.pose import Pose, PoseErrors
 
 __all__ = [
@@ -184,7 +184,7 @@ def _fmt(x: float | None, digits: int = 2) -> str:
     return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
-def _fill_text(fill: dict[str, Any] | None) -> str:
+def _fill_text(fill: JsonDict | None) -> str:
     """``, fill 0.42 (empty)`` for a pose's fill, or "" without one."""
     if fill is None:
         return ""

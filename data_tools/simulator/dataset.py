@@ -32,11 +32,12 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from binpose.errors import BinposeError, DataRootError
+from binpose.jsontypes import JsonDict
 
 from .bins import (
     BIN_CLASSES,
@@ -140,7 +141,7 @@ class SimulationSummary:
         n = self.scans
         return sum(s.valid_fraction * len(s.scans) for s in self.scenes) / n if n else 0.0
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonDict:
         """A JSON-able form (paths as strings)."""
         return {
             "root": str(self.root),
@@ -507,7 +508,7 @@ FILL_TRUTH_NAME = "fill_truth.json"
 """Per scene: the bin's true fill (:func:`scene_fill_truth`), for the fill benchmark."""
 
 
-def scene_fill_truth(scene: BinScene) -> dict[str, Any]:
+def scene_fill_truth(scene: BinScene) -> JsonDict:
     """The true fill of a scene's bin: its contents seen straight down the bin's z axis.
 
     A top-down ray cast (bin frame) of the bin and the items in it, over the bin's floor

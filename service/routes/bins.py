@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Depends
 
 from binpose.errors import BinposeError
+from binpose.jsontypes import JsonDict
 from service.errors import ServiceError
 from service.schemas import BinList, ErrorResponse
 from service.state import ServiceState, get_state
@@ -20,7 +21,7 @@ router = APIRouter(tags=["bins"])
     summary="The bin catalogue",
     responses={503: {"model": ErrorResponse, "description": "an unreadable catalogue"}},
 )
-def bins(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, Any]:
+def bins(state: Annotated[ServiceState, Depends(get_state)]) -> JsonDict:
     """The dataset's six built-in bin classes and the catalogue's own bins (binpose bins)."""
     from binpose.bins.catalogue import BinCatalogue
 

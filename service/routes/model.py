@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Depends
 
+from binpose.jsontypes import JsonDict
 from binpose.pretrained import is_shipped_model
 from service.schemas import ErrorResponse, ModelInfo, finite_json
 from service.state import ServiceState, get_state, ready_predictor
@@ -13,7 +14,7 @@ from service.state import ServiceState, get_state, ready_predictor
 router = APIRouter(tags=["model"])
 
 
-def model_info(state: ServiceState) -> dict[str, Any]:
+def model_info(state: ServiceState) -> JsonDict:
     """The :class:`ModelInfo` fields of the loaded model (raises 503 when not ready)."""
     predictor = ready_predictor(state)
     ckpt = predictor.checkpoint
@@ -54,7 +55,7 @@ def model_info(state: ServiceState) -> dict[str, Any]:
     summary="The loaded model",
     responses={503: {"model": ErrorResponse, "description": "the model is not ready"}},
 )
-def get_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, Any]:
+def get_model(state: Annotated[ServiceState, Depends(get_state)]) -> JsonDict:
     """The checkpoint the service answers with: its fingerprint, rotation config and
     representation, the network's input spec (size, channels, normalisation), symmetry
     group, training metrics and meta, plus the service's limits and counters."""
@@ -71,7 +72,7 @@ def get_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, A
         503: {"model": ErrorResponse, "description": "the model is not ready"},
     },
 )
-async def reload_model(state: Annotated[ServiceState, Depends(get_state)]) -> dict[str, Any]:
+async def reload_model(state: Annotated[ServiceState, Depends(get_state)]) -> JsonDict:
     """Read the configured checkpoint again (replaced on disk), warm it up and swap it in
     at once: requests in flight finish with the old model, later ones get the new one. A
     bad file leaves the old model serving and answers 422 naming the problem."""

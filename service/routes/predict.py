@@ -23,6 +23,7 @@ from fastapi import APIRouter, Depends, Query, Request
 from starlette.datastructures import FormData, UploadFile
 
 from binpose.errors import BinposeError, ScanFormatError
+from binpose.jsontypes import JsonDict
 from binpose.pose import RefineMode
 from service.decode import SCAN_FIELDS, Upload, check_fields, uploads_to_scan
 from service.errors import ServiceError
@@ -32,9 +33,10 @@ from service.schemas import ErrorResponse, PredictResponse, finite_json
 from service.state import ServiceState, get_state, ready_predictor
 
 if TYPE_CHECKING:
+    from binpose.bins.catalogue import CatalogueBin
     from binpose.frames import OutputFrame
     from binpose.pose import Pose
-    from binpose.predictor import Predictor
+    from binpose.predictor import BinChoice, Predictor
     from binpose.scans.roi import Roi
     from binpose.scans.types import Scan
 
@@ -44,7 +46,7 @@ FORM_LIMITS = {"max_files": 3, "max_fields": 3, "max_part_size": 64 * 1024}
 """Starlette's multipart limits: the three fields at most (files have the body limit)."""
 
 _FILE_FIELD = {"type": "string", "format": "binary"}
-REQUEST_BODY: dict[str, Any] = {
+REQUEST_BODY: JsonDict = {
     "required": True,
     "description": (
         "Either `positions` (the scanner's positions EXR, told by its content: 3 float32 "
@@ -162,7 +164,7 @@ RoiQuery = Annotated[
 ]
 
 
-def _bin_entries(name: str | None) -> list[Any] | None:
+def _bin_entries(name: str | None) -> list[CatalogueBin] | None:
     """The catalogue bins ``?bin=`` names (names and auto only: no paths); reads only the
     index, so an unknown name is refused before the body is read. Their meshes load in
     the worker (:func:`_bin_models`)."""
@@ -175,7 +177,7 @@ def _bin_entries(name: str | None) -> list[Any] | None:
     return catalogue.bins() if key == AUTO else [catalogue.get(key)]
 
 
-def _bin_models(entries: list[Any] | None, auto: bool) -> Any:
+def _bin_models(entries: list[CatalogueBin] | None, auto: bool) -> BinChoice:
     """The BinModel (or, for auto, the list) of :func:`_bin_entries`' bins."""
     if entries is None:
         return None
@@ -189,7 +191,7 @@ def _run_job(
     files: list[tuple[str, UploadFile]],
     mode: RefineMode,
     size: tuple[int, int] | None = None,
-    bins: tuple[list[Any] | None, bool] = (None, False),
+    bins: tuple[list[CatalogueBin] | None, bool] = (None, False),
     roi: Roi | None = None,
 ) -> tuple[Scan, Pose, float]:
     """In a worker thread: read the spooled uploads, decode, predict, hand to the logger."""
@@ -227,7 +229,7 @@ def _response(
     mode: RefineMode,
     times: dict[str, float],
     frame: OutputFrame | None = None,
-) -> dict[str, Any]:
+) -> JsonDict:
     """The :class:`~service.schemas.PredictResponse` fields of one final pose: the pose's
     own (:meth:`binpose.pose.Pose.to_dict`, as ``binpose predict --json`` writes them) and
     what the service adds (the model, the input size, the service's timings)."""
@@ -282,7 +284,7 @@ async def predict(
     size: SizeQuery = None,
     bin: BinQuery = None,
     roi: RoiQuery = None,
-) -> dict[str, Any]:
+) -> JsonDict:
     """Upload a scan, get the bin's 6D pose in the camera frame (mm)."""
     from binpose.scans import parse_size
     from binpose.scans.roi import parse_roi
