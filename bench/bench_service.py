@@ -67,8 +67,12 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -362,6 +366,55 @@ def profile(args: argparse.Namespace, work: Path) -> None:
         print(f"| {name} | {statistics.median(values):.1f} | {n} |")
 
 
+def _post(client: httpx.Client, scan: dict[str, bytes], refine: str | None) -> dict:
+    """``POST /predict`` of one scan (``?refine=`` when given); the JSON answer."""
+    files = {
+        "positions": ("scan_positions.exr", scan["positions"]),
+        "intensity": ("scan_intensitymap.png", scan["intensity"]),
+    }
+    r = client.post("/predict", params={"refine": refine} if refine else None, files=files)
+    r.raise_for_status()
+    return r.json()
+
+
+def _interleaved_rounds(
+    urls: dict[str, str], scans: list[dict[str, bytes]], modes: dict[str, str | None], rounds: int
+) -> tuple[dict, dict, dict, dict]:
+    """``rounds`` rounds over the scans, each server and each answer mode in turn:
+    ``(latency ms per (server, mode), server stages per server, verified flags per
+    server, whether every refined answer had its scan's first pose bits)``."""
+    import httpx
+
+    lat = {(n, m): [] for n in urls for m in modes}
+    stages: dict[str, dict[str, list[float]]] = {n: {} for n in urls}
+    verified = {n: [] for n in urls}
+    same = {n: True for n in urls}
+    with contextlib.ExitStack() as stack:
+        clients = {
+            n: stack.enter_context(httpx.Client(base_url=u, timeout=300)) for n, u in urls.items()
+        }
+        first = {}
+        for n, c in clients.items():  # warm-up; the first answers, to check determinism
+            first[n] = [_post(c, s, None)["T_cam_bin"] for s in scans]
+            for s in scans:
+                _post(c, s, "none")
+        for i in range(rounds):
+            s = scans[i % len(scans)]
+            for n, c in clients.items():
+                for m, refine in modes.items():
+                    t0 = time.perf_counter()
+                    answer = _post(c, s, refine)
+                    lat[(n, m)].append((time.perf_counter() - t0) * 1e3)
+                    if refine is None:
+                        verified[n].append(bool(answer["verified"]))
+                        same[n] &= answer["T_cam_bin"] == first[n][i % len(scans)]
+                        tm = answer["timing_ms"]
+                        for key in ("decode", "preprocess", "inference", "refine", "verify"):
+                            if key in tm:
+                                stages[n].setdefault(key, []).append(float(tm[key]))
+    return lat, stages, verified, same
+
+
 def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Popen]) -> None:
     """``--refine-cost``: what a refined and verified answer costs against the network's
     answer (``?refine=none``: preprocessing, one forward pass and the pose's
@@ -369,8 +422,6 @@ def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Pop
     clients; with ``--baseline-rev``, also a server of that commit's code (a git
     worktree, the same model file) in the same rounds, so that "today's" figures come
     from this run too. Prints Markdown."""
-    import httpx
-
     from binpose.pretrained import resolve_checkpoint
 
     ckpt = Path(resolve_checkpoint(args.checkpoint or "pretrained")).resolve()
@@ -391,43 +442,8 @@ def refine_cost(args: argparse.Namespace, work: Path, procs: list[subprocess.Pop
         )
         procs.append(proc)
 
-    def post(client: httpx.Client, scan: dict[str, bytes], refine: str | None) -> dict:
-        files = {
-            "positions": ("scan_positions.exr", scan["positions"]),
-            "intensity": ("scan_intensitymap.png", scan["intensity"]),
-        }
-        r = client.post("/predict", params={"refine": refine} if refine else None, files=files)
-        r.raise_for_status()
-        return r.json()
-
     modes = {"network (?refine=none)": "none", "refined + verified (default)": None}
-    lat = {(n, m): [] for n in urls for m in modes}
-    stages: dict[str, dict[str, list[float]]] = {n: {} for n in urls}
-    verified = {n: [] for n in urls}
-    same = {n: True for n in urls}
-    with contextlib.ExitStack() as stack:
-        clients = {
-            n: stack.enter_context(httpx.Client(base_url=u, timeout=300)) for n, u in urls.items()
-        }
-        first = {}
-        for n, c in clients.items():  # warm-up; the first answers, to check determinism
-            first[n] = [post(c, s, None)["T_cam_bin"] for s in scans]
-            for s in scans:
-                post(c, s, "none")
-        for i in range(args.requests):
-            s = scans[i % len(scans)]
-            for n, c in clients.items():
-                for m, refine in modes.items():
-                    t0 = time.perf_counter()
-                    answer = post(c, s, refine)
-                    lat[(n, m)].append((time.perf_counter() - t0) * 1e3)
-                    if refine is None:
-                        verified[n].append(bool(answer["verified"]))
-                        same[n] &= answer["T_cam_bin"] == first[n][i % len(scans)]
-                        tm = answer["timing_ms"]
-                        for key in ("decode", "preprocess", "inference", "refine", "verify"):
-                            if key in tm:
-                                stages[n].setdefault(key, []).append(float(tm[key]))
+    lat, stages, verified, same = _interleaved_rounds(urls, scans, modes, args.requests)
     print(f"\n## A refined and verified answer against the network's, {w}x{h}\n")
     print(
         f"{len(scans)} simulated scans of the grey box (exact size; the servers run with "
@@ -571,24 +587,8 @@ def main() -> int:
         "same rounds",
     )
     args = ap.parse_args()
-    if args.profile:
-        import torch
-
-        torch.set_num_threads(args.torch_threads)
-        work = Path(tempfile.mkdtemp(prefix="bench_profile_"))
-        try:
-            profile(args, work)
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
-        return 0
-    if args.refine_cost:
-        work = Path(tempfile.mkdtemp(prefix="bench_refine_"))
-        procs: list[subprocess.Popen] = []
-        try:
-            refine_cost(args, work, procs)
-        finally:
-            stop_servers(procs, work)
-        return 0
+    if args.profile or args.refine_cost:
+        return other_question(args)
 
     import torch
 
@@ -664,6 +664,23 @@ def main() -> int:
             hwm = vm_hwm_mib(proc.pid)
             if hwm is not None:
                 print(f"\n{name} server peak resident memory (VmHWM): {hwm:.0f} MiB")
+    finally:
+        stop_servers(procs, work)
+    return 0
+
+
+def other_question(args: argparse.Namespace) -> int:
+    """``--profile`` or ``--refine-cost`` (each in its own temporary folder)."""
+    import torch
+
+    torch.set_num_threads(args.torch_threads)
+    work = Path(tempfile.mkdtemp(prefix="bench_service_"))
+    procs: list[subprocess.Popen] = []
+    try:
+        if args.profile:
+            profile(args, work)
+        else:
+            refine_cost(args, work, procs)
     finally:
         stop_servers(procs, work)
     return 0

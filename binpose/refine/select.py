@@ -29,6 +29,7 @@ Frames and units: points and poses in the camera frame, mm; ``T_cam_bin`` bin ->
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time
@@ -311,6 +312,32 @@ def _slide_search(
     return Candidate(f"{best.source}+slide-{''.join(moved)}", T, verification, best.fit)
 
 
+def _starts(
+    T_init: np.ndarray, cfg: RefineConfig, symmetry: SymmetryGroup
+) -> list[tuple[str, np.ndarray]]:
+    """The named ICP starts, in order: the network's pose ``T_init`` (4, 4) and its turns
+    by :attr:`RefineConfig.yaw_turns_deg`, each with its symmetric twins; at most
+    :attr:`RefineConfig.max_icp_runs`."""
+    hypotheses = [("network", T_init)]
+    for angle in cfg.yaw_turns_deg:
+        T_h = with_rotation(T_init, T_init[:3, :3] @ rot_z(math.radians(angle)))
+        hypotheses.append((f"yaw{angle:g}", T_h))
+    starts = []
+    for name, T_h in hypotheses:
+        for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
+            starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
+    return starts[: cfg.max_icp_runs]
+
+
+def _best_of(candidates: list[Candidate]) -> Candidate:
+    """The highest verification score; ties go to the earlier candidate."""
+    best = candidates[0]
+    for c in candidates[1:]:
+        if c.verification.score > best.verification.score:
+            best = c
+    return best
+
+
 def refine_and_select(
     xyz: np.ndarray,
     valid: np.ndarray,
@@ -358,28 +385,13 @@ def refine_and_select(
     if verifier is None:
         verifier = PoseVerifier(xyz, valid, model, cfg.verify, symmetry)
 
-    hypotheses = [("network", T_init)]
-    for angle in cfg.yaw_turns_deg:
-        T_h = with_rotation(T_init, T_init[:3, :3] @ rot_z(math.radians(angle)))
-        hypotheses.append((f"yaw{angle:g}", T_h))
-    starts = []
-    for name, T_h in hypotheses:
-        for k, T_s in enumerate(symmetric_starts(T_h, symmetry)):
-            starts.append((f"{name}+icp" + (f"/twin{k}" if k else ""), T_s))
-    starts = starts[: cfg.max_icp_runs]
+    starts = _starts(T_init, cfg, symmetry)
     robust = cfg.robust_icp is not None and len(starts) < cfg.max_icp_runs
 
     candidates = [Candidate("network", T_init.copy(), verifier.verify(T_init))]
     n_points = 0
     note = ""
     settled: tuple[Candidate, Verification] | None = None  # a winner with its margins
-
-    def best_of() -> Candidate:
-        best = candidates[0]  # ties go to the earlier candidate
-        for c in candidates[1:]:
-            if c.verification.score > best.verification.score:
-                best = c
-        return best
 
     def run(problem: IcpProblem, batch: list[tuple[str, np.ndarray]]) -> None:
         for (name, _), (T_ref, fit) in zip(batch, _run_all(problem, batch), strict=True):
@@ -391,7 +403,7 @@ def refine_and_select(
         if problem.enough_points:
             run(problem, starts[:1])
             if not all_margins and (len(starts) > 1 or robust):
-                first = best_of()
+                first = _best_of(candidates)
                 settled = first, verifier.with_margins(first.verification, first.T_cam_bin)
                 if _clear_winner(settled[1], cfg.early_stop_margin, accept):
                     skipped = len(starts) - 1 + int(robust)
@@ -408,7 +420,7 @@ def refine_and_select(
         if tight.enough_points:
             T_ref, fit = tight.run(T_init)
             candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
-    best = best_of()
+    best = _best_of(candidates)
     if settled is not None and settled[0] is best:
         final = settled[1]
     else:
@@ -418,13 +430,13 @@ def refine_and_select(
     if slid is not None:
         candidates.append(slid)
         best, final = slid, verifier.with_margins(slid.verification, slid.T_cam_bin)
-    if all_margins:
+    if all_margins:  # every candidate with its margins (what calibrate learns from)
         candidates = [
-            Candidate(
-                c.source,
-                c.T_cam_bin,
-                final if c is best else verifier.with_margins(c.verification, c.T_cam_bin),
-                c.fit,
+            dataclasses.replace(
+                c,
+                verification=final
+                if c is best
+                else verifier.with_margins(c.verification, c.T_cam_bin),
             )
             for c in candidates
         ]

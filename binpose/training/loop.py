@@ -718,6 +718,21 @@ def _train_summed(
     return {k: sum(s[k] for s in all_gather_objects(dist, sums)) for k in sums}
 
 
+def _prepare_net(model: torch.nn.Module, settings: FitSettings) -> PoseNet:
+    """The bare network (DDP unwrapped) on the run's device, channels-last if asked."""
+    net = cast("PoseNet", unwrap_model(model)).to(settings.device)
+    if settings.channels_last:
+        net = net.to(memory_format=torch.channels_last)
+    return net
+
+
+def _checkpoint_common(
+    config: RotationConfig, input_spec: InputSpec, symmetry: SymmetryGroup, meta: JsonDict
+) -> _CheckpointCommon:
+    """The :func:`save_checkpoint` arguments every checkpoint of a run shares."""
+    return {"config": config, "input_spec": input_spec, "symmetry": symmetry, "meta": meta}
+
+
 def fit(
     model: torch.nn.Module,
     config: RotationConfig,
@@ -761,9 +776,7 @@ def fit(
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
     _check_datasets(train_ds, val_ds)
-    net = cast("PoseNet", unwrap_model(model)).to(settings.device)
-    if settings.channels_last:
-        net = net.to(memory_format=torch.channels_last)
+    net = _prepare_net(model, settings)
     say = log if dist.is_main else (lambda _msg: None)
     last_path = out_dir / LAST_NAME
     state = _RunState.resuming(
@@ -775,12 +788,7 @@ def fit(
         train_ds, settings, dist, shuffle=True, drop_last_one=True
     )
     val_loader, _ = _loader(val_ds, settings, dist, shuffle=False, drop_last_one=False)
-    common: _CheckpointCommon = {
-        "config": config,
-        "input_spec": input_spec,
-        "symmetry": symmetry,
-        "meta": meta,
-    }
+    common = _checkpoint_common(config, input_spec, symmetry, meta)
     last_plot = time.perf_counter()
 
     for epoch in range(state.start_epoch + 1, settings.epochs + 1):
@@ -809,8 +817,8 @@ def fit(
             state.best_epoch, state.best_val = epoch, _public(val)
         if dist.is_main:
             _save_epoch(out_dir, net, optimizer, state, epoch, val, common, settings.select_by)
-            last_epoch = epoch == settings.epochs
-            last_plot = _maybe_plot(out_dir, state.history, name, last_plot, force=last_epoch)
+            last = epoch == settings.epochs
+            last_plot = _maybe_plot(out_dir, state.history, name, last_plot, force=last)
             log(_epoch_log(name, settings.epochs, row, val))
         barrier(dist)
 
