@@ -24,6 +24,7 @@ axis as a row-major 4x4 with translation in mm) is written beside the CSV.
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,7 +130,7 @@ class BinBopWriter:
         Args:
             scan_path: the scan's file (its folder is the scene, ``scan_NNN`` its image id).
             pose: a :class:`binpose.predictor.Pose` (camera frame, mm; its ``confidence``
-                is the score, its ``timing_ms["total"]`` the time).
+                is the score, 0 when it has none, its ``timing_ms["total"]`` the time).
             model: the bin model of the scan (its object id; ``models_info.json``).
             symmetry: the bin's symmetry group.
         """
@@ -141,7 +142,7 @@ class BinBopWriter:
             self.described[str(obj_id)] = dict(model.info)
         p = Path(scan_path)
         m = _SCAN_NUMBER.search(p.name)
-        conf = float(pose.confidence)
+        conf = math.nan if pose.confidence is None else float(pose.confidence)
         self.rows.append(
             _Row(
                 scene=str(p.parent),

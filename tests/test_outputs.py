@@ -206,6 +206,21 @@ def test_bop_image_ids_never_collide(tmp_path):
         w.write()
 
 
+def test_a_pose_without_a_confidence_scores_zero_in_bop(tmp_path):
+    from types import SimpleNamespace
+
+    from binpose.bop import BinBopWriter
+
+    pose = SimpleNamespace(
+        confidence=None, R_cam_bin=np.eye(3), t_cam_bin_mm=np.zeros(3), timing_ms={"total": 5.0}
+    )
+    w = BinBopWriter(tmp_path / "r.csv")
+    w.add(tmp_path / "scene" / "scan_000.ply", pose, MODEL, BIN_SYMMETRY)
+    w.write()
+    (row,) = [line.split(",") for line in (tmp_path / "r.csv").read_text().splitlines()[1:]]
+    assert float(row[3]) == 0.0  # scene_id, im_id, obj_id, score, ...
+
+
 def test_evaluate_and_calibrate_take_the_working_range(sim, tmp_path, capsys):
     root, ckpt = sim
     argv = ["evaluate", str(ckpt), "--data", str(root), "--split", "all", "--out", str(tmp_path)]
