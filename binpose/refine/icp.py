@@ -368,7 +368,6 @@ def point_to_plane_icp(
     tukey_mm: float = 0.0,
     max_iterations: int = 30,
     tolerance: float = 1e-5,
-    workers: int = 1,
 ) -> tuple[np.ndarray, float, float]:
     """Point-to-plane ICP of ``source`` onto ``target``: open3d's legacy ``registration_icp``
     (same correspondences, Gauss-Newton step, update parametrisation and stopping rule),
@@ -394,8 +393,6 @@ def point_to_plane_icp(
             rule: converged to a point), or an earlier one (converged to a cycle: with a
             large correspondence distance the matches can flip back and forth between a
             few sets for ever, a waste of every further iteration).
-        workers: threads of the k-d tree queries (each point's answer does not depend
-            on them, so neither does the result).
 
     Returns:
         ``(T, fitness, rmse_mm)``: the (4, 4) transform F -> G, the share of source points
@@ -408,7 +405,7 @@ def point_to_plane_icp(
     pts = apply(T, source)
 
     def match(p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
-        d, idx = tree.query(p, k=1, distance_upper_bound=max_distance_mm, workers=workers)
+        d, idx = tree.query(p, k=1, distance_upper_bound=max_distance_mm)
         ok = np.isfinite(d)
         n = int(ok.sum())
         fitness = n / len(p) if len(p) else 0.0
@@ -468,12 +465,10 @@ def fit_score(
     Returns:
         The :class:`FitScore` (fitness, inlier RMSE, truncated least-squares cost).
     """
-    from scipy.spatial import cKDTree
-
-    mp, _ = sample_bin_model(model, model_points, seed)
+    _, _, tree = _model_samples(model, model_points, seed)
     T = _check_T(T_cam_bin, "T_cam_bin")
     points = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    return _score(points, cKDTree(mp), invert(T), float(tau_mm))
+    return _score(points, tree, invert(T), float(tau_mm))
 
 
 def _model_samples(model: BinModel, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, cKDTree]:
@@ -573,13 +568,11 @@ class IcpProblem:
         T = _check_T(T_cam_bin, "T_cam_bin")
         return _score(self.source_points, self.full_tree, invert(T), self.tau_mm)
 
-    def run(self, T_start: np.ndarray, workers: int = 1) -> tuple[np.ndarray, FitScore]:
+    def run(self, T_start: np.ndarray) -> tuple[np.ndarray, FitScore]:
         """Coarse-to-fine point-to-plane ICP from one start.
 
         Args:
             T_start: (4, 4) start pose ``T_cam_bin``, bin -> camera, mm.
-            workers: threads of the correspondence search (the result does not depend on
-                them).
 
         Returns:
             ``(T_cam_bin, score)``: the refined (4, 4) pose (rotation re-orthonormalised)
@@ -608,7 +601,6 @@ class IcpProblem:
                 tree=tree,
                 tukey_mm=min(dist, cfg.robust_kernel_mm) if cfg.robust_kernel_mm > 0 else 0.0,
                 max_iterations=cfg.max_iterations,
-                workers=workers,
             )
             if np.all(np.isfinite(T)):
                 T_bin_cam = T
