@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from testkit import save_tiny_checkpoint
+from testkit import save_tiny_checkpoint, simulate_root
 
 from binpose.bop import BOP_HEADER, models_info
 from binpose.cli import main
@@ -86,12 +86,9 @@ def test_extrinsic_files_and_units(tmp_path):
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-    from data_tools.simulator import simulate_dataset
 
     root = tmp_path_factory.mktemp("out") / "sim"
-    simulate_dataset(root, scenes=2, scans_per_scene=2, width=129, height=97, seed=3,
-                     synthetic_share=0.0, left_handed_share=0.0, bad_share=0.0,
-                     progress=False)  # fmt: skip
+    simulate_root(root, 2, 2, (129, 97), seed=3)
     ckpt = save_tiny_checkpoint(tmp_path_factory.mktemp("ck") / "best.pt", 18)
     return root, ckpt
 

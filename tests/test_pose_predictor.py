@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from testkit import save_tiny_checkpoint
+from testkit import save_tiny_checkpoint, simulate_root
 
 from binpose.pose import Pose
 from binpose.predictor import Pose as PredictorPose
@@ -17,13 +17,7 @@ from binpose.viz.review import PoseEstimate
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     """One real-like scene, 1 scan at 129 x 97 (bin.stl beside it), seed 32."""
-    from data_tools.simulator import simulate_dataset
-
-    out = tmp_path_factory.mktemp("pose") / "sim"
-    simulate_dataset(out, scenes=1, scans_per_scene=1, width=129, height=97, seed=32,
-                     synthetic_share=0.0, left_handed_share=0.0, bad_share=0.0,
-                     progress=False)  # fmt: skip
-    return out
+    return simulate_root(tmp_path_factory.mktemp("pose") / "sim", 1, 1, (129, 97), seed=32).root
 
 
 @pytest.fixture(scope="module")

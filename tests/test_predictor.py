@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import torch
-from testkit import save_tiny_checkpoint
+from testkit import save_tiny_checkpoint, simulate_root
 
 from binpose.cli import main
 from binpose.errors import CheckpointError, ScanFormatError
@@ -20,22 +20,7 @@ from binpose.scans.types import Scan
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     """One real-like scene, 2 scans at 129 x 97 (bin.stl beside them), seed 31."""
-    from data_tools.simulator import simulate_dataset
-
-    out = tmp_path_factory.mktemp("pred") / "sim"
-    simulate_dataset(
-        out,
-        scenes=1,
-        scans_per_scene=2,
-        width=129,
-        height=97,
-        seed=31,
-        synthetic_share=0.0,
-        left_handed_share=0.0,
-        bad_share=0.0,
-        progress=False,
-    )
-    return out
+    return simulate_root(tmp_path_factory.mktemp("pred") / "sim", 1, 2, (129, 97), seed=31).root
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ import hashlib
 import re
 
 import pytest
+from testkit import simulate_root
 
 from binpose.checkpoint import load_checkpoint
 from binpose.errors import CheckpointError
@@ -66,11 +67,8 @@ def test_the_positions_only_companion_is_shipped_described_and_used(tmp_path, ca
     assert p.companion.calibration_info["fitted_for_this_model"]
     # an XYZ-only scan of a simulated bin: answered (not refused), by the companion
     from binpose.scans import read_scan
-    from data_tools.simulator import simulate_dataset
 
-    simulate_dataset(tmp_path / "sim", scenes=1, scans_per_scene=1, width=258, height=193,
-                     seed=4243, synthetic_share=0.0, left_handed_share=0.0, bad_share=0.0,
-                     progress=False)  # fmt: skip
+    simulate_root(tmp_path / "sim", 1, 1, (258, 193), seed=4243)
     scan = read_scan(next((tmp_path / "sim").glob("*/scan_000.txt")))
     npy = tmp_path / "frame.npy"
     np.save(npy, scan.xyz)

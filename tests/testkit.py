@@ -11,11 +11,14 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from binpose.scans.stl import box_corners
+
+if TYPE_CHECKING:
+    from data_tools.simulator.dataset import SimulationSummary
 
 # the bin box (mm, bin frame) the simulator's grey box and the tests' scenes use
 GREY_BOX = (np.array([-300.0, -200.0, -42.0]), np.array([300.0, 200.0, 68.0]))
@@ -74,6 +77,34 @@ def write_binary_stl(path: Path, lo: np.ndarray, hi: np.ndarray) -> None:
         fh.write(b"binpose test box".ljust(80, b" "))
         fh.write(np.uint32(len(faces)).tobytes())
         fh.write(rec.tobytes())
+
+
+def simulate_root(
+    root: Path,
+    scenes: int,
+    scans_per_scene: int,
+    size: tuple[int, int],
+    seed: int,
+    **settings: Any,
+) -> SimulationSummary:
+    """A simulated root at ``size`` = (width, height) px, by default of real-like scans
+    (no synthetic scenes, no left-handed or failed annotations) and without a progress bar;
+    ``settings`` are further ``data_tools.simulator.simulate_dataset`` arguments (they win
+    over those defaults). Returns its summary (``.root`` is ``root``)."""
+    from data_tools.simulator import simulate_dataset
+
+    options: dict[str, Any] = {
+        "synthetic_share": 0.0,
+        "left_handed_share": 0.0,
+        "bad_share": 0.0,
+        "progress": False,
+    }
+    options.update(settings)
+    width, height = size
+    return simulate_dataset(
+        root, scenes=scenes, scans_per_scene=scans_per_scene, width=width, height=height,
+        seed=seed, **options,
+    )  # fmt: skip
 
 
 def save_tiny_checkpoint(

@@ -1,5 +1,5 @@
-"""Command-line options shared by several commands, declared once: the checkpoint, the
-device, the refinement, the training precision, the output frame, BOP, the bin."""
+"""Command-line options shared by several commands, declared once: the subcommand's parser, the
+checkpoint, the device, the refinement, the training precision, the output frame, BOP, the bin."""
 
 from __future__ import annotations
 
@@ -16,6 +16,26 @@ CHECKPOINT_HELP = (
     "a binpose .pt file, an .onnx from binpose export, or 'pretrained' (the model shipped "
     "with binpose)"
 )
+
+
+def add_command(
+    sub: argparse._SubParsersAction,
+    name: str,
+    *,
+    help: str,
+    description: str,
+    epilog: str | None = None,
+) -> argparse.ArgumentParser:
+    """One subcommand's parser: ``help`` for the command list, ``description`` and
+    ``epilog`` printed as written (line breaks kept) by ``--help``."""
+    parser: argparse.ArgumentParser = sub.add_parser(
+        name,
+        help=help,
+        description=description,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    return parser
 
 
 def add_checkpoint_arg(p: argparse.ArgumentParser, help: str = CHECKPOINT_HELP) -> None:

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from binpose.cli import _outputs as shared
+
 DESCRIPTION = """\
 The bin catalogue: the bins --bin names on predict, evaluate, view, calibrate and serve
 (and POST /predict?bin=NAME). Refinement and verification align the named bin's mesh to
@@ -35,14 +37,12 @@ examples:
 """
 
 
+HELP = "the bin catalogue: add your bins (mesh or size), list, show, remove"
+"""The one-line help of the command in ``binpose --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "bins",
-        help="the bin catalogue: add your bins (mesh or size), list, show, remove",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "bins", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.set_defaults(func=lambda _args: p.print_help() or 2)
     cmds = p.add_subparsers(dest="bins_command", metavar="ACTION")
 

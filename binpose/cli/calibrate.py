@@ -7,6 +7,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from binpose.cli import _outputs as shared
+
 DESCRIPTION = """\
 Fit the calibrated confidence and the verified threshold of a checkpoint on annotated
 scans it was not trained on (and that you do not report figures on).
@@ -31,22 +33,13 @@ examples:
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import (
-        add_bin_args,
-        add_checkpoint_arg,
-        add_device_arg,
-        add_z_range_arg,
-    )
+HELP = "fit a checkpoint's confidence and verified threshold on annotated scans"
+"""The one-line help of the command in ``binpose --help``."""
 
-    p = sub.add_parser(
-        "calibrate",
-        help="fit a checkpoint's confidence and verified threshold on annotated scans",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    add_checkpoint_arg(p)
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = shared.add_command(sub, "calibrate", help=HELP, description=DESCRIPTION, epilog=EPILOG)
+    shared.add_checkpoint_arg(p)
     p.add_argument("--data", type=Path, required=True, metavar="ROOT", help="annotated scans")
     p.add_argument(
         "--out",
@@ -60,9 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=0.995,
         help="share of verified poses that must be correct on these scans (default: 0.995)",
     )
-    add_z_range_arg(p)
-    add_bin_args(p, roi=False, fill=False)
-    add_device_arg(p)
+    shared.add_z_range_arg(p)
+    shared.add_bin_args(p, roi=False, fill=False)
+    shared.add_device_arg(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -70,7 +63,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from binpose._deps import require
     from binpose.bins.catalogue import AUTO
-    from binpose.cli._outputs import bin_choice, z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.calibrate import collect_calibration_samples
     from binpose.evaluation.evaluate import select_entries
@@ -83,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bin is not None and args.bin.strip().lower() == AUTO:
         raise BinposeError("--bin auto: calibrate against one bin; name it (or leave --bin out)")
     require("sklearn", "binpose calibrate")  # before the predictions over --data
-    chosen_bin = bin_choice(args.bin)
+    chosen_bin = shared.bin_choice(args.bin)
     checkpoint = resolve_checkpoint(args.checkpoint)
     out = args.out or calibration_path_for(checkpoint)
     if args.out is None and is_shipped_model(checkpoint):
@@ -96,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         checkpoint, device=args.device, calibration=False, companion=False
     ).set_defaults(bin_model=chosen_bin)
     samples = collect_calibration_samples(
-        predictor, entries, progress=not args.no_progress, z_range_mm=z_range_from_args(args)
+        predictor, entries, progress=not args.no_progress, z_range_mm=shared.z_range_from_args(args)
     )
     for path, reason in samples.skipped:
         print(f"warning: skipped {path}: {reason}", file=sys.stderr)

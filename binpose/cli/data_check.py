@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from binpose.cli import _outputs as shared
+
 CHECK_DESCRIPTION = """\
 Check dataset roots in the bin dataset's format before training: scans per scene, skipped
 files (failed annotations such as scan_003_bad.txt, method outputs such as
@@ -41,13 +43,12 @@ def _add_roots(p: argparse.ArgumentParser) -> None:
     )
 
 
+CHECK_HELP = "check dataset roots and report every problem (exit 1 when any)"
+INDEX_HELP = "write the dataset index JSON (paths, transforms, splits)"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "check",
-        help="check dataset roots and report every problem (exit 1 when any)",
-        description=CHECK_DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "check", help=CHECK_HELP, description=CHECK_DESCRIPTION)
     _add_roots(p)
     p.add_argument(
         "--real-only",
@@ -57,12 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     p.set_defaults(func=run_check)
 
-    q = sub.add_parser(
-        "index",
-        help="write the dataset index JSON (paths, transforms, splits)",
-        description=INDEX_DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    q = shared.add_command(sub, "index", help=INDEX_HELP, description=INDEX_DESCRIPTION)
     _add_roots(q)
     q.add_argument(
         "--real-only", action="store_true", help="leave out synthetic scenes (default: keep)"

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from binpose.cli import _outputs as shared
+
 DESCRIPTION = """\
 Simulate a PhoXi-class structured-light scanner looking at industrial bins and write a
 dataset root in the bin dataset's exact format: one folder per scene with bin.stl (the
@@ -39,13 +41,12 @@ The same arguments and --seed give identical arrays. Examples:
   binpose data check data/sim"""
 
 
+HELP = "write a simulated dataset root in the bin dataset's format"
+"""The one-line help of the command in ``binpose --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "simulate",
-        help="write a simulated dataset root in the bin dataset's format",
-        description=DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "simulate", help=HELP, description=DESCRIPTION)
     _add_layout_arguments(p)
     _add_share_arguments(p)
     _add_scene_arguments(p)

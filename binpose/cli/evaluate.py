@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.cli import _outputs as shared
+
 if TYPE_CHECKING:
     from binpose.pose import Pose
     from binpose.predictor import Predictor
@@ -48,25 +50,14 @@ examples:
 """
 
 
+HELP = "the paper's table (mean/median/mAA, translation) for checkpoints on a root"
+"""The one-line help of the command in ``binpose --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import (
-        add_bin_args,
-        add_bin_decode_arg,
-        add_bop_arg,
-        add_device_arg,
-        add_frame_args,
-        add_refine_arg,
-        add_z_range_arg,
-    )
     from binpose.evaluation.evaluate import SPLIT_CHOICES
 
-    p = sub.add_parser(
-        "evaluate",
-        help="the paper's table (mean/median/mAA, translation) for checkpoints on a root",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "evaluate", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.add_argument(
         "checkpoints",
         nargs="+",
@@ -79,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--split", choices=SPLIT_CHOICES, default="test", help="which entries (default: test)"
     )
     p.add_argument("--real-only", action="store_true", help="only real (non-synthetic) scenes")
-    add_refine_arg(
+    shared.add_refine_arg(
         p, default="none", help="also refine with ICP and report before/after (default: none)"
     )
     p.add_argument("--json", action="store_true", help="print a JSON list instead of the table")
@@ -89,7 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="report folder (default: <first checkpoint's folder>/eval_<split>)",
     )
-    add_device_arg(p)
+    shared.add_device_arg(p)
     p.add_argument("--batch-size", type=int, default=8, help="scans per forward (default: 8)")
     p.add_argument(
         "--strict",
@@ -97,26 +88,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="stop at the first bad scan instead of skipping and listing it",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    add_bin_args(p)
-    add_frame_args(p)
-    add_bop_arg(p)
-    add_z_range_arg(p)
-    add_bin_decode_arg(p, training=False)
+    shared.add_bin_args(p)
+    shared.add_frame_args(p)
+    shared.add_bop_arg(p)
+    shared.add_z_range_arg(p)
+    shared.add_bin_decode_arg(p, training=False)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import apply_bin_args, bin_choice, frame_from_args, z_range_from_args
     from binpose.errors import BinposeError
     from binpose.evaluation.evaluate import evaluate_checkpoints, select_entries
     from binpose.evaluation.report import markdown_report, results_json, write_reports
 
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
-    frame = frame_from_args(args)
+    frame = shared.frame_from_args(args)
     entries = select_entries(args.data, args.split, args.real_only)
-    bin_choice(args.bin)  # an unknown --bin is refused before any model loads
+    shared.bin_choice(args.bin)  # an unknown --bin is refused before any model loads
     writers: dict[int, BinBopWriter] = {}
 
     def collect(predictor: Predictor, scan: Scan, pose: Pose) -> None:
@@ -144,9 +134,9 @@ def run(args: argparse.Namespace) -> int:
         skip_bad=not args.strict,
         output_frame=None if frame.is_camera else frame,
         on_pose=collect,
-        z_range_mm=z_range_from_args(args),
+        z_range_mm=shared.z_range_from_args(args),
         bin_decode=args.bin_decode,
-        configure=lambda predictor: apply_bin_args(predictor, args, frame),
+        configure=lambda predictor: shared.apply_bin_args(predictor, args, frame),
     )
     for writer in writers.values():
         print(f"BOP results: {writer.write()[0]}", file=sys.stderr)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from binpose.cli import _outputs as shared
+
 DESCRIPTION = """\
 Export a checkpoint's network to ONNX (torch.onnx.export), for onnxruntime or any other
 ONNX runtime. The graph takes `input` (N, C, H, W) float32, the network input that
@@ -33,18 +35,17 @@ examples:
 """
 
 
+HELP = "export a checkpoint's network to ONNX (with binpose's metadata), checked"
+"""The one-line help of the command in ``binpose --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_checkpoint_arg
     from binpose.model.onnx_export import DEFAULT_TOLERANCE
 
-    p = sub.add_parser(
-        "export",
-        help="export a checkpoint's network to ONNX (with binpose's metadata), checked",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = shared.add_command(sub, "export", help=HELP, description=DESCRIPTION, epilog=EPILOG)
+    shared.add_checkpoint_arg(
+        p, "a binpose .pt file, or 'pretrained' (the model shipped with binpose)"
     )
-    add_checkpoint_arg(p, "a binpose .pt file, or 'pretrained' (the model shipped with binpose)")
     p.add_argument(
         "--onnx", type=Path, required=True, metavar="OUT.onnx", help="the ONNX file to write"
     )

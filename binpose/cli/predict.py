@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.cli import _outputs as shared
+
 if TYPE_CHECKING:
     from collections.abc import Iterable
 
@@ -56,25 +58,13 @@ examples:
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import (
-        add_bin_args,
-        add_bop_arg,
-        add_checkpoint_arg,
-        add_device_arg,
-        add_frame_args,
-        add_refine_arg,
-        add_z_range_arg,
-    )
+HELP = "estimate the bin pose in scans: refined, verified, with a confidence"
+"""The one-line help of the command in ``binpose --help``."""
 
-    p = sub.add_parser(
-        "predict",
-        help="estimate the bin pose in scans: refined, verified, with a confidence",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    add_checkpoint_arg(p)
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = shared.add_command(sub, "predict", help=HELP, description=DESCRIPTION, epilog=EPILOG)
+    shared.add_checkpoint_arg(p)
     p.add_argument(
         "scans",
         nargs="+",
@@ -91,13 +81,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="width x height of PLY/PCD point clouds that do not say it (one point per pixel, "
         "row-major)",
     )
-    add_refine_arg(
+    shared.add_refine_arg(
         p,
         default="icp",
         help="icp: refine the hypotheses and keep the best-verified pose; none: the network's "
         "pose as it is (still verified) (default: icp)",
     )
-    add_z_range_arg(p)
+    shared.add_z_range_arg(p)
     p.add_argument("--json", action="store_true", help="print a JSON list of poses")
     p.add_argument(
         "--out",
@@ -110,10 +100,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-write", action="store_true", help="do not write prediction_scan_NNN.txt files"
     )
-    add_bin_args(p)
-    add_frame_args(p)
-    add_bop_arg(p)
-    add_device_arg(p)
+    shared.add_bin_args(p)
+    shared.add_frame_args(p)
+    shared.add_bop_arg(p)
+    shared.add_device_arg(p)
     p.set_defaults(func=run)
 
 
@@ -203,23 +193,17 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from binpose.bop import BinBopWriter
-    from binpose.cli._outputs import (
-        apply_bin_args,
-        bin_choice,
-        frame_from_args,
-        z_range_from_args,
-    )
     from binpose.errors import BinposeError, ScanFormatError
     from binpose.io_utils import atomic_write_text
     from binpose.predictor import Predictor
     from binpose.scans import MissingSizeError, collect_scan_paths, read_any_scan, write_prediction
 
-    z_range = z_range_from_args(args)
-    frame = frame_from_args(args)
-    bin_choice(args.bin)  # an unknown --bin is refused before any scan or model is read
+    z_range = shared.z_range_from_args(args)
+    frame = shared.frame_from_args(args)
+    shared.bin_choice(args.bin)  # an unknown --bin is refused before any scan or model is read
     paths = collect_scan_paths(args.scans)
     predictor = Predictor.from_checkpoint(args.checkpoint, device=args.device, refine=args.refine)
-    apply_bin_args(predictor, args, frame)
+    shared.apply_bin_args(predictor, args, frame)
     bop = None if args.bop_csv is None else BinBopWriter(args.bop_csv)
     results = []
     # a progress bar when a folder was given (on stderr, so --json stays clean)

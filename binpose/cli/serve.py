@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError, CheckpointError
 
 if TYPE_CHECKING:
@@ -67,16 +68,12 @@ def _default(field: str, shown: object) -> str:
     return f"(default: ${env} or {shown})"
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.cli._outputs import add_device_arg, add_refine_arg
+HELP = "serve a checkpoint over HTTP (POST /predict) with uvicorn"
+"""The one-line help of the command in ``binpose --help``."""
 
-    p = sub.add_parser(
-        "serve",
-        help="serve a checkpoint over HTTP (POST /predict) with uvicorn",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = shared.add_command(sub, "serve", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.add_argument(
         "--checkpoint",
         type=Path,
@@ -93,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help=f"worker processes, each with its own model {_default('workers', 1)}",
     )
-    add_refine_arg(
+    shared.add_refine_arg(
         p,
         default=None,
         help="default refinement (icp: the hypotheses refined, the best-verified pose kept; "
@@ -131,7 +128,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="log every served scan and pose to a rerun recording file or a viewer at "
         f"host:port, off the request path {_default('rerun', 'off')}",
     )
-    add_device_arg(p, default=None, help=f"torch device {_default('device', 'cpu')}")
+    shared.add_device_arg(p, default=None, help=f"torch device {_default('device', 'cpu')}")
     p.add_argument(
         "--max-upload-bytes",
         type=int,

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import TYPE_CHECKING, Any
 
+from binpose.cli import _outputs as shared
+
 if TYPE_CHECKING:
     from binpose.training.runs import TrainOptions
 
@@ -83,22 +85,20 @@ def _epilog(p: argparse.ArgumentParser) -> str:
     return EPILOG.format(paper="\n".join(_fill(words, "  - ", "    ") for words in items))
 
 
+HELP = "train rotation (+ translation) heads on bin-dataset roots"
+DESCRIPTION = """\
+Train one ResNet18 pose network per rotation head on one or more dataset roots
+in the bin dataset's format. After every epoch a validation pass measures the
+symmetry-aware rotation error (mean, median, mAA@5/10/20) and the translation
+error (mm); best.pt keeps the epoch with the lowest mean rotation error (or, with
+--select-by loss, the lowest validation loss)."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     from binpose.training.runs import TrainOptions
 
     d = TrainOptions(train_roots=[]).resolved()  # the defaults, defined once there
-    p = sub.add_parser(
-        "train",
-        help="train rotation (+ translation) heads on bin-dataset roots",
-        description=(
-            "Train one ResNet18 pose network per rotation head on one or more dataset roots\n"
-            "in the bin dataset's format. After every epoch a validation pass measures the\n"
-            "symmetry-aware rotation error (mean, median, mAA@5/10/20) and the translation\n"
-            "error (mm); best.pt keeps the epoch with the lowest mean rotation error (or, with\n"
-            "--select-by loss, the lowest validation loss)."
-        ),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "train", help=HELP, description=DESCRIPTION)
     _add_data_arguments(p, d)
     _add_input_arguments(p, d)
     _add_optimiser_arguments(p, d)
@@ -261,7 +261,6 @@ def _add_start_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """The network: trunk, heads, translation, the binned heads' decoding."""
-    from binpose.cli._outputs import add_bin_decode_arg
 
     p.add_argument(
         "--trunk",
@@ -287,12 +286,11 @@ def _add_model_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         default=d.translation_weight,
         help="weight of the translation L1 loss on the normalised target (default 1)",
     )
-    add_bin_decode_arg(p, training=True)
+    shared.add_bin_decode_arg(p, training=True)
 
 
 def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """Augmentation, data loading, precision, device, progress bars."""
-    from binpose.cli._outputs import add_device_arg, add_precision_arg
 
     p.add_argument(
         "--augment",
@@ -307,14 +305,14 @@ def _add_runtime_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
         help="DataLoader worker processes (default 0: the scans are cached in memory, and "
         "loading in the training process was fastest on 2 cores)",
     )
-    add_precision_arg(
+    shared.add_precision_arg(
         p,
         default=d.precision,
         help="auto = bf16 autocast (+ channels-last) where bf16 is native (AVX512-BF16/AMX "
         "CPUs, Ampere+ GPUs; 2-4x faster on the CPU, same accuracy in our bench), else fp32 "
         "(default auto)",
     )
-    add_device_arg(
+    shared.add_device_arg(
         p,
         default=d.device,
         choices=("auto", "cpu", "cuda"),

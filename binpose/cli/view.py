@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.cli import _outputs as shared
+
 if TYPE_CHECKING:
     from binpose.viz.sources import PoseSource
 
@@ -40,14 +42,12 @@ examples:
 SPLITS = ("all", "train", "val")
 
 
+HELP = "rerun recording of scans, annotations and predictions + a review report"
+"""The one-line help of the command in ``binpose --help``."""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "view",
-        help="rerun recording of scans, annotations and predictions + a review report",
-        description=DESCRIPTION,
-        epilog=EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = shared.add_command(sub, "view", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.add_argument("roots", nargs="+", type=Path, metavar="ROOT", help="dataset root(s)")
     _add_prediction_args(p)
     _add_sink_args(p)
@@ -60,7 +60,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _add_prediction_args(p: argparse.ArgumentParser) -> None:
     """Where the predicted poses come from: ``--checkpoint`` | ``--predictions``,
     ``--refine``, ``--device``."""
-    from binpose.cli._outputs import add_device_arg, add_refine_arg
 
     src = p.add_mutually_exclusive_group()
     src.add_argument(
@@ -77,13 +76,12 @@ def _add_prediction_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="show the prediction_scan_NNN.txt files beside the scans (default: off)",
     )
-    add_refine_arg(
+    shared.add_refine_arg(
         p, default="none", help="with --checkpoint: also show the ICP-refined pose (default: none)"
     )
-    add_device_arg(p, help="torch device for --checkpoint (default: cpu)")
-    from binpose.cli._outputs import add_bin_args
+    shared.add_device_arg(p, help="torch device for --checkpoint (default: cpu)")
 
-    add_bin_args(p)
+    shared.add_bin_args(p)
 
 
 def _add_sink_args(p: argparse.ArgumentParser) -> None:
@@ -204,11 +202,10 @@ def build_sources(args: argparse.Namespace) -> list[PoseSource]:
         return [PredictionFileSource()]
     if not args.checkpoint:
         return []
-    from binpose.cli._outputs import apply_bin_args
     from binpose.predictor import Predictor
 
     predictors = [
-        apply_bin_args(Predictor.from_checkpoint(p, device=args.device), args)
+        shared.apply_bin_args(Predictor.from_checkpoint(p, device=args.device), args)
         for p in args.checkpoint
     ]
     labels = source_labels(args.checkpoint, [str(pr.config.name) for pr in predictors])
@@ -225,9 +222,8 @@ def run(args: argparse.Namespace) -> int:
     from binpose.viz.review import ReviewThresholds
 
     require("rerun", "binpose view")  # before any scan or checkpoint is read
-    from binpose.cli._outputs import bin_choice
 
-    bin_choice(args.bin)  # an unknown --bin is refused before anything is read
+    shared.bin_choice(args.bin)  # an unknown --bin is refused before anything is read
 
     out = args.out
     if out is None and not args.spawn and args.connect is None:

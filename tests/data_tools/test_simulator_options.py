@@ -6,6 +6,7 @@ import dataclasses
 import inspect
 
 import pytest
+from testkit import simulate_root
 
 from binpose.errors import BinposeError
 from data_tools.simulator import (
@@ -85,19 +86,8 @@ def test_bad_values_are_refused_and_nothing_is_written(tmp_path, kwargs, match):
 
 
 def test_the_plan_is_exact_and_disjoint(tmp_path):
-    summary = simulate_dataset(
-        tmp_path / "r",
-        scenes=2,
-        scans_per_scene=5,
-        width=32,
-        height=24,
-        seed=3,
-        synthetic_share=0.0,
-        left_handed_share=0.4,
-        bad_share=0.3,
-        clutter=False,
-        progress=False,
-    )
+    shares = {"left_handed_share": 0.4, "bad_share": 0.3}
+    summary = simulate_root(tmp_path / "r", 2, 5, (32, 24), 3, clutter=False, **shares)
     assert len(summary.left_handed) == 4 and len(summary.bad) == 3  # round(share * 10)
     assert not set(summary.left_handed) & set(summary.bad)
     assert all(p.name.endswith("_bad.txt") for p in summary.bad)

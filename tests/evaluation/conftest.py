@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from testkit import save_tiny_checkpoint
+from testkit import save_tiny_checkpoint, simulate_root
 
 
 def make_checkpoint(path, config_id: int, seed: int = 0):
@@ -20,22 +20,10 @@ def make_checkpoint(path, config_id: int, seed: int = 0):
 @pytest.fixture(scope="session")
 def sim_root(tmp_path_factory):
     """2 scenes x 3 scans at 129 x 97 (one scene synthetic-like), seed 21."""
-    from data_tools.simulator import simulate_dataset
-
     root = tmp_path_factory.mktemp("eval") / "sim"
-    simulate_dataset(
-        root,
-        scenes=2,
-        scans_per_scene=3,
-        width=129,
-        height=97,
-        seed=21,
-        synthetic_share=0.5,
-        left_handed_share=0.34,
-        bad_share=0.0,
-        progress=False,
-    )
-    return root
+    return simulate_root(
+        root, 2, 3, (129, 97), 21, synthetic_share=0.5, left_handed_share=0.34
+    ).root
 
 
 @pytest.fixture(scope="session")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from testkit import save_tiny_checkpoint
+from testkit import save_tiny_checkpoint, simulate_root
 
 from binpose.checkpoint import load_checkpoint
 from binpose.cli import main
@@ -40,13 +40,7 @@ MAX_T_MM = 1.0
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     """One simulated real-like scene, 3 scans at 258 x 193 (the pretrained model's scans)."""
-    from data_tools.simulator import simulate_dataset
-
-    out = tmp_path_factory.mktemp("onnx_sim") / "sim"
-    simulate_dataset(out, scenes=1, scans_per_scene=3, width=258, height=193, seed=7,
-                     synthetic_share=0.0, left_handed_share=0.0, bad_share=0.0,
-                     progress=False)  # fmt: skip
-    return out
+    return simulate_root(tmp_path_factory.mktemp("onnx_sim") / "sim", 1, 3, (258, 193), seed=7).root
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import simulate_root
 
 from binpose.metrics import rotation_error_deg
 from binpose.refine import (
@@ -43,21 +44,9 @@ def _perturb(T: np.ndarray, deg: float, mm: float, seed: int) -> np.ndarray:
 def sim_scan(tmp_path_factory):
     """One real-like grey-box scan at 172 x 129, its bin.stl and its ground truth."""
     from binpose.scans import read_scan
-    from data_tools.simulator import simulate_dataset
 
     root = tmp_path_factory.mktemp("icp") / "sim"
-    simulate_dataset(
-        root,
-        scenes=1,
-        scans_per_scene=1,
-        width=172,
-        height=129,
-        seed=11,
-        synthetic_share=0.0,
-        left_handed_share=0.0,
-        bad_share=0.0,
-        progress=False,
-    )
+    simulate_root(root, 1, 1, (172, 129), seed=11)
     (txt,) = sorted(root.glob("*/scan_000.txt"))
     scan = read_scan(txt)
     return scan, load_bin_model(Path(txt).parent / "bin.stl")
