@@ -43,7 +43,13 @@ HELP = "the bin catalogue: add your bins (mesh or size), list, show, remove"
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = shared.add_command(sub, "bins", help=HELP, description=DESCRIPTION, epilog=EPILOG)
-    p.set_defaults(func=lambda _args: p.print_help() or 2)
+
+    def usage(_args: argparse.Namespace) -> int:
+        """``binpose bins`` without an action: the help, exit status 2."""
+        p.print_help()
+        return 2
+
+    p.set_defaults(func=usage)
     cmds = p.add_subparsers(dest="bins_command", metavar="ACTION")
 
     add = cmds.add_parser(
