@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         f"green: annotation   orange: network ({net.rotation_deg:.1f} deg, "
         f"{net.translation_mm:.0f} mm)",
         f"red: final ({fin.rotation_deg:.1f} deg, {fin.translation_mm:.0f} mm), "
-        f"{(pose.refinement or {}).get('chosen', 'network')}",
+        f"{'network' if pose.refinement is None else pose.refinement.chosen.source}",
         f"verified {pose.verified}: {pose.unverified_reason or 'confidence above the threshold'}",
         f"valid pixels {100 * scan.valid_fraction:.0f} %",
     ]

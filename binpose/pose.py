@@ -31,6 +31,8 @@ from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
 if TYPE_CHECKING:
     from binpose.frames import OutputFrame
+    from binpose.refine.select import Selection
+    from binpose.refine.verify import Verification
 
 __all__ = ["REFINE_MODES", "Pose", "PoseErrors", "RefineMode", "check_refine_mode"]
 
@@ -93,10 +95,11 @@ class Pose:
         timing_ms: ``{"preprocess", "inference", "refine", "total"}`` in ms for a predicted
             pose ("refine" is refinement and verification; in a batch, inference is the
             batch's forward time divided by the batch size); empty when not measured.
-        refinement: refinement diagnostics (:meth:`binpose.refine.Selection.to_dict`: the
-            candidates and the choice), or None when refinement was not asked for.
-        verification: the pose's verification (:meth:`binpose.refine.Verification.to_dict`),
-            or None.
+        refinement: the refinement's :class:`~binpose.refine.select.Selection` (the
+            hypotheses tried, their verifications, the one chosen and why; ``to_dict``
+            and JSON through :meth:`to_dict`), or None when refinement was not asked for.
+        verification: the pose's :class:`~binpose.refine.verify.Verification` (its
+            shares, margins and free directions), or None when it was not verified.
         head_confidence: the rotation head's own score (Sym 10D's eigenvalue gap), or None.
         dropped_pixels: pixels dropped as physically impossible, by reason
             (:meth:`binpose.scans.DroppedPixels.to_dict`), or None when not known.
@@ -136,8 +139,8 @@ class Pose:
     network: Pose | None = None
     valid_pixel_fraction: float | None = None
     timing_ms: dict[str, float] = field(default_factory=dict)
-    refinement: JsonDict | None = None
-    verification: JsonDict | None = None
+    refinement: Selection | None = None
+    verification: Verification | None = None
     head_confidence: float | None = None
     dropped_pixels: JsonDict | None = None
     calibration: JsonDict | None = None
@@ -197,9 +200,9 @@ class Pose:
     def ambiguous(self) -> bool | None:
         """Whether the scan leaves a direction of this pose free (never verified then);
         None when the pose was not verified against its scan."""
-        if self.verification is None or self.verification.get("free") is None:
+        if self.verification is None or self.verification.free is None:
             return None
-        return bool(self.verification["free"])
+        return bool(self.verification.free)
 
     @property
     def free_directions(self) -> list[str]:
@@ -208,7 +211,7 @@ class Pose:
         or not verified."""
         if self.verification is None:
             return []
-        return list(self.verification.get("free") or [])
+        return list(self.verification.free or [])
 
     @property
     def unverified_reason(self) -> str | None:
@@ -216,8 +219,8 @@ class Pose:
         judged)."""
         if self.verified is not False:
             return None
-        v = self.verification or {}
-        if v.get("pinhole") is False:
+        v = self.verification
+        if v is not None and not v.pinhole:
             return "the scan's pixel grid is not a pinhole camera's: its check is unreliable"
         free = self.free_directions
         if free:
@@ -226,7 +229,11 @@ class Pose:
             return f"ambiguous: the scan fits the pose as well {said}"
         conf = self.confidence
         if conf is None or conf != conf:
-            return "no calibration: no confidence" if v else "not verified against the scan"
+            return (
+                "no calibration: no confidence"
+                if v is not None
+                else "not verified against the scan"
+            )
         thr = (self.calibration or {}).get("threshold")
         below = "" if thr is None else f" below the threshold {thr:.2f}"
         return f"confidence {conf:.2f}{below}"
@@ -304,7 +311,7 @@ class Pose:
             "ambiguous": self.ambiguous,
             "free_directions": self.free_directions,
             "unverified_reason": self.unverified_reason,
-            "verification": self.verification,
+            "verification": None if self.verification is None else self.verification.to_dict(),
             "head_confidence": self.head_confidence,
             "valid_pixel_fraction": self.valid_pixel_fraction,
             "dropped_pixels": self.dropped_pixels,
@@ -314,7 +321,7 @@ class Pose:
                 "rotation_matrix": self.R_network.tolist(),
                 "translation_mm": self.t_network_mm.tolist(),
             },
-            "refinement": self.refinement,
+            "refinement": None if self.refinement is None else self.refinement.to_dict(),
             "translation_source": self.translation_source,
             "bin": self.bin,
             "fill": self.fill,

@@ -61,7 +61,7 @@ if TYPE_CHECKING:
     from binpose.refine.confidence import Calibration
     from binpose.refine.context import RefineContext
     from binpose.refine.icp import IcpConfig
-    from binpose.refine.select import RefineConfig
+    from binpose.refine.select import RefineConfig, Selection
     from binpose.refine.verify import Verification
     from binpose.scans.roi import Roi
 
@@ -122,7 +122,7 @@ class _Aligned(NamedTuple):
     T: np.ndarray  # (4, 4) bin -> camera, mm
     refined: bool
     verification: Verification
-    refinement: dict[str, Any] | None
+    refinement: Selection | None
     confidence: float
     verified: bool
     model: BinModel
@@ -575,7 +575,7 @@ class Predictor:
                 "total": prep_ms + infer_ms + refine_ms,
             },
             refinement=refinement,
-            verification=verification.to_dict(),
+            verification=verification,
             head_confidence=head_confidence,
             dropped_pixels=None if scan.dropped is None else scan.dropped.to_dict(),
             calibration=dict(self.calibration_info),
@@ -608,7 +608,7 @@ class Predictor:
         if mode == "icp":
             sel = context.refine(network.T_cam_bin)
             source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
-            verification, refinement = sel.verification, sel.to_dict()
+            verification, refinement = sel.verification, sel
         else:
             source, T, refined = network.source, network.T_cam_bin, False
             verification, refinement = context.verify(T), None

@@ -212,15 +212,19 @@ def test_the_reason_a_pose_is_not_verified():
     import numpy as np
 
     from binpose.pose import Pose
+    from binpose.refine.verify import Verification
 
-    ver = {"pinhole": True, "free": ["x", "yaw90"]}
+    def checked(free: tuple[str, ...]) -> Verification:
+        return Verification(0.5, 900, 0.6, 0.05, 0.0, 0.05, 1.1, free=free)
+
+    ver = checked(("x", "yaw90"))
     p = Pose("network+icp", np.eye(3), [0, 0, 1000], verified=False, confidence=0.9,
              verification=ver)  # fmt: skip
     assert p.ambiguous is True and p.free_directions == ["x", "yaw90"]
     assert p.unverified_reason == (
         "ambiguous: the scan fits the pose as well slid along x, turned by 90 deg"
     )
-    pinned = {"pinhole": True, "free": []}
+    pinned = checked(())
     low = Pose("network", np.eye(3), [0, 0, 1000], verified=False, confidence=0.3,
                verification=pinned, calibration={"threshold": 0.7})  # fmt: skip
     assert (
@@ -228,6 +232,6 @@ def test_the_reason_a_pose_is_not_verified():
         and low.unverified_reason == "confidence 0.30 below the threshold 0.70"
     )
     ok = Pose("network", np.eye(3), [0, 0, 1000], verified=True, confidence=0.99,
-              verification={"pinhole": True, "free": []})  # fmt: skip
+              verification=checked(()))  # fmt: skip
     assert ok.unverified_reason is None and ok.to_dict()["unverified_reason"] is None
     assert Pose("network", np.eye(3), [0, 0, 1]).ambiguous is None  # never checked

@@ -55,7 +55,7 @@ def test_final_pose_holds_the_network_pose(root, predictor):
 def test_refined_pose_is_labelled_by_the_chosen_candidate(root, predictor):
     pose = predictor.predict(_scan(root), refine="icp")
     assert pose.refinement is not None
-    assert pose.source == pose.refinement["chosen"]
+    assert pose.source == pose.refinement.chosen.source
     assert pose.refined == (pose.source != "network")
     assert pose.network is not None and pose.network.source == "network"
 

@@ -74,7 +74,7 @@ def test_pose_fields(root, ckpt_path):
     assert pose.verified == (
         pose.confidence >= Predictor.from_checkpoint(ckpt_path).calibration.threshold
     )
-    assert pose.verification["model_pixels"] >= 0 and pose.verification["turn_margin"] is not None
+    assert pose.verification.model_pixels >= 0 and pose.verification.turn_margin is not None
     assert pose.dropped_pixels["total"] == 0
     assert set(pose.timing_ms) == {"preprocess", "inference", "refine", "verify", "total"}
     assert 0.0 < pose.valid_pixel_fraction <= 1.0
@@ -118,7 +118,7 @@ def test_icp_refinement_uses_the_scenes_bin_model(root, ckpt_path):
     plain = p.predict(scan, refine="none")
     np.testing.assert_array_equal(pose.R_network, plain.R_cam_bin)
     assert pose.refinement is not None and pose.timing_ms["refine"] > 0
-    assert pose.refined == pose.refinement["accepted"]
+    assert pose.refined == pose.refinement.refined
     if not pose.refined:
         np.testing.assert_array_equal(pose.R_cam_bin, pose.R_network)
     # without bin.stl the box from the checkpoint's meta is the fallback
@@ -183,9 +183,9 @@ def test_pretrained_refined_poses_are_verified_and_a_bare_floor_is_not(tmp_path)
     err = float(rotation_error_deg(pose.R_cam_bin, scan.T_cam_bin[:3, :3], symmetries=p.symmetry))
     assert err < 2.0 and pose.verified and pose.confidence > 0.9, (err, pose.confidence)
     # a clear winner: the network's pose refined once, the other hypotheses not tried
-    assert pose.refinement["chosen"] == "network+icp", pose.refinement["reason"]
-    assert len(pose.refinement["candidates"]) == 2
-    assert "stopped early" in pose.refinement["reason"]
+    assert pose.refinement.chosen.source == "network+icp", pose.refinement.reason
+    assert len(pose.refinement.candidates) == 2
+    assert "stopped early" in pose.refinement.reason
 
     # a flat floor 1.2 m away: the network still answers, verification says no
     v, u = np.mgrid[0:193, 0:258].astype(np.float32)
@@ -300,4 +300,4 @@ def test_a_bin_model_given_is_the_one_aligned(root, ckpt_path):
     tiny = box_bin_model(np.array([[-50.0, 50.0], [-40.0, 40.0], [-10.0, 10.0]]))
     other = p.predict(scan, refine="none", bin_model=tiny)
     assert p.context_for(scan, tiny).model is tiny
-    assert own.verification["model_pixels"] != other.verification["model_pixels"]
+    assert own.verification.model_pixels != other.verification.model_pixels

@@ -152,7 +152,7 @@ def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
             "model: fit this model's with binpose calibrate)"
         )
     if pose.refinement is not None:
-        lines.append(f"  refinement: {pose.refinement['reason']}")
+        lines.append(f"  refinement: {pose.refinement.reason}")
     if pose.bin is not None:
         size = " x ".join(f"{v:g}" for v in pose.bin["size_mm"])
         lines.append(f"  bin: {pose.bin['name']} ({size} mm, {pose.bin['source']})")

@@ -485,10 +485,10 @@ def _score_pose(
         res.icp_add_s_mm, res.icp_mssd_mm = _bop_errors(pose, truth, pts, verts, surface)
         icp = pose.errors_to(truth)
         res.icp_rot_err_deg, res.icp_t_err_mm = icp.rotation_deg, icp.translation_mm
-        info = pose.refinement or {}
+        fit = None if pose.refinement is None else pose.refinement.chosen.fit
         res.icp_accepted = bool(pose.refined)
-        res.icp_fitness = info.get("fitness")
-        res.icp_rmse_mm = info.get("rmse_mm")
+        res.icp_fitness = None if fit is None else fit.fitness
+        res.icp_rmse_mm = None if fit is None else fit.rmse_mm
     return res
 
 
