@@ -331,18 +331,17 @@ def _resume(
     path: Path, device: torch.device, protocol: BenchProtocol, seed: int
 ) -> tuple[dict[str, torch.Tensor], ResumeState] | None:
     """The weights and state of an interrupted run of this protocol and seed, or None
-    (no ``last.pt``, an unreadable one, or one of another protocol or seed: start over)."""
-    from binpose.errors import CheckpointError
-    from binpose.training.core import load_train_state
+    (no ``last.pt``, an unreadable one, or one of another protocol or seed: start over;
+    :func:`binpose.training.core.resume_run`, the resume of ``binpose train`` too)."""
+    from binpose.training.core import resume_run
 
-    if not path.is_file():
-        return None
-    try:
-        weights, state, meta = load_train_state(path, map_location=device)
-    except CheckpointError:
-        return None
-    same = protocol_dict(meta.get("protocol", {})) == protocol_dict(protocol)
-    return (weights, state) if same and meta.get("seed") == seed else None
+    def changes(stored: JsonDict) -> list[str]:
+        meta = stored.get("meta") or {}
+        same = protocol_dict(meta.get("protocol", {})) == protocol_dict(protocol)
+        return [] if same and meta.get("seed") == seed else ["another protocol or seed"]
+
+    resumed = resume_run(path, changes, on_change="restart", map_location=device)
+    return None if resumed is None else (resumed.weights, resumed.state)
 
 
 def train_config(

@@ -14,7 +14,9 @@ paper's cube images, in-memory batches, rotation only) train with the same piece
   resumable ``last.pt`` holds, in one layout. A bin checkpoint (:mod:`binpose.checkpoint`)
   stores the same keys (``weights``, ``optimizer``, ``epoch``, ``rng_state``,
   ``metrics.history`` / ``best_epoch`` / ``best_val``) beside its self-description, so
-  :func:`load_train_state` reads either.
+  :func:`load_train_state` reads either;
+- :func:`resume_run`: the one resume of both drivers: read ``last.pt``, ask the driver what
+  changed since, then refuse (``binpose train``) or start over (the cube benchmark).
 
 NaN policy (:data:`NAN_POLICIES`): ``"raise"`` (the bin trainer: a non-finite epoch loss
 stops the run with a hint; the steps are not checked one by one) or ``"skip"`` (the cube
@@ -49,10 +51,12 @@ __all__ = [
     "EpochSums",
     "LossFn",
     "ResumeState",
+    "Resumed",
     "StepSettings",
     "autocast_context",
     "eval_batches",
     "load_train_state",
+    "resume_run",
     "rotation_errors_deg",
     "save_train_state",
     "to_device",
@@ -362,6 +366,24 @@ def save_train_state(
     return Path(path)
 
 
+def _read_train_payload(path: str | Path, map_location: str | torch.device) -> JsonDict:
+    """The dict of a train state or a bin checkpoint file (``weights_only=True``).
+
+    Raises:
+        CheckpointError: unreadable, or neither kind of file.
+    """
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises many kinds for a corrupt file
+        raise CheckpointError(f"{path}: not a readable training state ({exc})") from exc
+    if not isinstance(payload, dict) or payload.get("format") not in (
+        TRAIN_STATE_FORMAT,
+        "binpose-checkpoint",
+    ):
+        raise CheckpointError(f"{path}: not a binpose training state")
+    return payload
+
+
 def load_train_state(
     path: str | Path, map_location: str | torch.device = "cpu"
 ) -> tuple[dict[str, torch.Tensor], ResumeState, JsonDict]:
@@ -373,18 +395,74 @@ def load_train_state(
         CheckpointError: the file is unreadable or holds no resume state (e.g. a
             ``best.pt``, which has no optimiser state).
     """
-    try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # torch raises many kinds for a corrupt file
-        raise CheckpointError(f"{path}: not a readable training state ({exc})") from exc
-    if not isinstance(payload, dict) or payload.get("format") not in (
-        TRAIN_STATE_FORMAT,
-        "binpose-checkpoint",
-    ):
-        raise CheckpointError(f"{path}: not a binpose training state")
+    payload = _read_train_payload(path, map_location)
     try:
         state = ResumeState.from_payload(payload)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: {exc}") from exc
     meta = dict(payload.get("meta") or {})
     return payload["weights"], state, meta
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """An interrupted run to continue (:func:`resume_run`).
+
+    Attributes:
+        weights: the network's ``state_dict`` after the last completed epoch.
+        state: its :class:`ResumeState` (epoch, history, optimiser, RNG, best so far).
+        payload: the whole file's dict (``meta``, and a bin checkpoint's description).
+    """
+
+    weights: dict[str, torch.Tensor]
+    state: ResumeState
+    payload: JsonDict
+
+
+def resume_run(
+    path: str | Path,
+    changes: Callable[[JsonDict], list[str]],
+    *,
+    on_change: str = "refuse",
+    map_location: str | torch.device = "cpu",
+) -> Resumed | None:
+    """The one resume of both training drivers: the run saved in ``path`` to continue.
+
+    Args:
+        path: the run's ``last.pt`` (:func:`save_train_state`, or a bin checkpoint).
+        changes: given the file's dict, what differs from the run about to start (model,
+            data, optimisation, protocol, seed ...), one short phrase each; [] to resume.
+        on_change: ``"refuse"`` (``binpose train``: a run never silently continues under
+            other settings) or ``"restart"`` (the cube benchmark: a file it cannot use
+            is left to be overwritten by a run from epoch 1).
+        map_location: where the tensors are loaded.
+
+    Returns:
+        The run to continue; None without a file (and, with ``"restart"``, for a file
+        that is unreadable, holds no resume state or has changes).
+
+    Raises:
+        BinposeError: with ``"refuse"``, an unreadable file, one without a resume state
+            (a ``best.pt``) or one with changes; the message names the file and each change.
+    """
+    if on_change not in ("refuse", "restart"):
+        raise ValueError(f"on_change must be 'refuse' or 'restart', got {on_change!r}")
+    if not Path(path).is_file():
+        return None
+    try:
+        payload = _read_train_payload(path, map_location)
+        state = ResumeState.from_payload(payload)
+    except CheckpointError as exc:
+        if on_change == "restart":
+            return None
+        raise BinposeError(f"cannot resume: {path}: {exc}") from exc
+    problems = changes(payload)
+    if problems:
+        if on_change == "restart":
+            return None
+        raise BinposeError(
+            f"{path}: cannot resume this run: "
+            + "; ".join(problems)
+            + " (train into a new --out folder instead)"
+        )
+    return Resumed(payload["weights"], state, payload)

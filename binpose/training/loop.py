@@ -29,8 +29,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler
 
-from binpose.checkpoint import load_checkpoint, save_checkpoint, unwrap_model
-from binpose.errors import BinposeError, CheckpointError
+from binpose.checkpoint import save_checkpoint, unwrap_model
+from binpose.errors import BinposeError
 from binpose.jsontypes import JsonDict
 from binpose.rotations.losses import symmetric_loss_per_sample
 from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
@@ -39,6 +39,7 @@ from binpose.training.core import (
     StepSettings,
     autocast_context,
     eval_batches,
+    resume_run,
     rotation_errors_deg,
     train_epoch_core,
 )
@@ -48,7 +49,6 @@ from binpose.training.rng import capture_rng_state, restore_rng_state
 from binpose.training.schedule import learning_rate
 
 if TYPE_CHECKING:
-    from binpose.checkpoint import Checkpoint
     from binpose.data.spec import InputSpec
     from binpose.model.network import PoseNet
     from binpose.rotations.configs import RotationConfig
@@ -312,16 +312,16 @@ def _public(val: dict[str, Any]) -> JsonDict:
     return {k: v for k, v in val.items() if k not in ("rot_errors", "t_errors")}
 
 
-def _check_resumable(
-    ckpt: Checkpoint,
+def _resume_changes(
+    stored: JsonDict,
     config: RotationConfig,
     net: PoseNet,
     input_spec: InputSpec,
     meta: JsonDict,
     settings: FitSettings,
-) -> None:
-    """Refuse to resume a run whose model, data, optimisation or selection settings changed."""
-    stored = ckpt.data
+) -> list[str]:
+    """What changed since the run in ``stored`` (a ``last.pt``'s dict): its model, data,
+    optimisation or selection settings; [] when it may be resumed."""
     problems = []
     if stored["config"]["name"] != config.name:
         problems.append(f"rotation config {stored['config']['name']!r} != {config.name!r}")
@@ -345,14 +345,9 @@ def _check_resumable(
     for key in ("lr", "schedule", "warmup_epochs", "batch_size", "symmetry_loss"):
         if key in old_args and key in new_args and old_args[key] != new_args[key]:
             problems.append(f"{key} was {old_args[key]!r}, now {new_args[key]!r}")
-    if ckpt.optimizer_state is None or ckpt.epoch is None or ckpt.rng_state is None:
-        problems.append("it holds no optimiser/epoch/RNG state (not a last.pt)")
-    if problems:
-        raise BinposeError(
-            f"{ckpt.path}: cannot resume this run: "
-            + "; ".join(problems)
-            + " (train into a new --out folder instead)"
-        )
+    if stored.get("rng_state") is None:
+        problems.append("it holds no RNG state (not a last.pt)")
+    return problems
 
 
 def rotation_loss_per_sample(
@@ -540,26 +535,25 @@ def _resume(
     say: Callable[[str], None],
     name: str,
 ) -> ResumeState | None:
-    """Load ``last.pt`` into ``net`` and return its resume state; None without one."""
-    if not last_path.exists():
+    """Load ``last.pt`` into ``net`` and return its resume state; None without one
+    (:func:`binpose.training.core.resume_run`, refusing a run whose settings changed)."""
+    resumed = resume_run(
+        last_path,
+        lambda stored: _resume_changes(stored, config, net, input_spec, meta, settings),
+    )
+    if resumed is None:
         say(f"{name}: no {last_path} to resume from; starting at epoch 1")
         return None
-    try:
-        ckpt = load_checkpoint(last_path)
-    except CheckpointError as exc:
-        raise BinposeError(f"cannot resume: {exc}") from exc
-    _check_resumable(ckpt, config, net, input_spec, meta, settings)
-    old_epochs = (ckpt.meta.get("args") or {}).get("epochs")
+    old_epochs = ((resumed.payload.get("meta") or {}).get("args") or {}).get("epochs")
     if settings.schedule == "cosine" and old_epochs not in (None, settings.epochs):
         say(
             f"{name}: note: the run was planned for {old_epochs} epochs, now "
             f"{settings.epochs}: the cosine schedule is recomputed for the new length "
             "(the learning rate jumps to where the longer schedule is)"
         )
-    net.load_state_dict(ckpt.state_dict)
-    resume = ResumeState.from_payload(ckpt.data)
-    say(f"{name}: resuming from {last_path} after epoch {resume.epoch}")
-    return resume
+    net.load_state_dict(resumed.weights)
+    say(f"{name}: resuming from {last_path} after epoch {resumed.state.epoch}")
+    return resumed.state
 
 
 def _improves(val: dict[str, Any], best_val: JsonDict | None, select_by: str) -> bool:
