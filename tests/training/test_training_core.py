@@ -15,6 +15,7 @@ from binpose.training.core import (
     StepSettings,
     eval_batches,
     load_train_state,
+    resume_run,
     save_train_state,
     train_epoch_core,
 )
@@ -198,3 +199,28 @@ def test_load_train_state_refuses_files_without_a_resume_state(tmp_path) -> None
     torch.save({"format": "something-else"}, other)
     with pytest.raises(CheckpointError, match="not a binpose training state"):
         load_train_state(other)
+
+
+def test_resume_run_refuses_or_restarts_as_its_driver_asks(tmp_path) -> None:
+    net = _Net()
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    state = ResumeState(epoch=2, history=[{}, {}], optimizer_state=opt.state_dict(), rng_state={})
+    path = save_train_state(tmp_path / "last.pt", net, state, {"seed": 7})
+
+    def seed_changes(seed: int):
+        return lambda stored: [] if stored["meta"]["seed"] == seed else [f"seed was 7, now {seed}"]
+
+    resumed = resume_run(path, seed_changes(7))
+    assert resumed is not None and resumed.state.epoch == 2 and resumed.payload["meta"]["seed"] == 7
+    assert all(torch.equal(resumed.weights[k], v) for k, v in net.state_dict().items())
+    with pytest.raises(BinposeError, match=r"last\.pt: cannot resume this run: seed was 7, now 8"):
+        resume_run(path, seed_changes(8))  # binpose train: never continue under other settings
+    assert resume_run(path, seed_changes(8), on_change="restart") is None  # cube benchmark
+    assert resume_run(tmp_path / "none.pt", seed_changes(7)) is None  # nothing to resume
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a torch file")
+    with pytest.raises(BinposeError, match=r"cannot resume: .*bad\.pt"):
+        resume_run(bad, seed_changes(7))
+    assert resume_run(bad, seed_changes(7), on_change="restart") is None
+    with pytest.raises(ValueError, match="on_change"):
+        resume_run(path, seed_changes(7), on_change="ignore")
