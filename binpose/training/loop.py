@@ -727,6 +727,17 @@ def _checkpoint_common(
     return {"config": config, "input_spec": input_spec, "symmetry": symmetry, "meta": meta}
 
 
+def _order_epoch(
+    loader: DataLoader, sampler: DistributedSampler, dataset: Dataset, seed: int, epoch: int
+) -> None:
+    """Set the shuffling and the augmentation of ``epoch`` from the run's seed, so that a
+    resumed run draws what the uninterrupted one would have."""
+    sampler.set_epoch(epoch)
+    assert loader.generator is not None
+    loader.generator.manual_seed(seed * 1_000_003 + epoch)
+    _set_epoch(dataset, epoch)
+
+
 def fit(
     model: torch.nn.Module,
     config: RotationConfig,
@@ -787,10 +798,7 @@ def fit(
 
     for epoch in range(state.start_epoch + 1, settings.epochs + 1):
         t0 = time.perf_counter()
-        train_sampler.set_epoch(epoch)
-        assert train_loader.generator is not None
-        train_loader.generator.manual_seed(settings.seed * 1_000_003 + epoch)
-        _set_epoch(train_ds, epoch)
+        _order_epoch(train_loader, train_sampler, train_ds, settings.seed, epoch)
         loop = (train_model, train_loader, optimizer)
         tot = _train_summed(loop, config, symmetry, settings, dist, epoch, name)
         train_seconds = time.perf_counter() - t0
