@@ -420,6 +420,24 @@ def refine_and_select(
         if tight.enough_points:
             T_ref, fit = tight.run(T_init)
             candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
+    return _select(verifier, candidates, settled, cfg, model, all_margins, note, n_points, t0)
+
+
+def _select(
+    verifier: PoseVerifier,
+    candidates: list[Candidate],
+    settled: tuple[Candidate, Verification] | None,
+    cfg: RefineConfig,
+    model: BinModel,
+    all_margins: bool,
+    note: str,
+    n_points: int,
+    t0: float,
+) -> Selection:
+    """The best-verified of ``candidates`` (the first is the network's pose), searched
+    along a bin axis when the scan asks for it (:func:`_slide_search`), with its margins;
+    ``settled`` is a candidate whose margins are already known, ``t0`` the
+    ``perf_counter`` when the refinement began (for :attr:`Selection.time_ms`)."""
     best = _best_of(candidates)
     if settled is not None and settled[0] is best:
         final = settled[1]
