@@ -675,8 +675,6 @@ def simulate_dataset(
         BinposeError: on unusable arguments (the message names the argument).
         DataRootError: when ``out`` is not usable.
     """
-    from tqdm import tqdm
-
     t_start = time.perf_counter()
     opts = SimulationOptions(
         scenes=scenes,
@@ -704,9 +702,19 @@ def simulate_dataset(
         focal_scale_range=focal_scale_range,
         bin_specs=tuple(bin_specs),
     )
+    return _write_root(opts, Path(out), overwrite, progress, t_start)
+
+
+def _write_root(
+    opts: SimulationOptions, out: Path, overwrite: bool, progress: bool, t_start: float
+) -> SimulationSummary:
+    """Prepare ``out``, draw the plan and write every scene of ``opts`` (a tqdm bar over
+    the scans unless ``progress`` is False); ``t_start`` is the ``perf_counter`` the run
+    began at (for :attr:`SimulationSummary.seconds`)."""
+    from tqdm import tqdm
+
     if opts.pose_prior.kind == "real":  # missing annotations fail before anything is written
         load_real_poses(opts.pose_prior.annotations)
-    out = Path(out)
     _prepare_root(out, overwrite)
     plan = _draw_plan(opts)
     summaries: list[SceneSummary] = []
