@@ -344,6 +344,29 @@ def _resume(
     return None if resumed is None else (resumed.weights, resumed.state)
 
 
+def _start_or_resume(
+    cfg: RotationConfig,
+    protocol: BenchProtocol,
+    seed: int,
+    device: torch.device,
+    weights_path: str | Path | None,
+    ckpt: Path,
+) -> tuple[torch.nn.Module, torch.optim.Optimizer, torch.Generator, list[JsonDict], int, float]:
+    """The network, optimiser and shuffling generator of a run (:func:`_start`), then
+    an interrupted run's state restored from ``ckpt`` when it is this protocol's and
+    seed's; with the history, the completed epochs and the training seconds so far."""
+    model, opt, gen = _start(cfg, protocol, seed, device, weights_path)
+    resumed = _resume(ckpt, device, protocol, seed)
+    if resumed is None:
+        return model, opt, gen, [], 0, 0.0
+    weights, state = resumed  # continue an interrupted configuration
+    model.load_state_dict(weights)
+    opt.load_state_dict(state.optimizer_state)
+    gen.set_state(state.rng_state["generator"])
+    seconds = float(state.extra.get("train_seconds", 0.0))
+    return model, opt, gen, state.history, state.epoch, seconds
+
+
 def train_config(
     cfg: RotationConfig,
     data: BenchData,
@@ -396,19 +419,11 @@ def train_config(
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg = get_config(cfg).with_bin_decode(protocol.bin_decode)
     dev = torch.device(device)
-    model, opt, gen = _start(cfg, protocol, seed, dev, weights_path)
     identity = {"protocol": asdict(protocol), "seed": seed}
-    history: list[dict[str, float]] = []
-    start_epoch, train_seconds = 0, 0.0
     ckpt = run_dir / "last.pt"
-    resumed = _resume(ckpt, dev, protocol, seed)
-    if resumed is not None:  # continue an interrupted configuration
-        weights, state = resumed
-        model.load_state_dict(weights)
-        opt.load_state_dict(state.optimizer_state)
-        gen.set_state(state.rng_state["generator"])
-        history, start_epoch = state.history, state.epoch
-        train_seconds = float(state.extra.get("train_seconds", 0.0))
+    model, opt, gen, history, start_epoch, train_seconds = _start_or_resume(
+        cfg, protocol, seed, dev, weights_path, ckpt
+    )
 
     images, R_train = data.images["train"], torch.as_tensor(data.rotations["train"]).float()
     n = len(images)
