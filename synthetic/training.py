@@ -367,6 +367,24 @@ def _start_or_resume(
     return model, opt, gen, state.history, state.epoch, seconds
 
 
+def _validate(
+    model: torch.nn.Module,
+    data: BenchData,
+    cfg: RotationConfig,
+    protocol: BenchProtocol,
+    device: torch.device,
+) -> np.ndarray:
+    """(N,) e_RE in degrees on the validation images after an epoch (the BatchNorm
+    statistics recomputed first when the protocol asks for it)."""
+    from binpose.metrics import rotation_error_deg
+
+    if protocol.precise_bn > 0:
+        bn_images = data.images["train"][: protocol.precise_bn]
+        recompute_batchnorm_stats(model, bn_images, protocol.batch_size, device, protocol.bf16)
+    val_pred = _predict(model, data.images["val"], cfg, 256, device, protocol.bf16)
+    return np.asarray(rotation_error_deg(val_pred, data.rotations["val"]), dtype=np.float64)
+
+
 def train_config(
     cfg: RotationConfig,
     data: BenchData,
@@ -405,7 +423,6 @@ def train_config(
     """
     import torch
 
-    from binpose.metrics import rotation_error_deg
     from binpose.rotations import get_config
     from binpose.symmetry import NO_SYMMETRY
     from binpose.training.core import ResumeState, save_train_state, train_epoch_core
@@ -455,11 +472,7 @@ def train_config(
             progress=progress,
         )
         train_seconds += time.perf_counter() - t0
-        if protocol.precise_bn > 0:
-            bn_images = images[: protocol.precise_bn]
-            recompute_batchnorm_stats(model, bn_images, protocol.batch_size, dev, protocol.bf16)
-        val_pred = _predict(model, data.images["val"], cfg, 256, dev, protocol.bf16)
-        val_err = rotation_error_deg(val_pred, data.rotations["val"])
+        val_err = _validate(model, data, cfg, protocol, dev)
         history.append(_history_row(epoch + 1, sums, val_err, time.perf_counter() - t0))
         state = ResumeState(
             epoch=epoch + 1,
