@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     import torch
 
     from binpose.rotations.configs import RotationConfig
-    from binpose.training.core import EpochSums, ResumeState, StepSettings
+    from binpose.training.core import EpochSums, LossFn, ResumeState, StepSettings
 
 __all__ = [
     "PROFILES",
@@ -385,6 +385,28 @@ def _validate(
     return np.asarray(rotation_error_deg(val_pred, data.rotations["val"]), dtype=np.float64)
 
 
+def _completed_result(path: Path) -> JsonDict | None:
+    """The ``result.json`` of a configuration that finished, or None."""
+    if not path.is_file():
+        return None
+    result: JsonDict = json.loads(path.read_text(encoding="utf-8"))
+    return result if result.get("complete") else None
+
+
+def _rotation_loss(
+    cfg: RotationConfig,
+) -> LossFn:
+    """The training loss of the cube benchmark: ``cfg``'s rotation loss against the
+    batch's rotations ``b["R"]`` (no translation, no other terms)."""
+
+    def loss_fn(
+        out: dict[str, torch.Tensor], b: dict[str, Any]
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        return cfg.loss(out["rotation"].float(), b["R"]), {}
+
+    return loss_fn
+
+
 def train_config(
     cfg: RotationConfig,
     data: BenchData,
@@ -429,10 +451,9 @@ def train_config(
 
     run_dir = Path(run_dir)
     done = _result_path(run_dir)
-    if done.is_file():
-        result = json.loads(done.read_text(encoding="utf-8"))
-        if result.get("complete"):
-            return result
+    finished = _completed_result(done)
+    if finished is not None:
+        return finished
     run_dir.mkdir(parents=True, exist_ok=True)
     cfg = get_config(cfg).with_bin_decode(protocol.bin_decode)
     dev = torch.device(device)
@@ -451,11 +472,6 @@ def train_config(
         else min(protocol.epochs, start_epoch + epoch_budget)
     )
 
-    def loss_fn(
-        out: dict[str, torch.Tensor], b: dict[str, Any]
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        return cfg.loss(out["rotation"].float(), b["R"]), {}
-
     for epoch in range(start_epoch, stop):
         t0 = time.perf_counter()
         perm = torch.randperm(n, generator=gen)
@@ -463,7 +479,7 @@ def train_config(
             model,
             _image_batches(images, dev, protocol.batch_size, perm, R_train),
             opt,
-            loss_fn,
+            _rotation_loss(cfg),
             _step_settings(dev, protocol.bf16),
             config=cfg,
             symmetry=NO_SYMMETRY,
@@ -486,11 +502,8 @@ def train_config(
     if stop < protocol.epochs:
         return None
     result = _test_and_write(model, cfg, data, protocol, run_dir, history, dev)
-    result |= {
-        "seed": seed,
-        "pretrained": weights_path is not None,
-        "train_seconds": round(train_seconds, 2),
-    }
+    result |= {"seed": seed, "pretrained": weights_path is not None}
+    result["train_seconds"] = round(train_seconds, 2)
     atomic_write_text(done, json.dumps(result, indent=2) + "\n")
     ckpt.unlink(missing_ok=True)
     return result
