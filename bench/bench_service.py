@@ -552,7 +552,8 @@ def vm_hwm_mib(pid: int) -> float | None:
     return None
 
 
-def main() -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The command line of :func:`main`."""
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -586,7 +587,11 @@ def main() -> int:
         help="with --refine-cost: also serve this commit's code (a git worktree) in the "
         "same rounds",
     )
-    args = ap.parse_args()
+    return ap
+
+
+def main() -> int:
+    args = _parser().parse_args()
     if args.profile or args.refine_cost:
         return other_question(args)
 

@@ -119,9 +119,8 @@ class Server:
         return int(self.proc.returncode)
 
 
-def main(argv: list[str] | None = None) -> int:
-    import httpx
-
+def _parser() -> argparse.ArgumentParser:
+    """The command line of :func:`main`."""
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -131,7 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, default=Path("data/bench"))
     ap.add_argument("--out", type=Path, default=Path("docs/bench/soak.md"))
     ap.add_argument("--logs", type=Path, default=Path("logs/soak"), help="the servers' logs")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    import httpx
+
+    args = _parser().parse_args(argv)
 
     uploads = scans(args.data, 16)
     port = free_port()
