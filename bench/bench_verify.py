@@ -5,7 +5,7 @@
 Both sides start from the shipped model's network pose of each scan (one forward pass,
 shared) and get the same scan points and bin model:
 
-- **baseline, today's ICP**: :func:`binpose.refine.refine_pose_icp` (the network's pose and
+- **baseline, today's ICP**: :func:`baseline_icp.refine_pose_icp` (the network's pose and
   its symmetric twin, kept by ICP's own fit cost; what ``--refine icp`` did before);
 - **hypotheses + verification**: :func:`binpose.refine.refine_and_select` (the twin and the
   90-degree turns too, the best-verified candidate kept) and the calibrated confidence of
@@ -30,9 +30,10 @@ import numpy as np
 
 
 def run_root(predictor, root: Path, limit: int | None) -> dict:
+    from baseline_icp import refine_pose_icp
+
     from binpose.evaluation.evaluate import select_entries
     from binpose.metrics import rotation_error_deg
-    from binpose.refine.icp import refine_pose_icp
     from binpose.refine.select import refine_and_select
     from binpose.scans import read_scan
 

@@ -86,7 +86,8 @@ def test_errors_against_the_annotation_pose_match_evaluate(root, predictor):
 
 
 def test_old_icp_result_as_a_pose():
-    from binpose.refine.icp import RefineResult
+    from baseline_icp import RefineResult
+
     from binpose.symmetry import NO_SYMMETRY
 
     T = np.eye(4)

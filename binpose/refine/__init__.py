@@ -32,11 +32,8 @@ from binpose.refine.icp import (
     FitScore,
     IcpConfig,
     IcpProblem,
-    RefineResult,
-    accept_refinement,
     crop_points_to_bin,
     fit_score,
-    refine_pose_icp,
 )
 from binpose.refine.select import Candidate, RefineConfig, Selection, refine_and_select, verify_pose
 from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
@@ -53,11 +50,9 @@ __all__ = [
     "IcpProblem",
     "PoseVerifier",
     "RefineConfig",
-    "RefineResult",
     "Selection",
     "Verification",
     "VerifyConfig",
-    "accept_refinement",
     "box_bin_model",
     "calibration_for",
     "crop_points_to_bin",
@@ -67,7 +62,6 @@ __all__ = [
     "load_bin_model_cached",
     "load_calibration",
     "refine_and_select",
-    "refine_pose_icp",
     "sample_bin_model",
     "verify_pose",
 ]

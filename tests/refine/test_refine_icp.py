@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from baseline_icp import accept_refinement, refine_pose_icp
 from testkit import simulate_root
 
 from binpose.metrics import rotation_error_deg
@@ -13,11 +14,9 @@ from binpose.refine import (
     BinModel,
     FitScore,
     IcpConfig,
-    accept_refinement,
     box_bin_model,
     crop_points_to_bin,
     load_bin_model,
-    refine_pose_icp,
     sample_bin_model,
 )
 from binpose.refine.icp import visible_model_points

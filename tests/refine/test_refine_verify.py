@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 import pytest
+from baseline_icp import refine_pose_icp
 
 from binpose.refine import box_bin_model
-from binpose.refine.icp import refine_pose_icp
 from binpose.refine.select import RefineConfig, refine_and_select, verify_pose
 from binpose.refine.verify import FEATURE_NAMES, PoseVerifier, scan_rays, weak_returns
 from binpose.symmetry import BIN_SYMMETRY
