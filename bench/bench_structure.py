@@ -6,7 +6,10 @@ For each revision (checked out with ``git archive`` into a temporary folder):
   outside ``tests/`` and hidden folders, by Python's ``ast``;
 - **``Any`` uses**: the ``Any`` name tokens in the same files (imports included);
 - **duplicate pairs**: the first line of the ``duplicates`` tool (places sharing six or more
-  identical or same-shape lines, whole tree, tests included), when it is on PATH.
+  identical or same-shape lines, whole tree, tests included), when it is on PATH;
+- **local first-party imports**: ``import`` statements of binpose's own packages
+  (``binpose``, ``service``, ``data_tools``, ``synthetic``) inside functions of those
+  packages; ``bench/bench_imports.py`` says why each one left is not at its module's top.
 
 The first revision is the baseline; each row gives its ratio to it. Usage (the figures of
 docs/bench/structure.md)::
@@ -61,6 +64,25 @@ def any_uses(root: Path) -> int:
     return count
 
 
+FIRST_PARTY = ("binpose", "service", "data_tools", "synthetic")
+
+
+def local_imports(root: Path) -> int:
+    """Function-local imports of the first-party packages inside those packages."""
+    count = 0
+    for pkg in FIRST_PARTY:
+        for p in sorted((root / pkg).rglob("*.py")):
+            for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+                if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                    continue
+                for sub in ast.walk(node):
+                    if isinstance(sub, ast.ImportFrom) and not sub.level and sub.module:
+                        count += sub.module.split(".")[0] in FIRST_PARTY
+                    elif isinstance(sub, ast.Import):
+                        count += any(a.name.split(".")[0] in FIRST_PARTY for a in sub.names)
+    return count
+
+
 def duplicate_pairs(root: Path) -> int | None:
     """The pair count of ``duplicates --most 1`` (None when the tool is not installed)."""
     tool = shutil.which("duplicates")
@@ -106,21 +128,23 @@ def main(argv: list[str] | None = None) -> int:
                 text=True,
                 check=True,
             ).stdout.strip()
-            rows.append((rev, sha, long_functions(root), any_uses(root), duplicate_pairs(root)))
+            figures = (long_functions(root), any_uses(root), duplicate_pairs(root))
+            rows.append((rev, sha, *figures, local_imports(root)))
     base = rows[0]
 
     def ratio(a: float | None, b: float | None) -> str:
         return "n/a" if a is None or not b else f"{a / b:.2f}"
 
-    print("| revision | functions > 100 lines | `Any` uses | duplicate pairs |")
-    print("|---|---:|---:|---:|")
-    for rev, sha, long, anys, dups in rows:
+    print("| revision | functions > 100 lines | `Any` uses | duplicate pairs | local imports |")
+    print("|---|---:|---:|---:|---:|")
+    for rev, sha, long, anys, dups, local in rows:
         print(
             f"| {rev} ({sha}) | {len(long)} ({ratio(len(long), len(base[2]))}x) "
             f"| {anys} ({ratio(anys, base[3])}x) "
-            f"| {'n/a' if dups is None else dups} ({ratio(dups, base[4])}x) |"
+            f"| {'n/a' if dups is None else dups} ({ratio(dups, base[4])}x) "
+            f"| {local} ({ratio(local, base[5])}x) |"
         )
-    rev, sha, long, _, _ = rows[-1]
+    rev, sha, long, *_ = rows[-1]
     print(f"\nfunctions over {LONG} lines at {rev} ({sha}):")
     for n, path, name in long:
         print(f"  {n:4d}  {path}  {name}")

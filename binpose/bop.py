@@ -32,8 +32,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
+from binpose.metrics import model_diameter_mm
 
 if TYPE_CHECKING:
     from binpose.refine.bin_model import BinModel
@@ -62,7 +64,6 @@ def models_info(
         with zero translation: the bin frame's origin lies on the symmetry axis, as the
         dataset's and binpose's symmetry group assume).
     """
-    from binpose.metrics import model_diameter_mm
 
     lo, hi = model.bounds
     sym = []
@@ -163,7 +164,6 @@ class BinBopWriter:
         Raises:
             BinposeError: two scans of one scene with the same number.
         """
-        from binpose.errors import BinposeError
 
         ids: dict[int, int] = {}
         by_scene: dict[str, list[_Row]] = {}

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from binpose.errors import BinposeError
+from binpose.transforms import rotmat_to_quat_xyzw
 
 __all__ = ["UNITS", "OutputFrame", "load_extrinsic"]
 
@@ -81,7 +82,6 @@ class OutputFrame:
         Returns:
             ``{"frame", "units", "T", "rotation_matrix", "quaternion_xyzw", "translation"}``.
         """
-        from binpose.transforms import rotmat_to_quat_xyzw
 
         T = self.transform(T_cam_bin)
         return {

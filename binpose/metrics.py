@@ -17,7 +17,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from binpose._deps import import_open3d
 from binpose.symmetry import SymmetryGroup
+from binpose.transforms import geodesic_deg
 
 __all__ = [
     "BOP_MSSD_THRESHOLDS",
@@ -62,7 +64,6 @@ def _symmetry_elements(symmetries: SymmetryGroup | ArrayLike | None) -> np.ndarr
 
 def _geodesic_deg(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
     """Geodesic angle (degrees): :func:`binpose.transforms.geodesic_deg`."""
-    from binpose.transforms import geodesic_deg
 
     return geodesic_deg(R_pred, R_gt)
 
@@ -239,7 +240,6 @@ def add_s_mm(
 
         dist, _ = cKDTree(p @ Rg.T + tg).query(est, k=1)
         return float(np.mean(dist))
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     scene = o3d.t.geometry.RaycastingScene()

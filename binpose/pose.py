@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from binpose.jsontypes import JsonDict
+from binpose.metrics import rotation_error_deg, translation_error_mm
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
@@ -276,7 +277,6 @@ class Pose:
         Raises:
             ValueError: a transform that is not (4, 4).
         """
-        from binpose.metrics import rotation_error_deg, translation_error_mm
 
         ref = other if isinstance(other, Pose) else Pose.from_transform(other, "reference")
         rot = rotation_error_deg(self.R_cam_bin, ref.R_cam_bin, symmetries=self.symmetry)

@@ -47,8 +47,15 @@ from typing import TYPE_CHECKING, Any, Literal, NamedTuple, TypeAlias
 
 import numpy as np
 
+from binpose.bins.fill import DEFAULT_GRID, check_grid
+from binpose.checkpoint import load_checkpoint
+from binpose.data import prepare_input
 from binpose.errors import CheckpointError, ScanFormatError
+from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
 from binpose.pose import REFINE_MODES, Pose, RefineMode, check_refine_mode
+from binpose.pretrained import companion_path, is_pretrained, is_shipped_model, resolve_checkpoint
+from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, box_bin_model, load_bin_model_cached
+from binpose.refine.confidence import calibration_for, load_calibration
 from binpose.scans.types import Scan
 from binpose.symmetry import SymmetryGroup
 from binpose.transforms import orthonormalize
@@ -140,7 +147,6 @@ class _Aligned(NamedTuple):
 @functools.lru_cache(maxsize=16)
 def _box_model(bounds: tuple[tuple[float, ...], ...]) -> BinModel:
     """The (immutable, shared) box bin model of these outer bounds (mm, bin frame)."""
-    from binpose.refine.bin_model import box_bin_model
 
     return box_bin_model(np.asarray(bounds, dtype=np.float64))
 
@@ -164,7 +170,6 @@ class Predictor:
         calibration: Calibration | Literal[False] | None = None,
         bin_decode: str | None = None,
     ) -> None:
-        from binpose.refine.confidence import calibration_for
         from binpose.refine.icp import IcpConfig
         from binpose.refine.select import RefineConfig
 
@@ -209,7 +214,6 @@ class Predictor:
         # the bin(s) a scan is aligned to when a call names none (--bin, serve --bin):
         # None: the scene's bin.stl, else the box; a sequence: try each (--bin auto)
         self.default_bin: BinChoice = None
-        from binpose.bins.fill import DEFAULT_GRID
 
         # rows x columns of the fill level's grid (--fill-grid)
         self.fill_grid: tuple[int, int] = DEFAULT_GRID
@@ -260,9 +264,6 @@ class Predictor:
             CheckpointError: a missing, corrupt or incompatible checkpoint.
             CalibrationError: a calibration file that cannot be read.
         """
-        from binpose.checkpoint import load_checkpoint
-        from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
-        from binpose.refine.confidence import load_calibration
 
         # the one dispatch point: predict, evaluate, calibrate, view and serve load here
         ckpt = load_onnx_checkpoint(path) if is_onnx_path(path) else load_checkpoint(path)
@@ -308,12 +309,6 @@ class Predictor:
         path: str | Path, predictor: Predictor, companion: str | Path | Literal[False] | None
     ) -> Path | None:
         """The companion checkpoint to load for ``path``, if any (:meth:`from_checkpoint`)."""
-        from binpose.pretrained import (
-            companion_path,
-            is_pretrained,
-            is_shipped_model,
-            resolve_checkpoint,
-        )
 
         if companion is False or not predictor.input_spec.uses_intensity:
             return None
@@ -334,7 +329,6 @@ class Predictor:
         :attr:`companion`: the bin(s) (``--bin``, ``serve --bin``), the fill grid
         (``--fill-grid``) and the region of interest (``--roi``); an argument not given
         keeps its value (None clears a bin or a region). Returns self."""
-        from binpose.bins.fill import check_grid
 
         for who in (self, self.companion):
             if who is None:
@@ -423,8 +417,6 @@ class Predictor:
         """:meth:`predict_batch` with this model alone, ``mode`` checked."""
         import torch
 
-        from binpose.data import prepare_input
-
         if len(scans) == 0:
             return []
         prep_ms: list[float] = []
@@ -468,7 +460,6 @@ class Predictor:
     def bin_model_for(self, scan: Scan) -> BinModel:
         """The bin model ICP aligns when none is named: ``bin.stl`` beside the scan (named
         ``scene``), else the box fallback (named ``default``)."""
-        from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, load_bin_model_cached
 
         stl = Path(scan.path).parent / "bin.stl"
         if stl.is_file():

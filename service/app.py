@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any
 from fastapi import FastAPI
 
 from binpose import __version__
+from binpose.frames import load_extrinsic
+from binpose.pretrained import PRETRAINED
 from service.access import RequestContextMiddleware, TokenAuthMiddleware
 from service.errors import install_error_handlers
 from service.inference import InferenceRunner
@@ -56,7 +58,6 @@ and the problem; an unready or overloaded server answers 503 with Retry-After.
 def _default_factory(settings: Settings) -> PredictorFactory:
     def load() -> Predictor:
         from binpose.predictor import Predictor
-        from binpose.pretrained import PRETRAINED
 
         # no checkpoint configured: the pretrained model shipped with binpose
         return Predictor.from_checkpoint(
@@ -126,7 +127,6 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         state = ServiceState(settings, ModelSlot(factory, settings.refine, threads))
         state.runner = InferenceRunner(settings.max_concurrency, settings.max_queue)
-        from binpose.frames import load_extrinsic
 
         state.output_frame = load_extrinsic(settings.extrinsic, settings.units)
         if settings.rerun:

@@ -24,6 +24,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from binpose.errors import ScanFormatError
+from binpose.scans import (
+    MissingSizeError,
+    decode_any_scan,
+    decode_intensity_png,
+    decode_positions_exr_raw,
+    scan_from_arrays,
+    scan_kind,
+)
 from binpose.scans.types import Scan
 from service.errors import ServiceError
 
@@ -73,7 +81,6 @@ class Upload:
 
 def sniff(data: bytes) -> tuple[str | None, str]:
     """``(kind, description)`` of a file from its first bytes; kind None when unknown."""
-    from binpose.scans import scan_kind
 
     for magic, kind, text in _MAGIC:
         if data.startswith(magic):
@@ -121,7 +128,6 @@ def _scan_field(
 ) -> Scan:
     """Decode the ``scan`` field with :func:`binpose.scans.decode_any_scan` (the CLI's
     reader): its header is checked against ``max_pixels`` before any pixel is allocated."""
-    from binpose.scans import MissingSizeError, decode_any_scan
 
     _expect(upload, SCAN_KINDS, _SCAN_WHAT)
 
@@ -157,7 +163,6 @@ def _files_scan(
     max_pixels: int,
     z_range_mm: tuple[float, float] | None,
 ) -> Scan:
-    from binpose.scans import decode_intensity_png, decode_positions_exr_raw, scan_from_arrays
 
     _expect(positions, ("exr",), "an OpenEXR positions image (XYZ float32, mm)")
     if intensity is not None:

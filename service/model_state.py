@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from binpose.pose import RefineMode
+from binpose.scans import scan_from_arrays
 from service.workers import mark_ready
 
 if TYPE_CHECKING:
@@ -47,7 +48,6 @@ def warmup_scan(input_spec: InputSpec) -> Scan:
     Returns:
         A :class:`binpose.scans.Scan` with every pixel valid.
     """
-    from binpose.scans import scan_from_arrays
 
     h, w = 2 * int(input_spec.height), 2 * int(input_spec.width)
     depth = float(input_spec.mean[2]) if float(input_spec.mean[2]) > 100 else 1200.0

@@ -14,8 +14,11 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from binpose.bins.catalogue import AUTO, BinCatalogue
+from binpose.errors import BinposeError
+from binpose.frames import load_extrinsic
 from binpose.pose import RefineMode
-from binpose.scans.validity import WORKING_RANGE_MM
+from binpose.scans.validity import WORKING_RANGE_MM, check_working_range
 
 __all__ = ["DEFAULT_MAX_UPLOAD_BYTES", "ENV_PREFIX", "Settings"]
 
@@ -141,8 +144,6 @@ class Settings(BaseSettings):
     @field_validator("extrinsic")
     @classmethod
     def _check_extrinsic(cls, v: Path | None) -> Path | None:
-        from binpose.errors import BinposeError
-        from binpose.frames import load_extrinsic
 
         if v is not None:
             try:
@@ -154,8 +155,6 @@ class Settings(BaseSettings):
     @field_validator("bin")
     @classmethod
     def _check_bin(cls, v: str | None) -> str | None:
-        from binpose.bins.catalogue import AUTO, BinCatalogue
-        from binpose.errors import BinposeError
 
         if v is not None and v.strip().lower() != AUTO:
             try:
@@ -167,6 +166,5 @@ class Settings(BaseSettings):
     @field_validator("z_range_mm")
     @classmethod
     def _check_range(cls, v: tuple[float, float]) -> tuple[float, float]:
-        from binpose.scans.validity import check_working_range
 
         return check_working_range(v)

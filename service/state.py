@@ -9,6 +9,7 @@ from fastapi import Request
 
 from service.errors import ServiceError
 from service.inference import InferenceRunner
+from service.metrics import METRICS
 from service.model_state import ModelSlot
 from service.settings import Settings
 
@@ -56,7 +57,6 @@ def get_state(request: Request) -> ServiceState:
 
 def ready_predictor(state: ServiceState) -> Predictor:
     """The Predictor, or a 503 (with Retry-After while loading) when it is not ready."""
-    from service.metrics import METRICS
 
     slot = state.slot
     if slot.status == "ready" and slot.predictor is not None and state.runner is not None:

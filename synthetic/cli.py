@@ -13,6 +13,12 @@ from collections.abc import Sequence
 import numpy as np
 
 from binpose.errors import BinposeError
+from synthetic.datasets import DATASETS, SAMPLERS
+from synthetic.generate import GenerateSettings, generate_dataset, write_png
+from synthetic.plots import contact_sheet
+from synthetic.render import CubeRenderer
+from synthetic.sampling import euler_xyz_to_rotmat, rotvec_to_rotmat, sample_euler_xyz
+from synthetic.textures import TEXTURE_PALETTES, TEXTURE_STYLES
 
 __all__ = ["build_parser", "main", "parse_rotation"]
 
@@ -54,7 +60,6 @@ def parse_rotation(values: Sequence[float] | None, kind: str | None = None) -> n
     Raises:
         ValueError: wrong count, zero quaternion, or a matrix that is not a rotation.
     """
-    from synthetic.sampling import euler_xyz_to_rotmat, rotvec_to_rotmat
 
     if values is None:
         return np.eye(3)
@@ -92,8 +97,6 @@ def parse_rotation(values: Sequence[float] | None, kind: str | None = None) -> n
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from synthetic.generate import write_png
-    from synthetic.render import CubeRenderer
 
     R = parse_rotation(args.rotation, args.rotation_as)
     renderer = CubeRenderer(args.texture, args.size, antialias=args.antialias, palette=args.palette)
@@ -103,7 +106,6 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from synthetic.generate import GenerateSettings, generate_dataset
 
     settings = GenerateSettings(
         dataset=args.dataset,
@@ -139,9 +141,6 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_contact_sheet(args: argparse.Namespace) -> int:
-    from synthetic.generate import write_png
-    from synthetic.plots import contact_sheet
-    from synthetic.sampling import sample_euler_xyz
 
     rotations = sample_euler_xyz(np.random.default_rng(args.seed), args.columns)
     sheet = contact_sheet(rotations, size=args.size, antialias=args.antialias, palette=args.palette)
@@ -152,8 +151,6 @@ def _cmd_contact_sheet(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``python -m synthetic`` argument parser."""
-    from synthetic.datasets import DATASETS, SAMPLERS
-    from synthetic.textures import TEXTURE_PALETTES, TEXTURE_STYLES
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(

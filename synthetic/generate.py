@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import import_cv2
 from binpose.io_utils import atomic_path
 from synthetic.datasets import (
     PAPER_ZETA_DEG,
@@ -35,6 +36,7 @@ from synthetic.datasets import (
     split_sizes,
     zeta_deg,
 )
+from synthetic.render import CubeRenderer
 from synthetic.storage import (
     MANIFEST,
     DatasetFormatError,
@@ -80,7 +82,6 @@ class GenerateSettings:
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
     """Write an (H, W, 3) uint8 RGB image as PNG, atomically."""
-    from binpose._deps import import_cv2
 
     cv2 = import_cv2()
     with atomic_path(path) as tmp:
@@ -104,7 +105,6 @@ def _worker_init(
     texture: str, size: int, antialias: int, texture_seed: int, palette: str, threads: int
 ):
     global _WORKER_RENDERER
-    from synthetic.render import CubeRenderer
 
     _WORKER_RENDERER = CubeRenderer(
         texture,

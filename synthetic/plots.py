@@ -8,7 +8,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from binpose._deps import import_cv2
 from binpose.io_utils import atomic_path
+from binpose.metrics import accuracy_curve
+from synthetic.render import CubeRenderer
+from synthetic.report import paper_pairs, seed_range, seeds_label, spearman
+from synthetic.training import read_history, read_predictions
 
 if TYPE_CHECKING:
     from synthetic.report import TableRow
@@ -117,8 +122,6 @@ def contact_sheet(
         (rows·(size+4)+4, C·(size+4)+4, 3) uint8 RGB image, each tile labelled with its
         texture and Euler-free index.
     """
-    from binpose._deps import import_cv2
-    from synthetic.render import CubeRenderer
 
     cv2 = import_cv2()
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
@@ -165,8 +168,6 @@ def plot_accuracy_curves(rows: Sequence[TableRow], path: str | Path, title: str 
     Returns:
         ``path``.
     """
-    from binpose.metrics import accuracy_curve
-    from synthetic.training import read_predictions
 
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8.5, 5.5))
@@ -210,7 +211,6 @@ def plot_training_curves(rows: Sequence[TableRow], path: str | Path, title: str 
     Returns:
         ``path``.
     """
-    from synthetic.training import read_history
 
     plt = _pyplot()
     reps: dict[str, list[TableRow]] = {}
@@ -261,7 +261,6 @@ def plot_error_vs_distance(
     Returns:
         ``path``.
     """
-    from synthetic.training import read_predictions
 
     plt = _pyplot()
     best = sorted(rows, key=lambda r: r.mean["mean"])[:top]
@@ -305,8 +304,6 @@ def plot_vs_paper(rows: Sequence[TableRow], dataset: str, path: str | Path) -> P
         ``path``, or None (nothing written) when the paper has none of these rows.
     """
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
-
-    from synthetic.report import paper_pairs, seed_range, seeds_label, spearman
 
     common, ys, xs = paper_pairs(list(rows), dataset)
     if not common:

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from synthetic.geometry import BOXES, object_mesh
 from synthetic.textures import (
     Texture,
@@ -118,7 +119,6 @@ def _downsample(img: np.ndarray, k: int) -> np.ndarray:
 
 
 def _build_scene(vertices: np.ndarray, triangles: np.ndarray):  # -> o3d RaycastingScene
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     scene = o3d.t.geometry.RaycastingScene()
@@ -157,7 +157,6 @@ def _shade(
     Returns:
         (H, W, 3) float32 linear RGB.
     """
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     h, w = dirs.shape[:2]

@@ -18,6 +18,7 @@ import numpy as np
 
 from binpose.io_utils import atomic_write, atomic_write_text
 from synthetic.paper_results import PAPER_COLUMNS, PAPER_RESULTS
+from synthetic.training import read_history
 
 __all__ = [
     "METRICS",
@@ -307,7 +308,6 @@ def late_epoch_markdown(rows: list[TableRow], window: int = 4) -> str:
         f"| Val mean, max of last {window} | Test mean |",
         "|---:|---|---|---:|---:|---:|---:|",
     ]
-    from synthetic.training import read_history
 
     n = 0
     for r in rows:

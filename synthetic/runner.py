@@ -26,9 +26,22 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypedDict
 
+from binpose.cli._outputs import add_precision_arg
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
+from binpose.rotations import BEYOND, get_config
+from binpose.rotations.representations import BIN_DECODES
+from binpose.training.runs import bf16_supported
+from synthetic.report import write_tables
+from synthetic.storage import SETTINGS_BEFORE_THEY_WERE_RECORDED, read_settings
+from synthetic.training import (
+    PROFILES,
+    load_bench_data,
+    protocol_dict,
+    train_config,
+    with_overrides,
+)
 
 if TYPE_CHECKING:
     from synthetic.report import TableRow
@@ -57,7 +70,6 @@ def parse_configs(spec: str, beyond: bool = False) -> list[int]:
     Raises:
         ValueError: an unknown id or name (the message lists the valid ones).
     """
-    from binpose.rotations import BEYOND, get_config
 
     ids: set[int] = set()
     for part in (p.strip() for p in spec.split(",")):
@@ -98,8 +110,6 @@ def _check_plan(out: Path, plan: JsonDict) -> None:
     if not path.is_file():
         return
     old = json.loads(path.read_text(encoding="utf-8"))
-    from synthetic.storage import SETTINGS_BEFORE_THEY_WERE_RECORDED
-    from synthetic.training import protocol_dict
 
     old["protocol"] = protocol_dict(old.get("protocol", {}))
     # a folder from before palettes trained on the colours of then, as its dataset had
@@ -126,14 +136,12 @@ def _describe_difference(key: str, old: object, now: object) -> str:
 def dataset_palette(data: str | Path) -> str:
     """The texture palette a dataset folder was rendered with (its ``dataset.json``; one
     from before palettes existed: ``random-hue``, the colours of then)."""
-    from synthetic.storage import read_settings
 
     return str(read_settings(data)["palette"])
 
 
 def write_report(out: str | Path, dataset: str | None, plots: bool = True) -> list[TableRow]:
     """Tables (and figures) from the completed runs under ``out``."""
-    from synthetic.report import write_tables
 
     out = Path(out)
     rows = write_tables(out, dataset)
@@ -217,7 +225,6 @@ def _warn_emulated_bf16(protocol: BenchProtocol, device: str) -> None:
     training step at 64 x 64 took 10x as long as in float32 (AMD EPYC, AVX2). The protocol
     is kept (it is part of the results' identity); the user decides.
     """
-    from binpose.training.runs import bf16_supported
 
     if protocol.bf16 and device == "cpu" and not bf16_supported("cpu"):
         print(
@@ -248,8 +255,6 @@ def _start_benchmark(
     Returns:
         The loaded benchmark data (``synthetic.training.load_bench_data``).
     """
-    from synthetic.storage import read_settings
-    from synthetic.training import load_bench_data
 
     settings = read_settings(data)
     plan: JsonDict = {
@@ -274,7 +279,6 @@ def _start_benchmark(
 
 def _tasks(out: Path, config_ids: Sequence[int], seeds: int) -> list[_Task]:
     """Every (seed, configuration) run, seed by seed, with its folder."""
-    from binpose.rotations import get_config
 
     return [
         (
@@ -289,7 +293,6 @@ def _tasks(out: Path, config_ids: Sequence[int], seeds: int) -> list[_Task]:
 
 def _print_result(k: int, n: int, seed: int, cid: int, result: JsonDict) -> None:
     """One line per finished run: its errors and training time."""
-    from binpose.rotations import get_config
 
     m, cfg = result["metrics"], get_config(cid)
     print(
@@ -309,8 +312,6 @@ def _train_in_process(
     report: Callable[[int, int, int, JsonDict], None],
 ) -> None:
     """The runs one after the other, in this process."""
-    from binpose.rotations import get_config
-    from synthetic.training import train_config
 
     for k, (seed, cid, run_dir) in enumerate(tasks, start=1):
         result = train_config(
@@ -377,16 +378,12 @@ def _job_init(data: str, protocol: BenchProtocol, threads: int, parent_pid: int)
     global _JOB_DATA
     import torch
 
-    from synthetic.training import load_bench_data
-
     _exit_with_parent(parent_pid)
     torch.set_num_threads(threads)
     _JOB_DATA = (load_bench_data(data, protocol, progress=False), protocol)
 
 
 def _job_run(cid: int, seed: int, run_dir: str, kwargs: _TrainKwargs) -> JsonDict:
-    from binpose.rotations import get_config
-    from synthetic.training import train_config
 
     bench, protocol = _JOB_DATA
     result = train_config(
@@ -414,7 +411,6 @@ def _bf16_from_args(args: argparse.Namespace) -> bool | None:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from synthetic.training import PROFILES, with_overrides
 
     if args.threads:
         import torch
@@ -471,7 +467,6 @@ the paper's rule."""
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``benchmark`` subcommand to ``python -m synthetic``."""
-    from binpose.rotations.representations import BIN_DECODES
 
     p = sub.add_parser(
         "benchmark",
@@ -481,7 +476,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         "dataset, evaluate the model after the last epoch on its test split and write the "
         "paper's table (Markdown, CSV) and figures. Resumable: re-run the same command.",
     )
-    from binpose.cli._outputs import add_precision_arg
 
     p.add_argument("--data", help="dataset folder (python -m synthetic generate)")
     p.add_argument("--out", required=True, help="results folder (one per dataset)")

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from binpose.transforms import geodesic_deg as _geodesic
+
 __all__ = [
     "euler_xyz_to_rotmat",
     "fibonacci_sphere",
@@ -132,7 +134,6 @@ def geodesic_deg(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
     Returns:
         (...,) float64 angles in [0, 180] degrees.
     """
-    from binpose.transforms import geodesic_deg as _geodesic
 
     R1 = _check_last(R1, (3, 3), "R1")
     R2 = _check_last(R2, (3, 3), "R2")

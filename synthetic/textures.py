@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from synthetic.geometry import ObjectMesh
 
 __all__ = [
@@ -166,7 +167,6 @@ class Texture:
         points = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3))
         if len(self.seeds) == 1 or len(points) == 0:
             return np.zeros(len(points), dtype=np.int64)
-        from binpose._deps import import_open3d
 
         o3d = import_open3d()
         nns = o3d.core.nns.NearestNeighborSearch(

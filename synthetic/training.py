@@ -30,9 +30,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from binpose._deps import import_cv2
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write, atomic_write_text
 from binpose.jsontypes import JsonDict
+from binpose.metrics import rotation_error_deg, summarize_rotation_errors
+from binpose.model import build_model
+from binpose.rotations import get_config
+from binpose.symmetry import NO_SYMMETRY
 from synthetic.sampling import nearest_rotation_deg
 from synthetic.storage import image_path, read_labels, read_manifest
 
@@ -208,8 +213,6 @@ def load_bench_data(root: str | Path, protocol: BenchProtocol, progress: bool = 
     import torch
     from tqdm import tqdm
 
-    from binpose._deps import import_cv2
-
     cv2 = import_cv2()
     root = Path(root)
     manifest = read_manifest(root)
@@ -312,8 +315,6 @@ def _start(
     """
     import torch
 
-    from binpose.model import build_model
-
     torch.manual_seed(seed)
     model = build_model(
         cfg,
@@ -376,7 +377,6 @@ def _validate(
 ) -> np.ndarray:
     """(N,) e_RE in degrees on the validation images after an epoch (the BatchNorm
     statistics recomputed first when the protocol asks for it)."""
-    from binpose.metrics import rotation_error_deg
 
     if protocol.precise_bn > 0:
         bn_images = data.images["train"][: protocol.precise_bn]
@@ -445,8 +445,6 @@ def train_config(
     """
     import torch
 
-    from binpose.rotations import get_config
-    from binpose.symmetry import NO_SYMMETRY
     from binpose.training.core import ResumeState, save_train_state, train_epoch_core
 
     run_dir = Path(run_dir)
@@ -521,7 +519,6 @@ def _test_and_write(
     """A trained configuration on the test set: ``history.csv`` and
     ``test_predictions.csv`` written, and the body of its ``result.json`` (without the
     seed, the weights' origin and the training time, which the caller knows)."""
-    from binpose.metrics import rotation_error_deg, summarize_rotation_errors
 
     t0 = time.perf_counter()
     pred = _predict(model, data.images["test"], cfg, 256, dev, protocol.bf16)

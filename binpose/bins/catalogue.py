@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from binpose.bins.shapes import BIN_CLASSES, BinSpec, make_bin_mesh, open_box_spec
+from binpose.bins.shapes import BIN_CLASSES, BinSpec, make_bin_mesh, open_box_spec, write_bin_stl
 from binpose.errors import BinposeError, ScanFormatError
 from binpose.io_utils import atomic_write
 from binpose.jsontypes import JsonDict
@@ -338,7 +338,6 @@ class BinCatalogue:
         }
         self._check_new_name(name)
         spec = _spec_from_params(str(name), params)
-        from binpose.bins.shapes import write_bin_stl
 
         return self._add(name, "size", lambda p: write_bin_stl(make_bin_mesh(spec), p), params)
 

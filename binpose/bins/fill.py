@@ -28,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from binpose.refine.bin_model import BinModel
+from binpose.scans.pinhole import fit_pinhole
 
 __all__ = [
     "DEFAULT_GRID",
@@ -125,7 +127,6 @@ def cavity_of(model: BinModel, margin_mm: float = FillConfig.margin_mm) -> Cavit
         hit = _CAVITIES.get(key)
     if hit is not None:
         return hit
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     lo, hi = model.bounds
@@ -353,7 +354,6 @@ def _hidden_by_contents(
     because something over the floor region stands in front of it (the contents), found
     by projecting each cell's floor point into the scan (a pinhole fitted to it); None
     when the scan's grid is no pinhole's."""
-    from binpose.scans.pinhole import fit_pinhole
 
     pin = fit_pinhole(xyz, valid)
     if pin is None:

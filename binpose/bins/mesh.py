@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import import_open3d
+
 __all__ = ["TriMesh", "box_mesh"]
 
 # Vertex k of a box has x = bit 0, z = bit 1, y = bit 2 (open3d's create_box order); these
@@ -91,7 +93,6 @@ class TriMesh:
 
     def to_open3d(self) -> Any:
         """An ``open3d.geometry.TriangleMesh`` with triangle and vertex normals computed."""
-        from binpose._deps import import_open3d
 
         o3d = import_open3d()
         mesh = o3d.geometry.TriangleMesh(

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from binpose.bins.mesh import TriMesh, box_mesh
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_path
@@ -259,7 +260,6 @@ def bin_corners(spec: BinSpec) -> np.ndarray:
 
 def write_bin_stl(mesh: TriMesh, path: str | Path) -> Path:
     """Write ``mesh`` as a binary STL (mm) atomically with open3d; returns the path."""
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     path = Path(path)

@@ -7,6 +7,15 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.bins.catalogue import AUTO, BinCatalogue, resolve_bin
+from binpose.bins.fill import parse_grid
+from binpose.errors import BinposeError
+from binpose.frames import load_extrinsic
+from binpose.pose import REFINE_MODES
+from binpose.rotations.representations import BIN_DECODES
+from binpose.scans.roi import parse_roi
+from binpose.scans.validity import check_working_range
+
 if TYPE_CHECKING:
     from binpose.frames import OutputFrame
     from binpose.predictor import BinChoice, Predictor
@@ -58,7 +67,6 @@ def add_device_arg(
 
 def add_refine_arg(p: argparse.ArgumentParser, *, default: str | None, help: str) -> None:
     """``--refine {icp,none}`` (``help`` says what it does for this command)."""
-    from binpose.pose import REFINE_MODES
 
     p.add_argument("--refine", choices=REFINE_MODES, default=default, help=help)
 
@@ -93,7 +101,6 @@ def add_frame_args(p: argparse.ArgumentParser) -> None:
 
 def frame_from_args(args: argparse.Namespace) -> OutputFrame:
     """The :class:`binpose.frames.OutputFrame` the options ask for (camera, mm by default)."""
-    from binpose.frames import load_extrinsic
 
     return load_extrinsic(args.extrinsic, args.units)
 
@@ -122,7 +129,6 @@ BIN_DECODE_HELP = (
 def add_bin_decode_arg(p: argparse.ArgumentParser, *, training: bool) -> None:
     """``--bin-decode {soft,argmax}``: default ``soft`` when training, else the
     checkpoint's own (None)."""
-    from binpose.rotations.representations import BIN_DECODES
 
     default = "soft" if training else None
     tail = " (default: soft)" if training else " (default: as the checkpoint was trained)"
@@ -150,8 +156,6 @@ def z_range_from_args(args: argparse.Namespace) -> tuple[float, float]:
     Raises:
         BinposeError: not ``0 <= LO < HI``.
     """
-    from binpose.errors import BinposeError
-    from binpose.scans.validity import check_working_range
 
     try:
         return check_working_range(args.z_range)
@@ -196,7 +200,6 @@ def bin_choice(ref: str | None) -> BinChoice:
     """
     if ref is None:
         return None
-    from binpose.bins.catalogue import AUTO, BinCatalogue, resolve_bin
 
     if str(ref).strip().lower() == AUTO:
         return [b.model() for b in BinCatalogue().bins()]
@@ -207,9 +210,6 @@ def apply_bin_args(
     predictor: Predictor, args: argparse.Namespace, frame: OutputFrame | None = None
 ) -> Predictor:
     """Set ``--bin``, ``--fill-grid`` and ``--roi`` as the predictor's defaults."""
-    from binpose.bins.fill import parse_grid
-    from binpose.errors import BinposeError
-    from binpose.scans.roi import parse_roi
 
     grid: tuple[int, int] | None = None
     if getattr(args, "fill_grid", None) is not None:

@@ -6,7 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
+from binpose.bins.catalogue import BinCatalogue
 from binpose.cli import _outputs as shared
+from binpose.errors import BinposeError
 
 DESCRIPTION = """\
 The bin catalogue: the bins --bin names on predict, evaluate, view, calibrate and serve
@@ -105,8 +107,6 @@ def _describe(b: object) -> str:
 
 
 def run_add(args: argparse.Namespace) -> int:
-    from binpose.bins.catalogue import BinCatalogue
-    from binpose.errors import BinposeError
 
     cat = BinCatalogue()
     if args.stl is not None:
@@ -127,7 +127,6 @@ def run_add(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from binpose.bins.catalogue import BinCatalogue
 
     cat = BinCatalogue()
     bins = cat.bins()
@@ -143,7 +142,6 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from binpose.bins.catalogue import BinCatalogue
 
     b = BinCatalogue().get(args.name)
     if args.json:
@@ -158,7 +156,6 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def run_remove(args: argparse.Namespace) -> int:
-    from binpose.bins.catalogue import BinCatalogue
 
     b = BinCatalogue().remove(args.name)
     print(f"removed {b.name}")

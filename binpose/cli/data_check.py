@@ -8,6 +8,9 @@ import sys
 from pathlib import Path
 
 from binpose.cli import _outputs as shared
+from binpose.scans.check import check_roots
+from binpose.scans.index import write_index
+from binpose.scans.splits import make_splits
 
 CHECK_DESCRIPTION = """\
 Check dataset roots in the bin dataset's format before training: scans per scene, skipped
@@ -131,7 +134,6 @@ def format_report(report) -> str:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from binpose.scans.check import check_roots
 
     report = check_roots(args.roots, args.test_root, real_only=args.real_only, progress=None)
     if args.json:
@@ -142,8 +144,6 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_index(args: argparse.Namespace) -> int:
-    from binpose.scans.index import write_index
-    from binpose.scans.splits import make_splits
 
     splits = make_splits(args.roots, args.test_root, real_only=args.real_only)
     n = sum(splits.sizes().values())

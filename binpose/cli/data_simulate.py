@@ -7,7 +7,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+from binpose.bins.catalogue import BinCatalogue
 from binpose.cli import _outputs as shared
+from binpose.errors import BinposeError
+from data_tools.simulator import ScannerModel, simulate_dataset
+from data_tools.simulator.presets import PRESETS
+from data_tools.simulator.prior import CameraPrior
+from data_tools.simulator.replay import simulate_at_real_poses
 
 DESCRIPTION = """\
 Simulate a PhoXi-class structured-light scanner looking at industrial bins and write a
@@ -91,7 +97,6 @@ def _add_layout_arguments(p: argparse.ArgumentParser) -> None:
 
 def _add_share_arguments(p: argparse.ArgumentParser) -> None:
     """The preset, and the shares of synthetic scenes, left-handed and _bad annotations."""
-    from data_tools.simulator.presets import PRESETS
 
     p.add_argument(
         "--preset",
@@ -249,10 +254,6 @@ def run(args: argparse.Namespace) -> int:
     args.scenes_given = args.scenes is not None
     if args.scenes is None:
         args.scenes = 6
-    from binpose.errors import BinposeError
-    from data_tools.simulator import ScannerModel, simulate_dataset
-    from data_tools.simulator.presets import PRESETS
-    from data_tools.simulator.prior import CameraPrior
 
     preset = PRESETS[args.preset] if args.preset else {}
 
@@ -323,8 +324,6 @@ def _catalogue_specs(names: list[str] | None) -> tuple[Any, ...]:
     mesh-only bin has no shape the simulator can draw)."""
     if not names:
         return ()
-    from binpose.bins.catalogue import BinCatalogue
-    from binpose.errors import BinposeError
 
     catalogue, specs = BinCatalogue(), []
     for name in names:
@@ -340,9 +339,6 @@ def _catalogue_specs(names: list[str] | None) -> tuple[Any, ...]:
 
 def _run_at_real_poses(args: argparse.Namespace) -> int:
     """``--at-real-poses SPLIT``: the root at the real annotated poses."""
-    from binpose.errors import BinposeError
-    from data_tools.simulator import ScannerModel
-    from data_tools.simulator.replay import simulate_at_real_poses
 
     if args.preset is not None:
         raise BinposeError(

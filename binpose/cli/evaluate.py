@@ -7,7 +7,11 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.bop import BinBopWriter
 from binpose.cli import _outputs as shared
+from binpose.errors import BinposeError
+from binpose.evaluation.evaluate import SPLIT_CHOICES, evaluate_checkpoints, select_entries
+from binpose.evaluation.report import markdown_report, results_json, write_reports
 
 if TYPE_CHECKING:
     from binpose.pose import Pose
@@ -55,7 +59,6 @@ HELP = "the paper's table (mean/median/mAA, translation) for checkpoints on a ro
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.evaluation.evaluate import SPLIT_CHOICES
 
     p = shared.add_command(sub, "evaluate", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.add_argument(
@@ -97,10 +100,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from binpose.bop import BinBopWriter
-    from binpose.errors import BinposeError
-    from binpose.evaluation.evaluate import evaluate_checkpoints, select_entries
-    from binpose.evaluation.report import markdown_report, results_json, write_reports
 
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")

@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from binpose._deps import require
 from binpose.cli import _outputs as shared
+from binpose.errors import BinposeError
+from binpose.model.onnx_export import DEFAULT_TOLERANCE, export_onnx
 
 DESCRIPTION = """\
 Export a checkpoint's network to ONNX (torch.onnx.export), for onnxruntime or any other
@@ -40,7 +43,6 @@ HELP = "export a checkpoint's network to ONNX (with binpose's metadata), checked
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.model.onnx_export import DEFAULT_TOLERANCE
 
     p = shared.add_command(sub, "export", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     shared.add_checkpoint_arg(
@@ -63,9 +65,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from binpose._deps import require
-    from binpose.errors import BinposeError
-    from binpose.model.onnx_export import export_onnx
 
     if not args.tolerance > 0:
         raise BinposeError(f"--tolerance must be > 0, got {args.tolerance}")

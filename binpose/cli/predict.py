@@ -8,7 +8,18 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.bop import BinBopWriter
 from binpose.cli import _outputs as shared
+from binpose.errors import BinposeError, ScanFormatError
+from binpose.io_utils import atomic_write_text
+from binpose.predictor import Predictor
+from binpose.scans import (
+    MissingSizeError,
+    collect_scan_paths,
+    parse_size,
+    read_any_scan,
+    write_prediction,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Iterable
@@ -108,7 +119,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from binpose.scans import parse_size
 
     try:
         return parse_size(text)
@@ -191,12 +201,6 @@ def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
-
-    from binpose.bop import BinBopWriter
-    from binpose.errors import BinposeError, ScanFormatError
-    from binpose.io_utils import atomic_write_text
-    from binpose.predictor import Predictor
-    from binpose.scans import MissingSizeError, collect_scan_paths, read_any_scan, write_prediction
 
     z_range = shared.z_range_from_args(args)
     frame = shared.frame_from_args(args)

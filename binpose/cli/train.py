@@ -7,6 +7,10 @@ import sys
 from typing import TYPE_CHECKING, Any
 
 from binpose.cli import _outputs as shared
+from binpose.data.spec import CHANNEL_SETS
+from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
+from binpose.training.protocols import IMAGENET_NOTE_RANDOM, PAPER_PROTOCOL, PROTOCOLS
+from binpose.training.runs import DEFAULT_HEADS, DEFAULT_SIZE, train_runs
 
 if TYPE_CHECKING:
     from binpose.training.runs import TrainOptions
@@ -77,7 +81,6 @@ def _fill(words: list[str], first: str, rest: str, width: int = 92) -> str:
 def _epilog(p: argparse.ArgumentParser) -> str:
     """:data:`EPILOG` with the paper preset's flags and differences (from its one place,
     :mod:`binpose.training.protocols`)."""
-    from binpose.training.protocols import IMAGENET_NOTE_RANDOM, PAPER_PROTOCOL
 
     paper = PAPER_PROTOCOL
     items = [["sets", *_as_flags(p, dict(paper.settings))]]
@@ -122,8 +125,6 @@ def _leave_defaults_unset(p: argparse.ArgumentParser) -> None:
 
 def _add_data_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """The roots, the output folder, the heads to train, the data filter and the epochs."""
-    from binpose.training.protocols import PROTOCOLS
-    from binpose.training.runs import DEFAULT_HEADS
 
     p.add_argument("train_roots", nargs="+", metavar="TRAIN_ROOT", help="dataset root(s)")
     p.add_argument(
@@ -158,8 +159,6 @@ def _add_data_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 def _add_input_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """The network input: size and channels."""
-    from binpose.data.spec import CHANNEL_SETS
-    from binpose.training.runs import DEFAULT_SIZE
 
     p.add_argument(
         "--width",
@@ -193,7 +192,6 @@ def _add_input_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
 
 def _add_optimiser_arguments(p: argparse.ArgumentParser, d: TrainOptions) -> None:
     """Batch, learning rate and its schedule, the symmetry-aware loss, the best epoch."""
-    from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 
     p.add_argument(
         "--batch-size", type=int, default=d.batch_size, help=f"batch size (default {d.batch_size})"
@@ -355,7 +353,6 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
 
 
 def run(args: argparse.Namespace) -> int:
-    from binpose.training.runs import train_runs
 
     opts = options_from_args(args)
     try:

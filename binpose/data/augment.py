@@ -32,6 +32,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from binpose._deps import import_cv2
 from binpose.symmetry import canonicalize_bin_rotation
 
 __all__ = [
@@ -196,7 +197,6 @@ def apply_rigid_motion(
     Returns:
         ``(xyz' (H, W, 3) float32, R' (3, 3) float64 re-canonicalised, t' (3,) float64)``.
     """
-    from binpose._deps import import_cv2
 
     cv2 = import_cv2()
     dR = np.asarray(dR, np.float64)

@@ -36,6 +36,7 @@ from binpose.data.prepare import points_to_input, resize_scan
 from binpose.data.resize import DEFAULT_RULE, ResizedPoints, ResizeRule
 from binpose.data.spec import CHANNEL_SETS, InputSpec
 from binpose.errors import ScanFormatError
+from binpose.scans import read_scan
 from binpose.scans.types import Scan
 
 if TYPE_CHECKING:
@@ -73,7 +74,6 @@ def load_item(item: ScanItem) -> Scan:
             "dataset items must be Scans, annotation paths or scan entries, "
             f"got {type(item).__name__}"
         )
-    from binpose.scans import read_scan
 
     return read_scan(path)
 

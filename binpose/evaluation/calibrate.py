@@ -21,7 +21,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from binpose.errors import ScanFormatError
+from binpose.evaluation.evaluate import entry_path
+from binpose.pose import Pose
 from binpose.refine.confidence import CORRECT_ROT_DEG, CORRECT_T_MM
+from binpose.refine.verify import FEATURE_NAMES
+from binpose.scans import read_scan
 
 if TYPE_CHECKING:
     from binpose.evaluation.evaluate import Entry
@@ -76,11 +81,6 @@ def collect_calibration_samples(
     """
     from tqdm import tqdm
 
-    from binpose.errors import ScanFormatError
-    from binpose.evaluation.evaluate import entry_path
-    from binpose.pose import Pose
-    from binpose.scans import read_scan
-
     feats, correct, final, rot, trans = [], [], [], [], []
     ambiguous: list[bool] = []
     skipped: list[tuple[str, str]] = []
@@ -107,7 +107,6 @@ def collect_calibration_samples(
             ambiguous.append(c.verification.ambiguous)
             rot.append(e.rotation_deg)
             trans.append(e.translation_mm)
-    from binpose.refine.verify import FEATURE_NAMES
 
     width = len(FEATURE_NAMES)
     return CalibrationSamples(

@@ -23,10 +23,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from binpose.errors import DataRootError
+from binpose.errors import DataRootError, ScanFormatError
 from binpose.evaluation.tables import Cell, summarize_errors
 from binpose.jsontypes import JsonDict
+from binpose.metrics import add_s_mm, ar_mssd, model_diameter_mm, mssd_mm
 from binpose.pose import Pose, RefineMode
+from binpose.predictor import check_enough_points
+from binpose.refine.bin_model import sample_bin_model
+from binpose.scans import read_scan
+from binpose.scans.splits import make_splits
 
 if TYPE_CHECKING:
     from binpose.frames import OutputFrame
@@ -63,7 +68,6 @@ def select_entries(
     Raises:
         DataRootError: a missing root, or no annotated scan in the chosen split.
     """
-    from binpose.scans.splits import make_splits
 
     if split not in SPLIT_CHOICES:
         raise ValueError(f"split must be one of {SPLIT_CHOICES}, got {split!r}")
@@ -228,7 +232,6 @@ class CheckpointEvaluation:
         diam = np.array([r.diameter_mm for r in self.results], dtype=np.float64)
         if not len(add):
             return {}
-        from binpose.metrics import ar_mssd
 
         return {
             "add_s_mean_mm": float(np.mean(add)),
@@ -291,8 +294,6 @@ class _ModelPoints:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, BinModel]] = {}
 
     def __call__(self, model: BinModel) -> tuple[np.ndarray, np.ndarray, float]:
-        from binpose.metrics import model_diameter_mm
-        from binpose.refine.bin_model import sample_bin_model
 
         hit = self._cache.get(id(model))
         if hit is None or hit[3] is not model:
@@ -314,7 +315,6 @@ def _bop_errors(
 ) -> tuple[float, float]:
     """BOP's ``(ADD-S, MSSD)`` of ``estimate`` against ``truth`` (mm), under the
     estimate's symmetry group."""
-    from binpose.metrics import add_s_mm, mssd_mm
 
     R, t = estimate.R_cam_bin, estimate.t_cam_bin_mm
     R_gt, t_gt = truth.R_cam_bin, truth.t_cam_bin_mm
@@ -363,8 +363,6 @@ def evaluate_predictors(
         ScanFormatError: (without ``skip_bad``) the first bad scan.
     """
     from tqdm import tqdm
-
-    from binpose.scans import read_scan
 
     if batch_size < 1:
         raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -420,8 +418,6 @@ def _read_batch(
     skip_bad: bool,
 ) -> list[Scan]:
     """Read a batch of entries; a bad one raises, or (``skip_bad``) is listed and left out."""
-    from binpose.errors import ScanFormatError
-    from binpose.predictor import check_enough_points
 
     scans = []
     for entry in batch:
@@ -522,7 +518,6 @@ def evaluate_checkpoints(
     for predictor in predictors:
         if configure is not None:
             configure(predictor)
-    from binpose.scans import read_scan
 
     return evaluate_predictors(
         predictors,

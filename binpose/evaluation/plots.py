@@ -13,7 +13,9 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import require
 from binpose.io_utils import atomic_path
+from binpose.metrics import accuracy_curve
 
 __all__ = [
     "ROTATION_THRESHOLDS_DEG",
@@ -34,7 +36,6 @@ TRANSLATION_THRESHOLDS_MM = np.geomspace(0.5, 1000.0, 200)
 
 def _figure_class() -> Any:
     """matplotlib's ``Figure`` with the non-interactive Agg backend (the viz extra)."""
-    from binpose._deps import require
 
     require("matplotlib", "plotting")
     import matplotlib
@@ -82,8 +83,6 @@ def plot_accuracy_curves(curves: Sequence[Curve], path: str | Path, title: str =
     if not curves:
         raise ValueError("plot_accuracy_curves needs at least one curve")
     Figure = _figure_class()
-
-    from binpose.metrics import accuracy_curve
 
     with_t = any(c.t_err_mm is not None for c in curves)
     fig = Figure(figsize=(12 if with_t else 6.5, 4.5), layout="constrained")

@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import optional
 from binpose.evaluation.evaluate import CheckpointEvaluation
-from binpose.evaluation.tables import PAPER_COLUMNS, format_csv_table, format_markdown_table
+from binpose.evaluation.plots import Curve, RiskCurve, plot_accuracy_curves, plot_risk_coverage
+from binpose.evaluation.tables import PAPER_COLUMNS, Column, format_csv_table, format_markdown_table
 from binpose.io_utils import atomic_write_text
 
 __all__ = [
@@ -229,9 +231,6 @@ def write_reports(
         ``{"markdown", "csv", "json", "per_scan", "curves", "risk_coverage"}`` -> paths (of
         the files written).
     """
-    from binpose._deps import optional
-    from binpose.evaluation.plots import Curve, RiskCurve, plot_accuracy_curves, plot_risk_coverage
-    from binpose.evaluation.tables import Column
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 from binpose.checkpoint import Checkpoint, load_checkpoint, to_jsonable
 from binpose.errors import BinposeError
+from binpose.io_utils import atomic_write
 from binpose.jsontypes import JsonDict
 from binpose.model.onnx_model import (
     FORMAT,
@@ -24,6 +25,7 @@ from binpose.model.onnx_model import (
     is_onnx_path,
     parse_onnx_checkpoint,
 )
+from binpose.pretrained import resolve_checkpoint
 
 if TYPE_CHECKING:
     import torch
@@ -165,7 +167,6 @@ def export_onnx(
         BinposeError: ``out`` is not ``.onnx``, the source is already ONNX, the exporter
             fails, or onnxruntime and torch differ beyond ``tolerance`` (nothing written).
     """
-    from binpose.io_utils import atomic_write
 
     out = Path(out)
     src = _export_source(checkpoint, out, check_batch)
@@ -188,7 +189,6 @@ def export_onnx(
 
 def _export_source(checkpoint: str | Path, out: Path, check_batch: int) -> Path:
     """The ``.pt`` file to export, after the arguments were checked."""
-    from binpose.pretrained import resolve_checkpoint
 
     if not is_onnx_path(out):
         raise BinposeError(f"{out}: the ONNX output must end in .onnx")

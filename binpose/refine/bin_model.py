@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from binpose.errors import ScanFormatError
+from binpose.scans.stl import read_stl_vertices
 
 __all__ = [
     "DEFAULT_BOX_BOUNDS_MM",
@@ -217,7 +218,6 @@ def load_bin_model(path: str | Path) -> BinModel:
     Raises:
         ScanFormatError: the file is missing, unreadable or holds no usable triangles.
     """
-    from binpose.scans.stl import read_stl_vertices
 
     path = Path(path)
     if not path.is_file():

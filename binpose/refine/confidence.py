@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import require
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
 from binpose.refine.verify import FEATURE_NAMES, Verification
@@ -262,7 +263,6 @@ def fit_calibration(
         CalibrationError: too few poses, or only correct / only wrong ones.
         MissingExtraError: scikit-learn (the calibrate extra) is not installed.
     """
-    from binpose._deps import require
 
     require("sklearn", "fitting a calibration")
     from sklearn.linear_model import LogisticRegression

@@ -48,6 +48,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from binpose.refine.bin_model import BinModel, sample_bin_model
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import apply, invert, orthonormalize, with_rotation
@@ -207,7 +208,6 @@ def visible_model_points(
     Returns:
         (N,) bool mask of the visible points.
     """
-    from binpose._deps import import_open3d
 
     o3d = import_open3d()
     T = _check_T(T_cam_bin, "T_cam_bin")
@@ -423,8 +423,6 @@ class IcpProblem:
         model: BinModel,
         config: IcpConfig | None = None,
     ) -> None:
-
-        from binpose._deps import import_open3d
 
         self.config = cfg = config or IcpConfig()
         self.model = model

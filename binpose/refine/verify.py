@@ -66,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from binpose._deps import import_open3d
 from binpose.refine.bin_model import BinModel
 from binpose.scans.pinhole import Pinhole, fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
@@ -405,7 +406,6 @@ class PoseVerifier:
         symmetry: SymmetryGroup = BIN_SYMMETRY,
         intensity: np.ndarray | None = None,
     ) -> None:
-        from binpose._deps import import_open3d
 
         t0 = time.perf_counter()
         self.config = config or VerifyConfig()

@@ -47,7 +47,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from binpose.rotations.representations import Representation, get_representation
+from binpose.rotations.representations import Representation, check_bin_decode, get_representation
 
 if TYPE_CHECKING:
     import torch
@@ -105,8 +105,6 @@ class RotationConfig:
             ValueError: an unknown mode.
         """
         import dataclasses
-
-        from binpose.rotations.representations import check_bin_decode
 
         check_bin_decode(mode)
         if not self.binned or mode == self.bin_decode:

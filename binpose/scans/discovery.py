@@ -21,6 +21,7 @@ from pathlib import Path
 
 from binpose.errors import DataRootError
 from binpose.scans.paths import SYNTHETIC_FLAG, scan_files
+from binpose.scans.reader import read_scan
 
 __all__ = [
     "FAILED_MARKERS",
@@ -81,7 +82,6 @@ class ScanEntry:
 
     def read(self):  # -> Scan (imported lazily to keep discovery light)
         """Read the scan (:func:`binpose.scans.read_scan`)."""
-        from binpose.scans.reader import read_scan
 
         return read_scan(self.txt_path)
 

@@ -39,6 +39,7 @@ import torch
 from binpose.errors import BinposeError, CheckpointError
 from binpose.io_utils import atomic_path
 from binpose.jsontypes import JsonDict
+from binpose.metrics import rotation_error_deg
 
 if TYPE_CHECKING:
     from torch.optim.optimizer import StateDict
@@ -157,7 +158,6 @@ def rotation_errors_deg(
     Returns:
         (N,) float64 errors, degrees.
     """
-    from binpose.metrics import rotation_error_deg
 
     R_pred = config.representation.decode(raw.detach().float())
     err = rotation_error_deg(R_pred.double().cpu(), R_gt.double().cpu(), symmetry)

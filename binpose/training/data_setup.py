@@ -16,6 +16,7 @@ import numpy as np
 
 from binpose.errors import DataRootError
 from binpose.jsontypes import JsonDict
+from binpose.scans.splits import make_splits
 
 if TYPE_CHECKING:
     from binpose.data.augment import AugmentConfig
@@ -130,7 +131,6 @@ def prepare_training_data(
         DataRootError: a missing root, no scans, or too few for a train/val split.
     """
     from binpose.data import ResizedScans, compute_spec
-    from binpose.scans.splits import make_splits
 
     if not train_roots:
         raise DataRootError("no training root given")

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from binpose.checkpoint import load_checkpoint
 from binpose.errors import BinposeError, CheckpointError
 
 if TYPE_CHECKING:
@@ -30,7 +31,6 @@ def load_init_checkpoint(ref: str) -> Checkpoint:
     Raises:
         BinposeError: the file is missing or unusable (the message names it).
     """
-    from binpose.checkpoint import load_checkpoint
 
     if str(ref).lower().endswith(".onnx"):
         raise BinposeError(

@@ -32,6 +32,7 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler
 from binpose.checkpoint import save_checkpoint, unwrap_model
 from binpose.errors import BinposeError
 from binpose.jsontypes import JsonDict
+from binpose.metrics import summarize_rotation_errors, translation_error_mm
 from binpose.rotations.losses import symmetric_loss_per_sample
 from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 from binpose.training.core import (
@@ -261,7 +262,6 @@ def validate(
         translation head or label); ``"rot_errors"`` / ``"t_errors"`` per sample (index
         order).
     """
-    from binpose.metrics import summarize_rotation_errors, translation_error_mm
 
     dist = dist or DistInfo()
     net = cast("PoseNet", unwrap_model(model))

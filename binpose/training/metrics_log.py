@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from binpose._deps import optional
 from binpose.io_utils import atomic_path, atomic_write_text
 from binpose.jsontypes import JsonDict
 
@@ -85,7 +86,6 @@ def plot_curves(path: str | Path, history: Sequence[JsonDict], title: str = "") 
     Uses matplotlib's Agg backend (no display needed). Without matplotlib (the viz extra)
     it draws nothing and says so once on stderr: training does not need the plot.
     """
-    from binpose._deps import optional
 
     if optional("matplotlib", "plotting", note=f"not drawing {Path(path).name}") is None:
         return

@@ -18,8 +18,17 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from binpose.data.spec import CHANNEL_SETS
 from binpose.errors import BinposeError
+from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
+from binpose.model import build_model
+from binpose.rotations import CONFIGS, get_config
+from binpose.rotations.representations import BIN_DECODES
+from binpose.symmetry import BIN_SYMMETRY
+from binpose.training.choices import SELECT_BY
+from binpose.training.data_setup import prepare_training_data
+from binpose.training.protocols import get_protocol
 
 if TYPE_CHECKING:
     from binpose.checkpoint import Checkpoint
@@ -117,7 +126,6 @@ class TrainOptions:
             >>> opts.batch_size, opts.width, opts.protocol_overrides
             (8, 258, ['batch_size'])
         """
-        from binpose.training.protocols import get_protocol
 
         protocol = get_protocol(name)
         values, overridden = protocol.apply(explicit)
@@ -198,7 +206,6 @@ def resolve_heads(heads: Sequence[str | int]) -> list[RotationConfig]:
     Raises:
         BinposeError: an unknown id or name, listing the known ones.
     """
-    from binpose.rotations import CONFIGS, get_config
 
     out, seen = [], set()
     for h in heads:
@@ -266,8 +273,6 @@ def _write_summary(out: Path, rows: list[JsonDict]) -> None:
     import csv
     import io
 
-    from binpose.io_utils import atomic_write_text
-
     atomic_write_text(out / "summary.json", json.dumps(rows, indent=2) + "\n")
     buf = io.StringIO()
     cols = ["config_id", "config", "representation", "loss_label", "seed", "best_epoch"]
@@ -297,7 +302,6 @@ def _prepare_run_dir(run_dir: Path, opts: TrainOptions) -> None:
 def _check_protocol(opts: TrainOptions) -> None:
     """Refuse options whose values contradict the protocol they name (built by hand rather
     than by :meth:`TrainOptions.for_protocol`): the record in the checkpoints would lie."""
-    from binpose.training.protocols import get_protocol
 
     protocol = get_protocol(opts.protocol)
     unknown = sorted(set(opts.protocol_overrides) - set(protocol.settings))
@@ -318,9 +322,6 @@ def _check_protocol(opts: TrainOptions) -> None:
 
 def _check_options(opts: TrainOptions) -> None:
     """Refuse resolved options no run can use (one message naming the flag)."""
-    from binpose.data.spec import CHANNEL_SETS
-    from binpose.rotations.representations import BIN_DECODES
-    from binpose.training.choices import SELECT_BY
 
     assert opts.width is not None and opts.height is not None and opts.channels is not None
     if opts.seeds < 1:
@@ -428,8 +429,6 @@ def _run_meta(
     """The JSON-able run description stored in every checkpoint of one run."""
     import torch
 
-    from binpose.training.protocols import get_protocol
-
     init = "imagenet" if opts.weights else "random"
     if init_ckpt is not None:
         init = f"checkpoint:{init_ckpt.fingerprint}"
@@ -483,8 +482,6 @@ def _train_one(
     say: Callable[[str], None],
 ) -> JsonDict:
     """Train one (head, seed) run into its folder; its summary row."""
-    from binpose.model import build_model
-    from binpose.symmetry import BIN_SYMMETRY
     from binpose.training.distributed import barrier
     from binpose.training.loop import fit
     from binpose.training.rng import seed_everything
@@ -550,7 +547,6 @@ def _train_one(
 
 def _say_protocol(say: Callable[[str], None], opts: TrainOptions) -> None:
     """The protocol block at start (nothing for the default protocol)."""
-    from binpose.training.protocols import get_protocol
 
     lines = get_protocol(opts.protocol).describe(opts)
     if lines:
@@ -571,7 +567,6 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[J
     import torch
 
     from binpose.data import AugmentConfig
-    from binpose.training.data_setup import prepare_training_data
     from binpose.training.distributed import init_distributed, shutdown, torchrun_env
 
     init_ckpt = None

@@ -32,6 +32,10 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from binpose._deps import require
+from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM
+from binpose.viz.recording import grpc_url, log_bin, log_fill, log_scan_data, log_world
+
 if TYPE_CHECKING:
     from binpose.scans.types import Scan
 
@@ -95,13 +99,9 @@ class PredictionLogger:
         axis_length_mm: float = 150.0,
         application_id: str = "binpose_serve",
     ) -> None:
-        from binpose._deps import require
 
         require("rerun", "logging served predictions (--rerun)")
         import rerun as rr
-
-        from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM
-        from binpose.viz.recording import grpc_url, log_world
 
         if max_points < 1 or queue_size < 1:
             raise ValueError(
@@ -218,8 +218,6 @@ class PredictionLogger:
         self, index: int, wall: float, scan: Scan, pose: LoggedPose, name: str | None
     ) -> None:
         import rerun as rr
-
-        from binpose.viz.recording import log_bin, log_fill, log_scan_data
 
         R = np.asarray(pose.R_cam_bin, dtype=np.float64)
         t = np.asarray(pose.t_cam_bin_mm, dtype=np.float64).reshape(-1)

@@ -18,7 +18,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from binpose.errors import BinposeError
+from binpose.errors import BinposeError, DataRootError
+from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM
+from binpose.scans.reader import read_scan
+from binpose.scans.stl import read_stl_vertices
+from binpose.viz.blueprint import review_blueprint
 from binpose.viz.geometry import BinBox, bounds_from_corners, corner_disagreement_mm
 from binpose.viz.review import ReviewThresholds, ScanReview, report_paths, write_report
 from binpose.viz.sources import PoseSource
@@ -108,7 +112,6 @@ class SceneBins:
     def stl(self, scene_dir: Path) -> tuple[np.ndarray, np.ndarray, Path] | str | None:
         """The scene's ``bin.stl``: ``(bounds (2, 3) mm, triangle soup (3F, 3) float32,
         path)``, the reason it is unusable (str), or None when the scene has none."""
-        from binpose.scans.stl import read_stl_vertices
 
         scene_dir = Path(scene_dir)
         with self._lock:
@@ -131,7 +134,6 @@ class SceneBins:
     def box_for(self, scan: Scan) -> BinBox:
         """The scan's box: ``bin.stl`` bounds, else the annotated corners, else the default
         (the dataset's grey box, :data:`binpose.refine.bin_model.DEFAULT_BOX_BOUNDS_MM`)."""
-        from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM
 
         in_memory = str(scan.path).startswith("<")  # scan_from_arrays: no scene folder
         stl = None if in_memory else self.stl(scan.scene_dir)
@@ -190,7 +192,6 @@ def review_scan(
 
 
 def _load(item: object) -> Scan:
-    from binpose.scans.reader import read_scan
     from binpose.scans.types import Scan
 
     if isinstance(item, Scan):
@@ -264,7 +265,6 @@ def run_view(
     Raises:
         DataRootError: no scans given.
     """
-    from binpose.errors import DataRootError
 
     opts = options or ViewOptions()
     items = list(scans)[:: opts.every]
@@ -302,7 +302,6 @@ def _open_recording(
     opts: ViewOptions, labels: list[str], stack: contextlib.ExitStack
 ) -> ReviewRecording:
     """The recording's sinks (file, viewer) opened on ``stack``, and its layout."""
-    from binpose.viz.blueprint import review_blueprint
     from binpose.viz.recording import ReviewRecording, open_stream
 
     rec = open_stream(

@@ -34,7 +34,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from binpose._deps import require
 from binpose.jsontypes import JsonDict
+from binpose.scans.pinhole import fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.viz.geometry import BinBox, downsample_valid, intensity_to_uint8
 from binpose.viz.review import ReviewThresholds, ScanReview, scan_markdown
@@ -149,7 +151,6 @@ def open_stream(
         blueprint: the default blueprint sent with the sinks.
         stack: owns the stream: closing it flushes, disconnects and renames the file.
     """
-    from binpose._deps import require
 
     require("rerun", "a rerun recording")
     import rerun as rr
@@ -207,8 +208,6 @@ def log_scan_data(rec: rr.RecordingStream, scan: Scan, max_points: int) -> list[
         max_points: the point budget.
     """
     import rerun as rr
-
-    from binpose.scans.pinhole import fit_pinhole
 
     points, gray = downsample_valid(scan.xyz, scan.valid, max_points, scan.intensity)
     colors = gray_colors(gray) if gray is not None else depth_colors(points[:, 2])

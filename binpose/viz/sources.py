@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Protocol
 
 from binpose.errors import ScanFormatError
 from binpose.pose import Pose, RefineMode, check_refine_mode
+from binpose.scans.annotation import read_annotation
+from binpose.scans.paths import scan_files
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 
 if TYPE_CHECKING:
@@ -147,12 +149,10 @@ class PredictionFileSource:
     @staticmethod
     def path_for(scan: Scan) -> Path:
         """The prediction file of ``scan``: ``<scene>/prediction_scan_NNN.txt``."""
-        from binpose.scans.paths import scan_files
 
         return scan_files(scan.path).prediction
 
     def estimate(self, scan: Scan) -> list[Pose]:
-        from binpose.scans.annotation import read_annotation
 
         path = self.path_for(scan)
         if not path.is_file():

@@ -36,8 +36,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from binpose._deps import import_open3d
+from binpose.bins.fill import cavity_of, fill_from_points
 from binpose.errors import BinposeError, DataRootError
+from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
+from binpose.refine.bin_model import BinModel
+from binpose.scans import mark_synthetic, write_scan
 
 from .bins import (
     BIN_CLASSES,
@@ -519,9 +524,6 @@ def scene_fill_truth(scene: BinScene) -> JsonDict:
     Returns:
         ``FillLevel.to_dict()`` of the truth, with ``items`` (how many lie in the bin).
     """
-    from binpose._deps import import_open3d
-    from binpose.bins.fill import cavity_of, fill_from_points
-    from binpose.refine.bin_model import BinModel
 
     o3d = import_open3d()
     cavity = cavity_of(BinModel(scene.bin_mesh.vertices, scene.bin_mesh.triangles))
@@ -548,7 +550,6 @@ def scene_fill_truth(scene: BinScene) -> JsonDict:
 
 def write_fill_truth(scene: BinScene, path: Path) -> None:
     """Write :func:`scene_fill_truth` as JSON, atomically."""
-    from binpose.io_utils import atomic_write_text
 
     atomic_write_text(path, json.dumps(scene_fill_truth(scene), indent=2) + "\n")
 
@@ -565,7 +566,6 @@ def _simulate_scene(
     Returns:
         The scene's summary, and the annotation paths written left-handed and ``_bad``.
     """
-    from binpose.scans import mark_synthetic, write_scan
 
     setup = _set_up_scene(opts, plan, i)
     scene, rng = setup.scene, setup.rng

@@ -17,6 +17,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from binpose.bins.mesh import TriMesh, box_mesh
+from binpose.transforms import rt_to_transform
 
 __all__ = [
     "TriMesh",
@@ -75,7 +76,6 @@ def rot_z(angle_rad: float) -> np.ndarray:
 def make_transform(R: np.ndarray | None = None, t: Iterable[float] | None = None) -> np.ndarray:
     """(4, 4) float64 rigid transform from a (3, 3) rotation and a (3,) translation (mm)
     (:func:`binpose.transforms.rt_to_transform`; either part may be left out)."""
-    from binpose.transforms import rt_to_transform
 
     return rt_to_transform(
         np.eye(3) if R is None else R,

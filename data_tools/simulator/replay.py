@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from binpose.errors import BinposeError
+from binpose.scans import write_scan
 
 from .bins import BIN_CLASSES, bin_corners, write_bin_stl
 from .dataset import SceneSummary, SimulationSummary, _prepare_root
@@ -65,8 +66,6 @@ def simulate_at_real_poses(
         BinposeError: the annotations are missing, or an argument is unusable.
     """
     from tqdm import tqdm
-
-    from binpose.scans import write_scan
 
     t0 = time.perf_counter()
     poses = load_real_poses(None if annotations is None else str(annotations), split)

@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from binpose._deps import import_open3d
+
 from .meshes import TriMesh
 
 __all__ = [
@@ -223,7 +225,6 @@ class RayScene:
     """
 
     def __init__(self, objects: Sequence[SceneObject]) -> None:
-        from binpose._deps import import_open3d
 
         if not objects:
             raise ValueError("a scene needs at least one object")

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends
 
+from binpose.bins.catalogue import BinCatalogue
 from binpose.errors import BinposeError
 from binpose.jsontypes import JsonDict
 from service.errors import ServiceError
@@ -23,7 +24,6 @@ router = APIRouter(tags=["bins"])
 )
 def bins(state: Annotated[ServiceState, Depends(get_state)]) -> JsonDict:
     """The dataset's six built-in bin classes and the catalogue's own bins (binpose bins)."""
-    from binpose.bins.catalogue import BinCatalogue
 
     catalogue = BinCatalogue()
     try:

@@ -8,6 +8,8 @@ from fastapi import APIRouter, Depends
 
 from binpose.jsontypes import JsonDict
 from binpose.pretrained import is_shipped_model
+from service.errors import ServiceError
+from service.model_state import ReloadError
 from service.schemas import ErrorResponse, ModelInfo, finite_json
 from service.state import ServiceState, get_state, ready_predictor
 
@@ -77,9 +79,6 @@ async def reload_model(state: Annotated[ServiceState, Depends(get_state)]) -> Js
     at once: requests in flight finish with the old model, later ones get the new one. A
     bad file leaves the old model serving and answers 422 naming the problem."""
     from starlette.concurrency import run_in_threadpool
-
-    from service.errors import ServiceError
-    from service.model_state import ReloadError
 
     ready_predictor(state)  # a model that never loaded is not reloaded: 503
     if state.settings.workers > 1:

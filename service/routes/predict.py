@@ -22,9 +22,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request
 from starlette.datastructures import FormData, UploadFile
 
+from binpose.bins.catalogue import AUTO, BinCatalogue
 from binpose.errors import BinposeError, ScanFormatError
 from binpose.jsontypes import JsonDict
 from binpose.pose import RefineMode
+from binpose.scans import parse_size
+from binpose.scans.roi import parse_roi
 from service.decode import SCAN_FIELDS, Upload, check_fields, uploads_to_scan
 from service.errors import ServiceError
 from service.inference import QueueFull
@@ -168,7 +171,6 @@ def _bin_entries(name: str | None) -> list[CatalogueBin] | None:
     """The catalogue bins ``?bin=`` names (names and auto only: no paths); reads only the
     index, so an unknown name is refused before the body is read. Their meshes load in
     the worker (:func:`_bin_models`)."""
-    from binpose.bins.catalogue import AUTO, BinCatalogue
 
     if name is None:
         return None
@@ -286,8 +288,6 @@ async def predict(
     roi: RoiQuery = None,
 ) -> JsonDict:
     """Upload a scan, get the bin's 6D pose in the camera frame (mm)."""
-    from binpose.scans import parse_size
-    from binpose.scans.roi import parse_roi
 
     predictor = ready_predictor(state)
     try:
