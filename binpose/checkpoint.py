@@ -41,6 +41,7 @@ from binpose.jsontypes import JsonDict
 from binpose.model.build import build_model
 from binpose.pretrained import resolve_checkpoint
 from binpose.rotations import get_config
+from binpose.symmetry import SymmetryGroup
 
 if TYPE_CHECKING:
     import torch
@@ -49,7 +50,6 @@ if TYPE_CHECKING:
     from binpose.data.spec import InputSpec
     from binpose.model.network import PoseNet
     from binpose.rotations.configs import RotationConfig
-    from binpose.symmetry import SymmetryGroup
 
 __all__ = [
     "FORMAT",
@@ -327,7 +327,6 @@ class Checkpoint:
     @property
     def symmetry(self) -> SymmetryGroup:
         """The ``binpose.symmetry.SymmetryGroup`` used for labels and evaluation."""
-        from binpose.symmetry import SymmetryGroup
 
         try:
             return SymmetryGroup.from_dict(self.data["symmetry"])

@@ -54,8 +54,16 @@ from binpose.errors import CheckpointError, ScanFormatError
 from binpose.model.onnx_model import is_onnx_path, load_onnx_checkpoint
 from binpose.pose import REFINE_MODES, Pose, RefineMode, check_refine_mode
 from binpose.pretrained import companion_path, is_pretrained, is_shipped_model, resolve_checkpoint
-from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM, box_bin_model, load_bin_model_cached
+from binpose.refine.bin_model import (
+    DEFAULT_BOX_BOUNDS_MM,
+    BinModel,
+    box_bin_model,
+    load_bin_model_cached,
+)
 from binpose.refine.confidence import calibration_for, load_calibration
+from binpose.refine.context import RefineContext
+from binpose.refine.icp import IcpConfig
+from binpose.refine.select import RefineConfig
 from binpose.scans.types import Scan
 from binpose.symmetry import SymmetryGroup
 from binpose.transforms import orthonormalize
@@ -64,11 +72,8 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
     from binpose.checkpoint import Checkpoint
-    from binpose.refine.bin_model import BinModel
     from binpose.refine.confidence import Calibration
-    from binpose.refine.context import RefineContext
-    from binpose.refine.icp import IcpConfig
-    from binpose.refine.select import RefineConfig, Selection
+    from binpose.refine.select import Selection
     from binpose.refine.verify import Verification
     from binpose.scans.roi import Roi
 
@@ -170,8 +175,6 @@ class Predictor:
         calibration: Calibration | Literal[False] | None = None,
         bin_decode: str | None = None,
     ) -> None:
-        from binpose.refine.icp import IcpConfig
-        from binpose.refine.select import RefineConfig
 
         self.checkpoint = checkpoint
         self.model = model
@@ -479,8 +482,6 @@ class Predictor:
         else a single :attr:`default_bin`, else :meth:`bin_model_for`) with this
         Predictor's settings and symmetry; with a calibration, refinement stops early
         once the network's pose refined verifies with clear margins."""
-        from binpose.refine.bin_model import BinModel
-        from binpose.refine.context import RefineContext
 
         model = bin_model
         if model is None:
@@ -580,7 +581,6 @@ class Predictor:
     def _bin_candidates(self, scan: Scan, bin_model: BinChoice) -> list[BinModel]:
         """The bin models to try on ``scan``: the one given, each of a sequence
         (``--bin auto``), else :attr:`default_bin`, else :meth:`bin_model_for`."""
-        from binpose.refine.bin_model import BinModel
 
         choice = self.default_bin if bin_model is None else bin_model
         if choice is None:

@@ -21,12 +21,13 @@ import logging
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from fastapi import FastAPI
 
 from binpose import __version__
 from binpose.frames import load_extrinsic
+from binpose.predictor import Predictor
 from binpose.pretrained import PRETRAINED
 from service.access import RequestContextMiddleware, TokenAuthMiddleware
 from service.errors import install_error_handlers
@@ -37,9 +38,6 @@ from service.routes import bins, health, metrics, model, predict
 from service.settings import Settings
 from service.state import ServiceState
 from service.workers import mark_gone
-
-if TYPE_CHECKING:
-    from binpose.predictor import Predictor
 
 __all__ = ["create_app", "create_app_from_env"]
 
@@ -57,7 +55,6 @@ and the problem; an unready or overloaded server answers 503 with Retry-After.
 
 def _default_factory(settings: Settings) -> PredictorFactory:
     def load() -> Predictor:
-        from binpose.predictor import Predictor
 
         # no checkpoint configured: the pretrained model shipped with binpose
         return Predictor.from_checkpoint(

@@ -4,16 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from binpose.cli import _outputs as shared
 from binpose.data.spec import CHANNEL_SETS
 from binpose.training.choices import SCHEDULES, SELECT_BY, SYMMETRY_LOSSES
 from binpose.training.protocols import IMAGENET_NOTE_RANDOM, PAPER_PROTOCOL, PROTOCOLS
-from binpose.training.runs import DEFAULT_HEADS, DEFAULT_SIZE, train_runs
-
-if TYPE_CHECKING:
-    from binpose.training.runs import TrainOptions
+from binpose.training.runs import DEFAULT_HEADS, DEFAULT_SIZE, TrainOptions, train_runs
 
 EPILOG = """\
 Defaults (--protocol default) keep the rotation paper's Adam at learning rate 1e-3, 200 epochs,
@@ -98,7 +95,6 @@ error (mm); best.pt keeps the epoch with the lowest mean rotation error (or, wit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from binpose.training.runs import TrainOptions
 
     d = TrainOptions(train_roots=[]).resolved()  # the defaults, defined once there
     p = shared.add_command(sub, "train", help=HELP, description=DESCRIPTION)
@@ -327,8 +323,6 @@ def explicit_options(args: argparse.Namespace) -> dict[str, Any]:
     """
     import dataclasses
 
-    from binpose.training.runs import TrainOptions
-
     names = {f.name for f in dataclasses.fields(TrainOptions)} - {"protocol"}
     given = {
         k: v
@@ -346,7 +340,6 @@ def explicit_options(args: argparse.Namespace) -> dict[str, Any]:
 def options_from_args(args: argparse.Namespace) -> TrainOptions:
     """The ``TrainOptions`` of a parsed ``binpose train`` command line: the ``--protocol``
     preset with the flags the user gave on top."""
-    from binpose.training.runs import TrainOptions
 
     protocol = "default" if args.protocol is UNSET else args.protocol
     return TrainOptions.for_protocol(protocol, **explicit_options(args))

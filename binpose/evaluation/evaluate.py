@@ -28,14 +28,13 @@ from binpose.evaluation.tables import Cell, summarize_errors
 from binpose.jsontypes import JsonDict
 from binpose.metrics import add_s_mm, ar_mssd, model_diameter_mm, mssd_mm
 from binpose.pose import Pose, RefineMode
-from binpose.predictor import check_enough_points
+from binpose.predictor import Predictor, check_enough_points
 from binpose.refine.bin_model import sample_bin_model
 from binpose.scans import read_scan
 from binpose.scans.splits import make_splits
 
 if TYPE_CHECKING:
     from binpose.frames import OutputFrame
-    from binpose.predictor import Predictor
     from binpose.refine.bin_model import BinModel
     from binpose.scans.discovery import ScanEntry
     from binpose.scans.types import Scan
@@ -510,7 +509,6 @@ def evaluate_checkpoints(
     Raises:
         CheckpointError: a missing or corrupt checkpoint (before any scan is read).
     """
-    from binpose.predictor import Predictor
 
     predictors = [
         Predictor.from_checkpoint(c, device=device, bin_decode=bin_decode) for c in checkpoints

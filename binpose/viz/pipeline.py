@@ -14,7 +14,7 @@ import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -22,14 +22,12 @@ from binpose.errors import BinposeError, DataRootError
 from binpose.refine.bin_model import DEFAULT_BOX_BOUNDS_MM
 from binpose.scans.reader import read_scan
 from binpose.scans.stl import read_stl_vertices
+from binpose.scans.types import Scan
 from binpose.viz.blueprint import review_blueprint
 from binpose.viz.geometry import BinBox, bounds_from_corners, corner_disagreement_mm
+from binpose.viz.recording import ReviewRecording, open_stream
 from binpose.viz.review import ReviewThresholds, ScanReview, report_paths, write_report
 from binpose.viz.sources import PoseSource
-
-if TYPE_CHECKING:
-    from binpose.scans.types import Scan
-    from binpose.viz.recording import ReviewRecording
 
 __all__ = ["SceneBins", "ViewOptions", "ViewResult", "review_scan", "run_view"]
 
@@ -192,7 +190,6 @@ def review_scan(
 
 
 def _load(item: object) -> Scan:
-    from binpose.scans.types import Scan
 
     if isinstance(item, Scan):
         return item
@@ -302,7 +299,6 @@ def _open_recording(
     opts: ViewOptions, labels: list[str], stack: contextlib.ExitStack
 ) -> ReviewRecording:
     """The recording's sinks (file, viewer) opened on ``stack``, and its layout."""
-    from binpose.viz.recording import ReviewRecording, open_stream
 
     rec = open_stream(
         opts.application_id,

@@ -22,12 +22,12 @@ from typing import TYPE_CHECKING, Protocol
 
 from binpose.errors import ScanFormatError
 from binpose.pose import Pose, RefineMode, check_refine_mode
+from binpose.predictor import Predictor
 from binpose.scans.annotation import read_annotation
 from binpose.scans.paths import scan_files
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 
 if TYPE_CHECKING:
-    from binpose.predictor import Predictor
     from binpose.scans.types import Scan
 
 __all__ = [
@@ -107,7 +107,6 @@ class CheckpointSource:
         cls, path: str | Path, label: str, *, refine: RefineMode = "none", device: str = "cpu"
     ) -> CheckpointSource:
         """Load ``path`` with :meth:`binpose.predictor.Predictor.from_checkpoint`."""
-        from binpose.predictor import Predictor
 
         return cls(Predictor.from_checkpoint(path, device=device), label, refine=refine)
 
