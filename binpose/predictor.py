@@ -467,6 +467,12 @@ class Predictor:
         stl = Path(scan.path).parent / "bin.stl"
         if stl.is_file():
             return load_bin_model_cached(stl).named("scene")
+        return self.fallback_bin()
+
+    def fallback_bin(self) -> BinModel:
+        """The box ICP aligns when no bin is named and no ``bin.stl`` is known (named
+        ``default``): :attr:`bin_box_mm`, else the grey box's outer dimensions. The service
+        names it for every upload without ``?bin=`` (an upload has no folder to look in)."""
         bounds = DEFAULT_BOX_BOUNDS_MM if self.bin_box_mm is None else self.bin_box_mm
         box = _box_model(tuple(tuple(float(v) for v in row) for row in np.asarray(bounds)))
         return box.named("default")

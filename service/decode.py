@@ -59,8 +59,10 @@ _MAGIC = (
     (b"GIF8", "gif", "a GIF image"),
     (b"BM", "bmp", "a BMP image"),
 )
-# Where the scan's path is used for anything (the Predictor looks for a bin.stl beside
-# it), it points at no real folder: an upload never picks files of the server's disk.
+# An upload has no file: its scan's ``path`` is only a label naming the form field in
+# messages ("<upload>/positions: only 12 valid points ..."). The bin an upload is aligned
+# to is chosen explicitly by the route (?bin=, serve --bin, else the Predictor's
+# fallback_bin), never looked up beside this label.
 _UPLOAD_DIR = Path("<upload>")
 
 

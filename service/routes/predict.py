@@ -212,6 +212,8 @@ def _run_job(
         bin_model = _bin_models(*bins)
     except BinposeError as exc:  # a catalogue mesh that cannot be read
         raise ServiceError(422, f"bin: {exc}", "bin") from None
+    if bin_model is None and predictor.default_bin is None:
+        bin_model = predictor.fallback_bin()  # chosen here: an upload has no bin.stl beside it
     try:
         pose = predictor.predict(scan, refine=mode, bin_model=bin_model, roi=roi)
     except ScanFormatError as exc:  # too few valid points, no intensity for an xyzi model
