@@ -24,6 +24,7 @@ ORDER = [
     "accuracy",
     "verify",
     "conditions",
+    "retrain",
     "bins",
     "service",
     "soak",
