@@ -26,6 +26,7 @@ from binpose.pose import Pose
 from binpose.refine.bin_model import BinModel
 from binpose.refine.icp import FitScore, IcpConfig, IcpProblem, symmetric_starts
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
+from binpose.transforms import checked_transform
 
 __all__ = ["RefineResult", "accept_refinement", "refine_pose_icp"]
 
@@ -135,9 +136,7 @@ def refine_pose_icp(
     """
     t0 = time.perf_counter()
     cfg = config or IcpConfig()
-    T_init = np.asarray(T_init, dtype=np.float64)
-    if T_init.shape != (4, 4) or not np.all(np.isfinite(T_init)):
-        raise ValueError(f"T_init must be a finite (4, 4) transform, got shape {T_init.shape}")
+    T_init = checked_transform(T_init, "T_init")
 
     def done(**kw: Any) -> RefineResult:
         return RefineResult(time_ms=(time.perf_counter() - t0) * 1e3, symmetry=symmetry, **kw)

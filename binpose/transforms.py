@@ -11,6 +11,7 @@ import numpy as np
 
 __all__ = [
     "apply",
+    "checked_transform",
     "compose",
     "geodesic_deg",
     "invert",
@@ -94,6 +95,18 @@ def orthonormalize(R: np.ndarray) -> np.ndarray:
     d = np.sign(np.linalg.det(U @ Vt))
     U[..., :, 2] *= d[..., None]
     return U @ Vt
+
+
+def checked_transform(T: np.ndarray, name: str = "T") -> np.ndarray:
+    """``T`` as a (4, 4) float64 array, checked: finite and of that shape.
+
+    Raises:
+        ValueError: ``{name} must be a finite (4, 4) transform``, with the shape given.
+    """
+    out = np.asarray(T, dtype=np.float64)
+    if out.shape != (4, 4) or not np.all(np.isfinite(out)):
+        raise ValueError(f"{name} must be a finite (4, 4) transform, got shape {out.shape}")
+    return out
 
 
 def with_rotation(T: np.ndarray, R: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ import numpy as np
 from binpose.errors import ScanFormatError
 from binpose.scans.types import Scan
 from binpose.symmetry import canonicalize_bin_rotation, det_fix
+from binpose.transforms import checked_transform
 
 __all__ = ["canonical_label", "make_label"]
 
@@ -31,9 +32,7 @@ def canonical_label(T_cam_bin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ``(R, t)``: (3, 3) float64 proper rotation, canonical for the bin symmetry, and
         (3,) float64 translation in mm (camera frame).
     """
-    T = np.asarray(T_cam_bin, dtype=np.float64)
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise ValueError(f"T_cam_bin must be a finite (4, 4) transform, got shape {T.shape}")
+    T = checked_transform(T_cam_bin, "T_cam_bin")
     T, _ = det_fix(T)
     R = canonicalize_bin_rotation(T[:3, :3])
     return R, T[:3, 3].copy()

@@ -51,7 +51,7 @@ import numpy as np
 from binpose._deps import import_open3d
 from binpose.refine.bin_model import BinModel, sample_bin_model
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
-from binpose.transforms import apply, invert, orthonormalize, with_rotation
+from binpose.transforms import apply, checked_transform, invert, orthonormalize, with_rotation
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -148,13 +148,6 @@ class FitScore:
     tau_mm: float
 
 
-def _check_T(T: np.ndarray, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise ValueError(f"{name} must be a finite (4, 4) transform, got shape {T.shape}")
-    return T
-
-
 def crop_mask(
     points_cam: np.ndarray, T_cam_bin: np.ndarray, bounds_mm: np.ndarray, margin_mm: float
 ) -> np.ndarray:
@@ -172,7 +165,7 @@ def crop_mask(
     points_cam = np.asarray(points_cam, dtype=np.float64)
     if points_cam.ndim != 2 or points_cam.shape[1] != 3:
         raise ValueError(f"points_cam must be (N, 3), got {points_cam.shape}")
-    T = _check_T(T_cam_bin, "T_cam_bin")
+    T = checked_transform(T_cam_bin, "T_cam_bin")
     b = np.asarray(bounds_mm, dtype=np.float64)
     if b.shape != (2, 3):
         raise ValueError(f"bounds_mm must be (2, 3) [min, max], got {b.shape}")
@@ -210,7 +203,7 @@ def visible_model_points(
     """
 
     o3d = import_open3d()
-    T = _check_T(T_cam_bin, "T_cam_bin")
+    T = checked_transform(T_cam_bin, "T_cam_bin")
     v_cam = apply(T, model.vertices)
     p_cam = apply(T, points_bin)
     dist = np.linalg.norm(p_cam, axis=1)
@@ -380,7 +373,7 @@ def fit_score(
         The :class:`FitScore` (fitness, inlier RMSE, truncated least-squares cost).
     """
     _, _, tree = _model_samples(model, model_points, seed)
-    T = _check_T(T_cam_bin, "T_cam_bin")
+    T = checked_transform(T_cam_bin, "T_cam_bin")
     points = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
     return _score(points, tree, invert(T), float(tau_mm))
 
@@ -435,7 +428,7 @@ class IcpProblem:
         centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo)) / 2 + 1e-6
         keep = np.zeros(len(pts), dtype=bool)
         for T_start in starts:
-            T = _check_T(T_start, "start")
+            T = checked_transform(T_start, "start")
             near = np.flatnonzero(
                 np.sum((pts - (T[:3, :3] @ centre + T[:3, 3])) ** 2, axis=1) <= radius**2
             )
@@ -477,7 +470,7 @@ class IcpProblem:
 
     def score(self, T_cam_bin: np.ndarray) -> FitScore:
         """The truncated least-squares :class:`FitScore` of a pose on the cropped points."""
-        T = _check_T(T_cam_bin, "T_cam_bin")
+        T = checked_transform(T_cam_bin, "T_cam_bin")
         return _score(self.source_points, self.full_tree, invert(T), self.tau_mm)
 
     def run(self, T_start: np.ndarray) -> tuple[np.ndarray, FitScore]:
@@ -495,7 +488,7 @@ class IcpProblem:
         from scipy.spatial import cKDTree
 
         cfg = self.config
-        T_start = _check_T(T_start, "T_start")
+        T_start = checked_transform(T_start, "T_start")
         mp, mn = self.model_points, self.model_normals
         # the model points the scanner could see from this start (self-occlusion)
         visible = visible_model_points(self.model, T_start, mp)
@@ -532,5 +525,5 @@ def symmetric_starts(T: np.ndarray, symmetry: SymmetryGroup = BIN_SYMMETRY) -> l
     Returns:
         One (4, 4) pose per group element, the identity's first.
     """
-    T = _check_T(T, "T")
+    T = checked_transform(T, "T")
     return [with_rotation(T, T[:3, :3] @ S) for S in symmetry.elements]

@@ -44,7 +44,7 @@ from binpose.refine.bin_model import BinModel
 from binpose.refine.icp import FitScore, IcpConfig, IcpProblem, symmetric_starts
 from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
-from binpose.transforms import rot_z, with_rotation
+from binpose.transforms import checked_transform, rot_z, with_rotation
 
 __all__ = [
     "ROBUST_ICP",
@@ -379,9 +379,7 @@ def refine_and_select(
     t0 = time.perf_counter()
     cfg = config or RefineConfig()
     xyz, valid = _check_scan(xyz, valid)
-    T_init = np.asarray(T_init, dtype=np.float64)
-    if T_init.shape != (4, 4) or not np.all(np.isfinite(T_init)):
-        raise ValueError(f"T_init must be a finite (4, 4) transform, got {T_init.shape}")
+    T_init = checked_transform(T_init, "T_init")
     if verifier is None:
         verifier = PoseVerifier(xyz, valid, model, cfg.verify, symmetry)
 

@@ -70,7 +70,7 @@ from binpose._deps import import_open3d
 from binpose.refine.bin_model import BinModel
 from binpose.scans.pinhole import Pinhole, fit_pinhole
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
-from binpose.transforms import rot_z, with_rotation
+from binpose.transforms import checked_transform, rot_z, with_rotation
 
 __all__ = [
     "FEATURE_NAMES",
@@ -440,9 +440,7 @@ class PoseVerifier:
     def _cast(self, T_cam_bin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The sampled rays cast at the posed model: (M,) float64 distance (mm, inf: no
         hit) and (M, 3) float32 the hit triangle's normal, bin frame."""
-        T = np.asarray(T_cam_bin, dtype=np.float64)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            raise ValueError(f"T_cam_bin must be a finite (4, 4) transform, got {T.shape}")
+        T = checked_transform(T_cam_bin, "T_cam_bin")
         R, t = T[:3, :3], T[:3, 3]
         # rays into the bin frame: origin R^T (0 - t), direction R^T d (unit, so t_hit is mm)
         rays = np.empty((len(self.rays.directions), 6), dtype=np.float32)
