@@ -175,7 +175,6 @@ class Predictor:
         calibration: Calibration | Literal[False] | None = None,
         bin_decode: str | None = None,
     ) -> None:
-
         self.checkpoint = checkpoint
         self.model = model
         self.device = device

@@ -165,7 +165,6 @@ def _files_scan(
     max_pixels: int,
     z_range_mm: tuple[float, float] | None,
 ) -> Scan:
-
     _expect(positions, ("exr",), "an OpenEXR positions image (XYZ float32, mm)")
     if intensity is not None:
         _expect(intensity, ("png",), "a PNG intensity image (8- or 16-bit gray)")

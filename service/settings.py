@@ -144,7 +144,6 @@ class Settings(BaseSettings):
     @field_validator("extrinsic")
     @classmethod
     def _check_extrinsic(cls, v: Path | None) -> Path | None:
-
         if v is not None:
             try:
                 load_extrinsic(v)
@@ -155,7 +154,6 @@ class Settings(BaseSettings):
     @field_validator("bin")
     @classmethod
     def _check_bin(cls, v: str | None) -> str | None:
-
         if v is not None and v.strip().lower() != AUTO:
             try:
                 BinCatalogue().get(v)
@@ -166,5 +164,4 @@ class Settings(BaseSettings):
     @field_validator("z_range_mm")
     @classmethod
     def _check_range(cls, v: tuple[float, float]) -> tuple[float, float]:
-
         return check_working_range(v)

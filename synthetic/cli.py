@@ -97,7 +97,6 @@ def parse_rotation(values: Sequence[float] | None, kind: str | None = None) -> n
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-
     R = parse_rotation(args.rotation, args.rotation_as)
     renderer = CubeRenderer(args.texture, args.size, antialias=args.antialias, palette=args.palette)
     path = write_png(args.out, renderer.render(R))
@@ -106,7 +105,6 @@ def _cmd_render(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-
     settings = GenerateSettings(
         dataset=args.dataset,
         scale=args.scale,
@@ -141,7 +139,6 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_contact_sheet(args: argparse.Namespace) -> int:
-
     rotations = sample_euler_xyz(np.random.default_rng(args.seed), args.columns)
     sheet = contact_sheet(rotations, size=args.size, antialias=args.antialias, palette=args.palette)
     path = write_png(args.out, sheet)

@@ -384,7 +384,6 @@ def _job_init(data: str, protocol: BenchProtocol, threads: int, parent_pid: int)
 
 
 def _job_run(cid: int, seed: int, run_dir: str, kwargs: _TrainKwargs) -> JsonDict:
-
     bench, protocol = _JOB_DATA
     result = train_config(
         get_config(cid), bench, protocol, run_dir, seed=seed, progress=False, **kwargs
@@ -411,7 +410,6 @@ def _bf16_from_args(args: argparse.Namespace) -> bool | None:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-
     if args.threads:
         import torch
 

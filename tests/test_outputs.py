@@ -86,7 +86,6 @@ def test_extrinsic_files_and_units(tmp_path):
 
 @pytest.fixture(scope="module")
 def sim(tmp_path_factory):
-
     root = tmp_path_factory.mktemp("out") / "sim"
     simulate_root(root, 2, 2, (129, 97), seed=3)
     ckpt = save_tiny_checkpoint(tmp_path_factory.mktemp("ck") / "best.pt", 18)

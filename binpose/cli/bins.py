@@ -107,7 +107,6 @@ def _describe(b: object) -> str:
 
 
 def run_add(args: argparse.Namespace) -> int:
-
     cat = BinCatalogue()
     if args.stl is not None:
         box_defaults = {"wall": 15.0, "floor": 15.0, "draft": 0.0, "lip": 0.0}
@@ -127,7 +126,6 @@ def run_add(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
-
     cat = BinCatalogue()
     bins = cat.bins()
     if args.json:
@@ -142,7 +140,6 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-
     b = BinCatalogue().get(args.name)
     if args.json:
         print(json.dumps(b.to_dict(), indent=2))
@@ -156,7 +153,6 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def run_remove(args: argparse.Namespace) -> int:
-
     b = BinCatalogue().remove(args.name)
     print(f"removed {b.name}")
     return 0

@@ -69,7 +69,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if not 0.5 <= args.precision <= 1.0:
         raise BinposeError(f"--precision must be in [0.5, 1], got {args.precision}")
     if args.bin is not None and args.bin.strip().lower() == AUTO:

@@ -134,7 +134,6 @@ def format_report(report) -> str:
 
 
 def run_check(args: argparse.Namespace) -> int:
-
     report = check_roots(args.roots, args.test_root, real_only=args.real_only, progress=None)
     if args.json:
         print(json.dumps(report.to_dict(), indent=1))
@@ -144,7 +143,6 @@ def run_check(args: argparse.Namespace) -> int:
 
 
 def run_index(args: argparse.Namespace) -> int:
-
     splits = make_splits(args.roots, args.test_root, real_only=args.real_only)
     n = sum(splits.sizes().values())
     if n == 0:

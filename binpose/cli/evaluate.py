@@ -59,7 +59,6 @@ HELP = "the paper's table (mean/median/mAA, translation) for checkpoints on a ro
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-
     p = shared.add_command(sub, "evaluate", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     p.add_argument(
         "checkpoints",
@@ -100,7 +99,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
     frame = shared.frame_from_args(args)

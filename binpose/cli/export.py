@@ -43,7 +43,6 @@ HELP = "export a checkpoint's network to ONNX (with binpose's metadata), checked
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-
     p = shared.add_command(sub, "export", help=HELP, description=DESCRIPTION, epilog=EPILOG)
     shared.add_checkpoint_arg(
         p, "a binpose .pt file, or 'pretrained' (the model shipped with binpose)"
@@ -65,7 +64,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
     if not args.tolerance > 0:
         raise BinposeError(f"--tolerance must be > 0, got {args.tolerance}")
     require("onnxscript", "binpose export --onnx")  # torch.onnx's exporter: the export extra

@@ -119,7 +119,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-
     try:
         return parse_size(text)
     except ValueError as exc:

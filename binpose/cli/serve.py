@@ -239,7 +239,6 @@ def log_config(level: str) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-
     for module in SERVE_MODULES:  # the serve extra, checked before uvicorn starts a worker
         require(module, "binpose serve")
     import uvicorn

@@ -95,7 +95,6 @@ error (mm); best.pt keeps the epoch with the lowest mean rotation error (or, wit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-
     d = TrainOptions(train_roots=[]).resolved()  # the defaults, defined once there
     p = shared.add_command(sub, "train", help=HELP, description=DESCRIPTION)
     _add_data_arguments(p, d)
@@ -346,7 +345,6 @@ def options_from_args(args: argparse.Namespace) -> TrainOptions:
 
 
 def run(args: argparse.Namespace) -> int:
-
     opts = options_from_args(args)
     try:
         train_runs(opts)

@@ -218,7 +218,6 @@ def build_sources(args: argparse.Namespace) -> list[PoseSource]:
 
 
 def run(args: argparse.Namespace) -> int:
-
     require("rerun", "binpose view")  # before any scan or checkpoint is read
 
     shared.bin_choice(args.bin)  # an unknown --bin is refused before anything is read

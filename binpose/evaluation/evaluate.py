@@ -293,7 +293,6 @@ class _ModelPoints:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, BinModel]] = {}
 
     def __call__(self, model: BinModel) -> tuple[np.ndarray, np.ndarray, float]:
-
         hit = self._cache.get(id(model))
         if hit is None or hit[3] is not model:
             vertices = np.unique(model.vertices, axis=0)

@@ -416,7 +416,6 @@ class IcpProblem:
         model: BinModel,
         config: IcpConfig | None = None,
     ) -> None:
-
         self.config = cfg = config or IcpConfig()
         self.model = model
         self.o3d = o3d = import_open3d()

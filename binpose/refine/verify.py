@@ -406,7 +406,6 @@ class PoseVerifier:
         symmetry: SymmetryGroup = BIN_SYMMETRY,
         intensity: np.ndarray | None = None,
     ) -> None:
-
         t0 = time.perf_counter()
         self.config = config or VerifyConfig()
         self.symmetry = symmetry

@@ -99,7 +99,6 @@ class PredictionLogger:
         axis_length_mm: float = 150.0,
         application_id: str = "binpose_serve",
     ) -> None:
-
         require("rerun", "logging served predictions (--rerun)")
         import rerun as rr
 

@@ -190,7 +190,6 @@ def review_scan(
 
 
 def _load(item: object) -> Scan:
-
     if isinstance(item, Scan):
         return item
     return read_scan(Path(str(item)))

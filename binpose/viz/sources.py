@@ -152,7 +152,6 @@ class PredictionFileSource:
         return scan_files(scan.path).prediction
 
     def estimate(self, scan: Scan) -> list[Pose]:
-
         path = self.path_for(scan)
         if not path.is_file():
             raise ScanFormatError(path, "prediction file not found")

@@ -225,7 +225,6 @@ class RayScene:
     """
 
     def __init__(self, objects: Sequence[SceneObject]) -> None:
-
         if not objects:
             raise ValueError("a scene needs at least one object")
         o3d = import_open3d()
