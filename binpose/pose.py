@@ -11,8 +11,8 @@ Frames and units: ``R_cam_bin`` / ``T_cam_bin`` map bin-model coordinates to cam
 coordinates (matrices act on column vectors); translations in **mm**, camera frame;
 quaternions **(x, y, z, w)** with ``w >= 0``; errors in degrees and mm.
 
-This module is cheap to import (numpy only; torch loads on the first quaternion, the
-metrics on the first error), so the CLI's argument parsers and the service's schemas take
+This module is cheap to import (numpy and binpose's numpy-only metrics; torch loads on
+the first quaternion), so the CLI's argument parsers and the service's schemas take
 :data:`REFINE_MODES` / :data:`RefineMode` from here.
 """
 
