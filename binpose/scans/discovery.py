@@ -22,6 +22,7 @@ from pathlib import Path
 from binpose.errors import DataRootError
 from binpose.scans.paths import SYNTHETIC_FLAG, scan_files
 from binpose.scans.reader import read_scan
+from binpose.scans.types import Scan
 
 __all__ = [
     "FAILED_MARKERS",
@@ -80,9 +81,8 @@ class ScanEntry:
     def with_split(self, split: str | None) -> ScanEntry:
         return replace(self, split=split)
 
-    def read(self):  # -> Scan (imported lazily to keep discovery light)
+    def read(self) -> Scan:
         """Read the scan (:func:`binpose.scans.read_scan`)."""
-
         return read_scan(self.txt_path)
 
 
