@@ -2,16 +2,20 @@
 
 binpose keeps its own imports at module top, except where moving one there would make the
 module load a heavy library it does not load today (torch, open3d, OpenCV, scipy,
-matplotlib, rerun, FastAPI, pydantic, onnxruntime, ...): ``binpose --help``, the argument
-parsers and the service's schemas must stay quick to import, and ``tests/test_lazy.py``
-pins that. This script measures it:
+matplotlib, rerun, FastAPI, pydantic, onnxruntime, ...), or would add a module to what
+``binpose --help`` loads: the CLI and its argument parsers must start quickly (every
+command pays it), the service's schemas must stay quick to import, and
+``tests/test_lazy.py`` pins the heavy libraries. This script measures it:
 
 1. every module of ``binpose``, ``service``, ``data_tools`` and ``synthetic`` is imported in
    a fresh interpreter, and the heavy libraries then in ``sys.modules`` are its cost;
-2. every ``import`` of those packages inside a function is listed with what hoisting it
+2. ``binpose --help`` runs in a fresh interpreter, and the first-party modules it loads
+   are the CLI's start-up;
+3. every ``import`` of those packages inside a function is listed with what hoisting it
    would add to its module's cost (the imported module's heavy libraries that its importer
-   does not load), or the other reason it stays (the importer's own package, which imports
-   the importer: a cycle; a name the module or the function binds otherwise).
+   does not load; for an importer the CLI loads at start-up, an imported module it does
+   not), or the other reason it stays (the importer's own package, which imports the
+   importer: a cycle; a name the module or the function binds otherwise).
 
 A local import with nothing to add and no other reason is *hoistable*: the count printed
 last, 0 when the tree keeps its rule. Usage (about 80 s on the 2-core machine)::
@@ -37,6 +41,19 @@ HEAVY = (
     "starlette", "pydantic", "uvicorn", "onnxruntime", "onnx", "httpx", "prometheus_client",
     "tqdm", "PIL", "OpenEXR", "trimesh", "pandas", "sklearn",
 )  # fmt: skip
+_STARTUP = """
+import contextlib, io, json, sys
+from binpose.cli import main
+try:
+    with contextlib.redirect_stdout(io.StringIO()):
+        main(["--help"])
+except SystemExit:
+    pass
+before = {{m for m in sys.modules if m.split(".")[0] in {first!r}}}
+exec(sys.argv[1] if len(sys.argv) > 1 else "")  # an import statement to try on top
+after = {{m for m in sys.modules if m.split(".")[0] in {first!r}}}
+print(json.dumps([sorted(before), sorted(after - before)]))
+"""
 _PROBE = """
 import importlib, json, sys
 importlib.import_module(sys.argv[1])
@@ -73,6 +90,20 @@ def import_cost(module: str) -> set[str]:
     return set(json.loads(out.strip().splitlines()[-1]))
 
 
+def cli_startup(statement: str = "") -> tuple[set[str], set[str]]:
+    """The first-party modules a fresh interpreter holds after ``binpose --help``, and
+    those that running ``statement`` (an import) then adds."""
+    out = subprocess.run(
+        [sys.executable, "-c", _STARTUP.format(first=FIRST_PARTY), statement],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    before, added = json.loads(out.strip().splitlines()[-1])
+    return set(before), set(added)
+
+
 def _cost_of(module: str, costs: dict[str, set[str]]) -> set[str] | None:
     while module and module not in costs:  # ``from binpose.scans import x``: the package
         module = module.rpartition(".")[0]
@@ -94,7 +125,7 @@ def _top_names(tree: ast.Module) -> set[str]:
     return names
 
 
-def local_imports(costs: dict[str, set[str]]) -> list[tuple[str, int, str, str]]:
+def local_imports(costs: dict[str, set[str]], startup: set[str]) -> list[tuple[str, int, str, str]]:
     """``(file, line, imported module, reason it stays)`` of every function-local import
     of the first-party packages; the reason is ``""`` for a hoistable one."""
     found = []
@@ -124,6 +155,8 @@ def local_imports(costs: dict[str, set[str]]) -> list[tuple[str, int, str, str]]
                         reason = "not a module of the tree"
                     elif cost - own:
                         reason = "would load " + ", ".join(sorted(cost - own))
+                    elif importer in startup and cli_startup(ast.unparse(st))[1]:
+                        reason = "would add to binpose --help's start-up"
                     elif names & top:
                         reason = "a name the module binds otherwise"
                     elif st not in func.body:
@@ -139,9 +172,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--list", action="store_true", help="every local import and its reason")
     args = ap.parse_args(argv)
     costs = {module_name(p): import_cost(module_name(p)) for p in sources()}
-    rows = local_imports(costs)
+    startup, _ = cli_startup()
+    rows = local_imports(costs, startup)
     light = sum(1 for c in costs.values() if not c)
-    print(f"{len(costs)} modules; {light} load none of the heavy libraries on import\n")
+    print(f"{len(costs)} modules; {light} load none of the heavy libraries on import")
+    print(f"binpose --help loads {len(startup)} of them\n")
     if args.list:
         for path, line, module, reason in rows:
             print(f"  {path}:{line}  {module}  {reason or 'HOISTABLE'}")

@@ -38,8 +38,6 @@ from typing import TYPE_CHECKING, Any
 from binpose.errors import CheckpointError
 from binpose.io_utils import atomic_path
 from binpose.jsontypes import JsonDict
-from binpose.model.build import build_model
-from binpose.pretrained import resolve_checkpoint
 from binpose.rotations import get_config
 from binpose.symmetry import SymmetryGroup
 
@@ -373,6 +371,7 @@ class Checkpoint:
         # the builder module alone (not the binpose.model package, whose onnx_model imports
         # this module), imported here because it imports torch (about 1 s) and reading a
         # checkpoint's metadata (fingerprint, card, calibration lookup) must not
+        from binpose.model.build import build_model
 
         model = build_model(self.config, **self.model_kwargs)
         try:
@@ -396,6 +395,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
             binpose checkpoint, or written by a newer format version.
     """
     import torch
+
+    from binpose.pretrained import resolve_checkpoint
 
     path = resolve_checkpoint(path)
     if not path.exists():

@@ -11,8 +11,8 @@ Frames and units: ``R_cam_bin`` / ``T_cam_bin`` map bin-model coordinates to cam
 coordinates (matrices act on column vectors); translations in **mm**, camera frame;
 quaternions **(x, y, z, w)** with ``w >= 0``; errors in degrees and mm.
 
-This module is cheap to import (numpy and binpose's numpy-only metrics; torch loads on
-the first quaternion), so the CLI's argument parsers and the service's schemas take
+This module is cheap to import (numpy only; torch loads on the first quaternion, the
+metrics on the first error), so the CLI's argument parsers and the service's schemas take
 :data:`REFINE_MODES` / :data:`RefineMode` from here.
 """
 
@@ -26,7 +26,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from binpose.jsontypes import JsonDict
-from binpose.metrics import rotation_error_deg, translation_error_mm
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
 from binpose.transforms import rotmat_to_quat_xyzw, rt_to_transform
 
@@ -277,6 +276,7 @@ class Pose:
         Raises:
             ValueError: a transform that is not (4, 4).
         """
+        from binpose.metrics import rotation_error_deg, translation_error_mm
 
         ref = other if isinstance(other, Pose) else Pose.from_transform(other, "reference")
         rot = rotation_error_deg(self.R_cam_bin, ref.R_cam_bin, symmetries=self.symmetry)

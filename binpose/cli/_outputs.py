@@ -7,13 +7,9 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from binpose.bins.catalogue import AUTO, BinCatalogue, resolve_bin
-from binpose.bins.fill import parse_grid
 from binpose.errors import BinposeError
-from binpose.frames import load_extrinsic
 from binpose.pose import REFINE_MODES
 from binpose.rotations.representations import BIN_DECODES
-from binpose.scans.roi import parse_roi
 from binpose.scans.validity import check_working_range
 
 if TYPE_CHECKING:
@@ -101,6 +97,7 @@ def add_frame_args(p: argparse.ArgumentParser) -> None:
 
 def frame_from_args(args: argparse.Namespace) -> OutputFrame:
     """The :class:`binpose.frames.OutputFrame` the options ask for (camera, mm by default)."""
+    from binpose.frames import load_extrinsic
 
     return load_extrinsic(args.extrinsic, args.units)
 
@@ -200,6 +197,7 @@ def bin_choice(ref: str | None) -> BinChoice:
     """
     if ref is None:
         return None
+    from binpose.bins.catalogue import AUTO, BinCatalogue, resolve_bin
 
     if str(ref).strip().lower() == AUTO:
         return [b.model() for b in BinCatalogue().bins()]
@@ -210,6 +208,8 @@ def apply_bin_args(
     predictor: Predictor, args: argparse.Namespace, frame: OutputFrame | None = None
 ) -> Predictor:
     """Set ``--bin``, ``--fill-grid`` and ``--roi`` as the predictor's defaults."""
+    from binpose.bins.fill import parse_grid
+    from binpose.scans.roi import parse_roi
 
     grid: tuple[int, int] | None = None
     if getattr(args, "fill_grid", None) is not None:

@@ -6,7 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from binpose.bins.catalogue import BinCatalogue
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError
 
@@ -107,6 +106,8 @@ def _describe(b: object) -> str:
 
 
 def run_add(args: argparse.Namespace) -> int:
+    from binpose.bins.catalogue import BinCatalogue
+
     cat = BinCatalogue()
     if args.stl is not None:
         box_defaults = {"wall": 15.0, "floor": 15.0, "draft": 0.0, "lip": 0.0}
@@ -126,6 +127,8 @@ def run_add(args: argparse.Namespace) -> int:
 
 
 def run_list(args: argparse.Namespace) -> int:
+    from binpose.bins.catalogue import BinCatalogue
+
     cat = BinCatalogue()
     bins = cat.bins()
     if args.json:
@@ -140,6 +143,8 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
+    from binpose.bins.catalogue import BinCatalogue
+
     b = BinCatalogue().get(args.name)
     if args.json:
         print(json.dumps(b.to_dict(), indent=2))
@@ -153,6 +158,8 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def run_remove(args: argparse.Namespace) -> int:
+    from binpose.bins.catalogue import BinCatalogue
+
     b = BinCatalogue().remove(args.name)
     print(f"removed {b.name}")
     return 0

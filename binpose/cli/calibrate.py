@@ -8,14 +8,9 @@ import sys
 from pathlib import Path
 
 from binpose._deps import require
-from binpose.bins.catalogue import AUTO
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError
-from binpose.evaluation.calibrate import collect_calibration_samples
 from binpose.evaluation.evaluate import select_entries
-from binpose.predictor import Predictor
-from binpose.pretrained import is_shipped_model, resolve_checkpoint
-from binpose.refine.confidence import calibration_path_for, fit_calibration
 
 DESCRIPTION = """\
 Fit the calibrated confidence and the verified threshold of a checkpoint on annotated
@@ -69,6 +64,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.bins.catalogue import AUTO
+    from binpose.evaluation.calibrate import collect_calibration_samples
+    from binpose.predictor import Predictor
+    from binpose.pretrained import is_shipped_model, resolve_checkpoint
+    from binpose.refine.confidence import calibration_path_for, fit_calibration
+
     if not 0.5 <= args.precision <= 1.0:
         raise BinposeError(f"--precision must be in [0.5, 1], got {args.precision}")
     if args.bin is not None and args.bin.strip().lower() == AUTO:

@@ -7,13 +7,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from binpose.bins.catalogue import BinCatalogue
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError
 from data_tools.simulator import ScannerModel, simulate_dataset
 from data_tools.simulator.presets import PRESETS
 from data_tools.simulator.prior import CameraPrior
-from data_tools.simulator.replay import simulate_at_real_poses
 
 DESCRIPTION = """\
 Simulate a PhoXi-class structured-light scanner looking at industrial bins and write a
@@ -324,6 +322,7 @@ def _catalogue_specs(names: list[str] | None) -> tuple[Any, ...]:
     mesh-only bin has no shape the simulator can draw)."""
     if not names:
         return ()
+    from binpose.bins.catalogue import BinCatalogue
 
     catalogue, specs = BinCatalogue(), []
     for name in names:
@@ -339,6 +338,7 @@ def _catalogue_specs(names: list[str] | None) -> tuple[Any, ...]:
 
 def _run_at_real_poses(args: argparse.Namespace) -> int:
     """``--at-real-poses SPLIT``: the root at the real annotated poses."""
+    from data_tools.simulator.replay import simulate_at_real_poses
 
     if args.preset is not None:
         raise BinposeError(

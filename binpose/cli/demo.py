@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 from binpose._deps import require
-from binpose.pretrained import PRETRAINED
 
 DEFAULTS: dict[str, Any] = {
     "out": "demo_out",
@@ -88,6 +87,7 @@ def _simulate(cli: Any, root: Path, preset: str, scenes: int, scans: int, seed: 
 
 def run(args: argparse.Namespace) -> int:
     from binpose.cli import main as cli
+    from binpose.pretrained import PRETRAINED
 
     require("rerun", "binpose demo")  # its last step records a review: fail now, not then
 

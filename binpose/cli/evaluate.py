@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from binpose.bop import BinBopWriter
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError
 from binpose.evaluation.evaluate import SPLIT_CHOICES, evaluate_checkpoints, select_entries
@@ -99,6 +98,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.bop import BinBopWriter
+
     if args.batch_size < 1:
         raise BinposeError(f"--batch-size must be >= 1, got {args.batch_size}")
     frame = shared.frame_from_args(args)

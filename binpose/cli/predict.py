@@ -8,11 +8,9 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from binpose.bop import BinBopWriter
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError, ScanFormatError
 from binpose.io_utils import atomic_write_text
-from binpose.predictor import Predictor
 from binpose.scans import (
     MissingSizeError,
     collect_scan_paths,
@@ -200,6 +198,9 @@ def _human(pose: Pose, written: Path | None, frame: OutputFrame) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
+
+    from binpose.bop import BinBopWriter
+    from binpose.predictor import Predictor
 
     z_range = shared.z_range_from_args(args)
     frame = shared.frame_from_args(args)

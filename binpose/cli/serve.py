@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING, Any
 from binpose._deps import SERVE_MODULES, require
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError, CheckpointError
-from binpose.pretrained import PRETRAINED, resolve_checkpoint
 
 if TYPE_CHECKING:
     from service.settings import Settings
@@ -184,6 +183,7 @@ def resolve_settings(args: argparse.Namespace) -> Settings:
         first = exc.errors()[0]
         name = ".".join(str(p) for p in first["loc"]) or "settings"
         raise BinposeError(f"bad setting {name}: {first['msg']}") from None
+    from binpose.pretrained import PRETRAINED, resolve_checkpoint
 
     try:  # no checkpoint given: the model shipped with binpose
         ckpt = resolve_checkpoint(settings.checkpoint or PRETRAINED).expanduser().resolve()

@@ -10,12 +10,8 @@ from typing import TYPE_CHECKING
 from binpose._deps import require
 from binpose.cli import _outputs as shared
 from binpose.errors import BinposeError, DataRootError
-from binpose.predictor import Predictor
 from binpose.scans.discovery import discover
 from binpose.scans.splits import make_splits
-from binpose.viz.pipeline import ViewOptions, run_view
-from binpose.viz.review import ReviewThresholds
-from binpose.viz.sources import CheckpointSource, PredictionFileSource, source_labels
 
 if TYPE_CHECKING:
     from binpose.viz.sources import PoseSource
@@ -198,6 +194,7 @@ def select_scans(roots: list[Path], split: str, real_only: bool) -> list[Path]:
 
 def build_sources(args: argparse.Namespace) -> list[PoseSource]:
     """The prediction sources the arguments ask for (checkpoints are loaded here)."""
+    from binpose.viz.sources import CheckpointSource, PredictionFileSource, source_labels
 
     if args.refine != "none" and not args.checkpoint:
         raise BinposeError("--refine needs --checkpoint")
@@ -205,6 +202,7 @@ def build_sources(args: argparse.Namespace) -> list[PoseSource]:
         return [PredictionFileSource()]
     if not args.checkpoint:
         return []
+    from binpose.predictor import Predictor
 
     predictors = [
         shared.apply_bin_args(Predictor.from_checkpoint(p, device=args.device), args)
@@ -218,6 +216,9 @@ def build_sources(args: argparse.Namespace) -> list[PoseSource]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from binpose.viz.pipeline import ViewOptions, run_view
+    from binpose.viz.review import ReviewThresholds
+
     require("rerun", "binpose view")  # before any scan or checkpoint is read
 
     shared.bin_choice(args.bin)  # an unknown --bin is refused before anything is read

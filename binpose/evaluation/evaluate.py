@@ -26,15 +26,13 @@ import numpy as np
 from binpose.errors import DataRootError, ScanFormatError
 from binpose.evaluation.tables import Cell, summarize_errors
 from binpose.jsontypes import JsonDict
-from binpose.metrics import add_s_mm, ar_mssd, model_diameter_mm, mssd_mm
 from binpose.pose import Pose, RefineMode
-from binpose.predictor import Predictor, check_enough_points
-from binpose.refine.bin_model import sample_bin_model
 from binpose.scans import read_scan
 from binpose.scans.splits import make_splits
 
 if TYPE_CHECKING:
     from binpose.frames import OutputFrame
+    from binpose.predictor import Predictor
     from binpose.refine.bin_model import BinModel
     from binpose.scans.discovery import ScanEntry
     from binpose.scans.types import Scan
@@ -231,6 +229,7 @@ class CheckpointEvaluation:
         diam = np.array([r.diameter_mm for r in self.results], dtype=np.float64)
         if not len(add):
             return {}
+        from binpose.metrics import ar_mssd
 
         return {
             "add_s_mean_mm": float(np.mean(add)),
@@ -293,6 +292,9 @@ class _ModelPoints:
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, float, BinModel]] = {}
 
     def __call__(self, model: BinModel) -> tuple[np.ndarray, np.ndarray, float]:
+        from binpose.metrics import model_diameter_mm
+        from binpose.refine.bin_model import sample_bin_model
+
         hit = self._cache.get(id(model))
         if hit is None or hit[3] is not model:
             vertices = np.unique(model.vertices, axis=0)
@@ -313,6 +315,7 @@ def _bop_errors(
 ) -> tuple[float, float]:
     """BOP's ``(ADD-S, MSSD)`` of ``estimate`` against ``truth`` (mm), under the
     estimate's symmetry group."""
+    from binpose.metrics import add_s_mm, mssd_mm
 
     R, t = estimate.R_cam_bin, estimate.t_cam_bin_mm
     R_gt, t_gt = truth.R_cam_bin, truth.t_cam_bin_mm
@@ -416,6 +419,7 @@ def _read_batch(
     skip_bad: bool,
 ) -> list[Scan]:
     """Read a batch of entries; a bad one raises, or (``skip_bad``) is listed and left out."""
+    from binpose.predictor import check_enough_points
 
     scans = []
     for entry in batch:
@@ -508,6 +512,7 @@ def evaluate_checkpoints(
     Raises:
         CheckpointError: a missing or corrupt checkpoint (before any scan is read).
     """
+    from binpose.predictor import Predictor
 
     predictors = [
         Predictor.from_checkpoint(c, device=device, bin_decode=bin_decode) for c in checkpoints

@@ -15,7 +15,6 @@ import numpy as np
 
 from binpose._deps import require
 from binpose.io_utils import atomic_path
-from binpose.metrics import accuracy_curve
 
 __all__ = [
     "ROTATION_THRESHOLDS_DEG",
@@ -83,6 +82,8 @@ def plot_accuracy_curves(curves: Sequence[Curve], path: str | Path, title: str =
     if not curves:
         raise ValueError("plot_accuracy_curves needs at least one curve")
     Figure = _figure_class()
+
+    from binpose.metrics import accuracy_curve
 
     with_t = any(c.t_err_mm is not None for c in curves)
     fig = Figure(figsize=(12 if with_t else 6.5, 4.5), layout="constrained")

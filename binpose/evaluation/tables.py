@@ -21,8 +21,6 @@ from typing import Literal, TypeAlias
 
 import numpy as np
 
-from binpose.metrics import summarize_rotation_errors
-
 Cell: TypeAlias = "str | float | None"
 """The value of one table cell: text, a number (int or float), or None (an empty cell)."""
 
@@ -93,6 +91,7 @@ def summarize_errors(rot_err_deg: np.ndarray, t_err_mm: np.ndarray | None) -> di
         :func:`binpose.metrics.summarize_rotation_errors` (degrees / fractions), plus
         ``"t_mean_mm"``, ``"t_median_mm"`` and ``"n"``.
     """
+    from binpose.metrics import summarize_rotation_errors
 
     rot = np.asarray(rot_err_deg, dtype=np.float64).reshape(-1)
     if rot.size == 0:

@@ -25,7 +25,6 @@ from binpose.model.onnx_model import (
     is_onnx_path,
     parse_onnx_checkpoint,
 )
-from binpose.pretrained import resolve_checkpoint
 
 if TYPE_CHECKING:
     import torch
@@ -189,6 +188,7 @@ def export_onnx(
 
 def _export_source(checkpoint: str | Path, out: Path, check_batch: int) -> Path:
     """The ``.pt`` file to export, after the arguments were checked."""
+    from binpose.pretrained import resolve_checkpoint
 
     if not is_onnx_path(out):
         raise BinposeError(f"{out}: the ONNX output must end in .onnx")

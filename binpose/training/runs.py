@@ -22,12 +22,10 @@ from binpose.data.spec import CHANNEL_SETS
 from binpose.errors import BinposeError
 from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
-from binpose.model import build_model
 from binpose.rotations import CONFIGS, get_config
 from binpose.rotations.representations import BIN_DECODES
 from binpose.symmetry import BIN_SYMMETRY
 from binpose.training.choices import SELECT_BY
-from binpose.training.data_setup import prepare_training_data
 from binpose.training.protocols import get_protocol
 
 if TYPE_CHECKING:
@@ -482,6 +480,7 @@ def _train_one(
     say: Callable[[str], None],
 ) -> JsonDict:
     """Train one (head, seed) run into its folder; its summary row."""
+    from binpose.model import build_model  # binpose.model.build: not at the CLI's start-up
     from binpose.training.distributed import barrier
     from binpose.training.loop import fit
     from binpose.training.rng import seed_everything
@@ -567,6 +566,7 @@ def train_runs(opts: TrainOptions, log: Callable[[str], None] = print) -> list[J
     import torch
 
     from binpose.data import AugmentConfig
+    from binpose.training.data_setup import prepare_training_data
     from binpose.training.distributed import init_distributed, shutdown, torchrun_env
 
     init_ckpt = None

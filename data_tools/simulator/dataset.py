@@ -37,11 +37,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from binpose._deps import import_open3d
-from binpose.bins.fill import cavity_of, fill_from_points
 from binpose.errors import BinposeError, DataRootError
 from binpose.io_utils import atomic_write_text
 from binpose.jsontypes import JsonDict
-from binpose.refine.bin_model import BinModel
 from binpose.scans import mark_synthetic, write_scan
 
 from .bins import (
@@ -524,6 +522,8 @@ def scene_fill_truth(scene: BinScene) -> JsonDict:
     Returns:
         ``FillLevel.to_dict()`` of the truth, with ``items`` (how many lie in the bin).
     """
+    from binpose.bins.fill import cavity_of, fill_from_points
+    from binpose.refine.bin_model import BinModel
 
     o3d = import_open3d()
     cavity = cavity_of(BinModel(scene.bin_mesh.vertices, scene.bin_mesh.triangles))
