@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from binpose.refine.bin_model import BinModel
+from binpose.refine.detect import DetectConfig, box_hypotheses
 from binpose.refine.icp import FitScore, IcpConfig, IcpProblem, symmetric_starts
 from binpose.refine.verify import PoseVerifier, Verification, VerifyConfig
 from binpose.symmetry import BIN_SYMMETRY, SymmetryGroup
@@ -82,6 +83,11 @@ class RefineConfig:
             other hypotheses when the caller's ``accept`` verifies it and its turn and
             slide margins are all at least this (:func:`refine_and_select`); None always
             tries every hypothesis.
+        box_search: when no candidate from the network's pose is verified (by the
+            caller's ``accept``; always without one), hypotheses from the scan itself: the
+            bin found as a box standing on a plane (:mod:`binpose.refine.detect`), every
+            one verified and the best :attr:`DetectConfig.refine` refined by ICP; None
+            leaves it out.
     """
 
     icp: IcpConfig = field(default_factory=IcpConfig)
@@ -91,6 +97,7 @@ class RefineConfig:
     max_icp_runs: int = 8
     slide_search_mm: float = 60.0
     early_stop_margin: float | None = 0.1
+    box_search: DetectConfig | None = field(default_factory=DetectConfig)
 
     def __post_init__(self) -> None:
         turns = tuple(float(a) for a in self.yaw_turns_deg)
@@ -329,6 +336,33 @@ def _starts(
     return starts[: cfg.max_icp_runs]
 
 
+def _box_candidates(
+    xyz: np.ndarray,
+    valid: np.ndarray,
+    T_init: np.ndarray,
+    model: BinModel,
+    cfg: RefineConfig,
+    verifier: PoseVerifier,
+    detect: DetectConfig,
+) -> list[Candidate]:
+    """The box hypotheses of the scan (:func:`binpose.refine.detect.box_hypotheses`;
+    ``xyz`` (H, W, 3) camera frame, mm, ``valid`` (H, W), ``T_init`` (4, 4) the network's
+    pose), every one verified and the :attr:`DetectConfig.refine` best refined by ICP."""
+    hypotheses = box_hypotheses(xyz, valid, model, T_init[:3, :3], detect)
+    if not hypotheses or detect.refine < 1:
+        return []
+    scores = [verifier.verify(T).score for _, T in hypotheses]
+    order = sorted(range(len(hypotheses)), key=lambda i: (-scores[i], i))[: detect.refine]
+    starts = [(f"{hypotheses[i][0]}+icp", hypotheses[i][1]) for i in order]
+    problem = IcpProblem(xyz[valid], [T for _, T in starts], model, cfg.icp)
+    if not problem.enough_points:
+        return []
+    return [
+        Candidate(name, T_ref, verifier.verify(T_ref), fit)
+        for (name, _), (T_ref, fit) in zip(starts, _run_all(problem, starts), strict=True)
+    ]
+
+
 def _best_of(candidates: list[Candidate]) -> Candidate:
     """The highest verification score; ties go to the earlier candidate."""
     best = candidates[0]
@@ -418,7 +452,30 @@ def refine_and_select(
         if tight.enough_points:
             T_ref, fit = tight.run(T_init)
             candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
-    return _select(verifier, candidates, settled, cfg, model, all_margins, note, n_points, t0)
+    if cfg.box_search is not None and accept is None:  # no verdict to wait for: always
+        found = _box_candidates(xyz, valid, T_init, model, cfg, verifier, cfg.box_search)
+        candidates += found
+        note += f"; {len(found)} box hypotheses from the scan refined" if found else ""
+    selection = _select(verifier, candidates, settled, cfg, model, all_margins, note, n_points, t0)
+    if cfg.box_search is None or accept is None or accept(selection.verification):
+        return selection
+    # not verified: the bin found in the scan itself, next to what the network's pose gave
+    found = _box_candidates(xyz, valid, T_init, model, cfg, verifier, cfg.box_search)
+    if not found:
+        return selection
+    note += f"; not verified, so {len(found)} box hypotheses from the scan refined"
+    everything = selection.candidates + found
+    if _best_of(found).verification.score <= selection.chosen.verification.score:
+        # none beats the pose chosen: it stays, as it was searched and judged
+        reason = selection.reason + f"; {len(found)} box hypotheses from the scan scored lower"
+        return dataclasses.replace(
+            selection,
+            candidates=everything,
+            reason=reason,
+            time_ms=(time.perf_counter() - t0) * 1e3,
+        )
+    settled = selection.chosen, selection.verification
+    return _select(verifier, everything, settled, cfg, model, all_margins, note, n_points, t0)
 
 
 def _select(

@@ -202,7 +202,9 @@ def test_selection_recovers_a_pose_turned_by_90_degrees(bin_scan):
     assert sel.chosen.source.startswith("yaw90")
     assert sel.verification.score > 0.9
     assert err(old.T_cam_bin) > 45.0  # ICP alone from there stays turned
-    assert len(sel.candidates) == 6  # the network's pose + 2 hypotheses x 2 twins + robust
+    usual = [c for c in sel.candidates if not c.source.startswith("box")]
+    assert len(usual) == 6  # the network's pose + 2 hypotheses x 2 twins + robust
+    assert 1 <= len(sel.candidates) - len(usual) <= 3  # no accept: the box search too
     assert "stopped early" not in sel.reason  # no accept given: every hypothesis tried
 
 
@@ -217,7 +219,9 @@ def test_a_clear_winner_stops_the_search_and_a_doubtful_one_does_not(bin_scan):
     assert "stopped early" in quick.reason and quick.verification.free == ()
     assert min(quick.verification.turn_margin, *quick.verification.slide_margins) >= 0.1
     full = refine_and_select(xyz, valid, start, MODEL, accept=lambda v: False)
-    assert len(full.candidates) == 6 and "stopped early" not in full.reason
+    assert "stopped early" not in full.reason
+    assert len([c for c in full.candidates if not c.source.startswith("box")]) == 6
+    assert "box hypotheses" in full.reason  # never verified: the scan's own hypotheses too
     never = RefineConfig(early_stop_margin=None)
     always = refine_and_select(xyz, valid, start, MODEL, never, accept=lambda v: True)
     assert len(always.candidates) == 6
@@ -253,10 +257,16 @@ def test_a_mesh_its_symmetry_maps_onto_itself_is_cast_once_per_pose(bin_scan):
 
 def test_selection_work_is_bounded(bin_scan):
     T, xyz, valid = bin_scan
-    sel = refine_and_select(xyz, valid, T, MODEL, RefineConfig(max_icp_runs=1))
+    one = RefineConfig(max_icp_runs=1, box_search=None)
+    sel = refine_and_select(xyz, valid, T, MODEL, one)
     assert [c.source for c in sel.candidates] == ["network", "network+icp"]
-    none = refine_and_select(xyz, valid, T, MODEL, RefineConfig(yaw_turns_deg=(), max_icp_runs=0))
+    zero = RefineConfig(yaw_turns_deg=(), max_icp_runs=0, box_search=None)
+    none = refine_and_select(xyz, valid, T, MODEL, zero)
     assert [c.source for c in none.candidates] == ["network"] and not none.refined
+    # the box search adds at most DetectConfig.refine ICP runs
+    boxed = refine_and_select(xyz, valid, T, MODEL, RefineConfig(max_icp_runs=1))
+    extra = [c.source for c in boxed.candidates[2:]]
+    assert 1 <= len(extra) <= 3 and all(e.startswith("box") for e in extra), extra
 
 
 # -- what the scan cannot show: free directions, contents, the projector's shadow -----------
