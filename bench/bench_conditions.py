@@ -17,8 +17,10 @@ train or tune on them**):
 Per root, through the Predictor with ``--refine icp`` (one call per scan): the network's
 rotation error (mean, median) and its translation error (median), the share of final poses
 < 2 deg, the share verified, the share ambiguous, the verified precision (correct: < 5 deg
-and < 10 mm) and the number of wrong poses verified. Writes ``--out`` (Markdown) and a JSON
-beside it; prints each row as it finishes.
+and < 10 mm), the number of wrong poses verified and the mean time per scan (the whole
+``predict``, ms). Writes ``--out`` (Markdown) and a JSON beside it (every scan, with the
+candidate chosen); prints each row as it finishes. ``--no-box-search`` refines without the
+box hypotheses from the scan (:mod:`binpose.refine.detect`), for a comparison.
 """
 
 from __future__ import annotations
@@ -95,7 +97,9 @@ def evaluate(predictor, root: Path, limit: int | None, positions_only: bool = Fa
             scan = read_scan(e.txt_path)
             if positions_only:
                 scan = dataclasses.replace(scan, intensity=None, intensity_path=None)
+            t_scan = time.perf_counter()
             pose = predictor.predict(scan, refine="icp")
+            ms = (time.perf_counter() - t_scan) * 1e3
         except ScanFormatError as exc:  # too few points: counted as a failure, unverified
             scans.append({"path": str(e.txt_path), "failed": exc.message})
             continue
@@ -114,6 +118,8 @@ def evaluate(predictor, root: Path, limit: int | None, positions_only: bool = Fa
                 "confidence": None if pose.confidence is None else float(pose.confidence),
                 "correct": fin.rotation_deg < CORRECT_ROT_DEG and fin.translation_mm < CORRECT_T_MM,
                 "reason": pose.unverified_reason,
+                "chosen": None if pose.refinement is None else pose.refinement.chosen.source,
+                "ms": ms,
             }
         )
     ok = [s for s in scans if "failed" not in s]
@@ -133,6 +139,7 @@ def evaluate(predictor, root: Path, limit: int | None, positions_only: bool = Fa
         "wrong_verified": len(wrong),
         "n_verified": len(ver),
         "seconds": time.perf_counter() - t0,
+        "ms_per_scan": float(np.mean([s["ms"] for s in ok])) if ok else float("nan"),
         "per_scan": scans,
     }
 
@@ -161,10 +168,18 @@ def main(argv: list[str] | None = None) -> int:
         help="drop every scan's intensity map first (a depth camera's XYZ-only scan): "
         "'pretrained' then answers with its positions-only companion",
     )
+    ap.add_argument(
+        "--no-box-search",
+        action="store_true",
+        help="refine without the box hypotheses from the scan (RefineConfig.box_search=None): "
+        "the refinement as it was before them, for a comparison in the same run",
+    )
     ap.add_argument("--out", type=Path, default=Path("docs/bench/conditions.md"))
     args = ap.parse_args(argv)
 
     predictor = Predictor.from_checkpoint(resolve_checkpoint(args.checkpoint))
+    if args.no_box_search:
+        predictor.refine_config = dataclasses.replace(predictor.refine_config, box_search=None)
     rows = {}
     for name in args.roots:
         root = args.data / name
@@ -194,6 +209,8 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         cmd += f" --limit {args.limit}"
     if args.positions_only:
         cmd += " --positions-only"
+    if args.no_box_search:
+        cmd += " --no-box-search"
     if args.out != Path("docs/bench/conditions.md"):
         cmd += f" --out {args.out}"
     dropped = " Every scan's intensity map was dropped (`--positions-only`)."
@@ -209,15 +226,15 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
         "means < 5 deg and < 10 mm." + (dropped if args.positions_only else ""),
         "",
         "| root | scans | network mean / median deg | network t median mm | < 2 deg refined "
-        "| verified | ambiguous | verified precision | wrong verified |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| verified | ambiguous | verified precision | wrong verified | ms / scan |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, r in rows.items():
         prec = "n/a" if r["n_verified"] == 0 else f"{r['precision']:.1%}"
         lines.append(
             f"| {name} | {r['scans']} | {r['net_mean']:.2f} / {r['net_median']:.2f} | "
             f"{r['net_t_median']:.1f} | {r['lt2']:.1%} | {r['verified']:.1%} | "
-            f"{r['ambiguous']:.1%} | {prec} | {r['wrong_verified']} |"
+            f"{r['ambiguous']:.1%} | {prec} | {r['wrong_verified']} | {r['ms_per_scan']:.0f} |"
         )
     pooled = 1 - pooled_w / pooled_v if pooled_v else float("nan")
     lines += [
