@@ -60,6 +60,13 @@ def simulate(name: str, out: Path, scenes: int, scans: int) -> None:
 
     if (out / ".simulated").is_file():
         return
+    if out.is_dir() and any(out.iterdir()):
+        # a root of someone else's (a validation root of other seeds): never overwrite it
+        # with this condition's held-out seeds
+        raise SystemExit(
+            f"error: {out} holds scans but no .simulated marker; simulated by hand? "
+            f"touch {out / '.simulated'} to use it as it is, or remove it"
+        )
     if name == "real-test-poses":
         simulate_at_real_poses(out, split="test", seed=SEEDS[name], overwrite=True, progress=False)
     else:
