@@ -9,9 +9,6 @@ regression on standardised features:
 
     confidence = 1 / (1 + exp(-(b + sum_i w_i (f_i - mean_i) / scale_i)))
 
-whose weights keep the sign of the evidence (:data:`EVIDENCE_SIGNS`: what the scan cannot
-see never raises the confidence).
-
 It is fitted by ``binpose calibrate`` on annotated scans the model was not trained on
 (scikit-learn's ``LogisticRegression``; the fitted numbers are stored as JSON, and applying
 them needs numpy only). A pose is **verified** when its confidence reaches the stored
@@ -47,7 +44,6 @@ __all__ = [
     "CORRECT_ROT_DEG",
     "CORRECT_T_MM",
     "DEFAULT_CALIBRATION_PATH",
-    "EVIDENCE_SIGNS",
     "Calibration",
     "CalibrationError",
     "calibration_for",
@@ -67,28 +63,6 @@ DEFAULT_CALIBRATION_PATH = (
     Path(__file__).resolve().parent.parent / "models" / "pretrained.calibration.json"
 )
 """The calibration shipped with binpose (fitted for the pretrained model)."""
-
-EVIDENCE_SIGNS: dict[str, int] = {
-    "inlier_share": +1,
-    "violation_share": -1,
-    "occluded_share": -1,
-    "missing_share": -1,
-    "inlier_rmse_mm": -1,
-    "turn_margin": +1,
-    "slide_margin": +1,
-    "contents_share": -1,
-    "unseeable_share": -1,
-    "visible_inlier_share": +1,
-}
-"""The sign a feature's weight may take in a fitted calibration (+1: >= 0, -1: <= 0;
-a feature not named here, the model's pixel count, is free). What the scan confirms
-(inliers, margins) may only raise the confidence; what contradicts the pose (violations,
-missing measurements, a larger residual) may only lower it; and what the scan cannot see
-(model pixels outside the image or unseeable, hidden by contents or occluded) confirms
-nothing, so it may lower the confidence but never raise it. Fitted freely, a logistic
-regression learns whatever the calibration scans correlate: on the simulator's real-cell
-scans a larger unseeable share came with a *higher* confidence (+0.40), and a box far out
-of view, wrong by 33 degrees and 565 mm, was verified at 0.99."""
 
 FORMAT = "binpose-calibration/2"
 """/2: the verification features of the pinned-down test (slide margin, contents and
@@ -285,11 +259,6 @@ def fit_calibration(
         eligible: (N,) bool, the poses that can be verified at all (not ambiguous); the
             threshold is chosen among them, the logistic fit sees every pose. None: all.
 
-    The weights keep the signs of :data:`EVIDENCE_SIGNS`: the regression is fitted, every
-    feature whose weight took the other sign is given the weight 0 and left out, and the
-    rest fitted again, until every weight has its sign (at most one round per feature;
-    scikit-learn's ``LogisticRegression`` has no bounds, and this elimination keeps it).
-
     Raises:
         CalibrationError: too few poses, or only correct / only wrong ones.
         MissingExtraError: scikit-learn (the calibrate extra) is not installed.
@@ -310,26 +279,13 @@ def fit_calibration(
     mean = f.mean(axis=0)
     scale = f.std(axis=0)
     scale[scale < 1e-9] = 1.0
-    z = (f - mean) / scale
-    sign = np.array([EVIDENCE_SIGNS.get(name, 0) for name in FEATURE_NAMES])
-    used = np.ones(len(FEATURE_NAMES), dtype=bool)
-    coef = np.zeros(len(FEATURE_NAMES))
-    dropped: list[str] = []
-    while True:
-        model = LogisticRegression(C=1.0, max_iter=1000)
-        model.fit(z[:, used], y)
-        coef[:] = 0.0
-        coef[used] = model.coef_[0]
-        wrong = used & (sign * coef < 0)
-        if not wrong.any():
-            break
-        used &= ~wrong
-        dropped += [name for name, w in zip(FEATURE_NAMES, wrong, strict=True) if w]
+    model = LogisticRegression(C=1.0, max_iter=1000)
+    model.fit((f - mean) / scale, y)
     cal = Calibration(
         features=FEATURE_NAMES,
         mean=tuple(mean),
         scale=tuple(scale),
-        coef=tuple(coef),
+        coef=tuple(model.coef_[0]),
         intercept=float(model.intercept_[0]),
         threshold=1.0,
     )
@@ -352,6 +308,5 @@ def fit_calibration(
         "precision_at_threshold": precision,
         "coverage_at_threshold": coverage,
         "ambiguous": int((~ok).sum()),
-        "weights_set_to_zero": dropped,  # they took the sign EVIDENCE_SIGNS forbids
     }
     return dataclasses.replace(cal, threshold=threshold, info=meta)

@@ -10,7 +10,6 @@ import pytest
 
 from binpose.refine.confidence import (
     DEFAULT_CALIBRATION_PATH,
-    EVIDENCE_SIGNS,
     Calibration,
     CalibrationError,
     calibration_for,
@@ -65,25 +64,6 @@ def test_fit_gives_probabilities_ordered_by_evidence_and_meets_its_precision():
     a, b = f[0].copy(), f[0].copy()
     a[0], b[0] = 0.3, 0.9
     assert cal.confidence_from_features(b)[0] > cal.confidence_from_features(a)[0]
-
-
-def test_what_the_scan_cannot_see_never_raises_the_confidence():
-    # calibration scans where the right poses happen to have more of the bin out of view
-    f, correct = _features(600, seed=4)
-    unseeable = FEATURE_NAMES.index("unseeable_share")
-    pixels = FEATURE_NAMES.index("log_model_pixels")
-    rng = np.random.default_rng(5)
-    f[:, unseeable] = np.where(correct, rng.uniform(0.3, 0.6, 600), rng.uniform(0.0, 0.4, 600))
-    f[:, pixels] = np.where(correct, rng.uniform(8.0, 10.0, 600), rng.uniform(7.0, 9.0, 600))
-    cal = fit_calibration(f, correct, target_precision=0.99)
-    assert cal.coef[unseeable] == 0.0 and "unseeable_share" in cal.info["weights_set_to_zero"]
-    assert cal.coef[pixels] > 0  # a free feature keeps what the data say
-    for name, sign in EVIDENCE_SIGNS.items():
-        assert sign * cal.coef[FEATURE_NAMES.index(name)] >= 0, name
-    a = f[correct][0].copy()
-    b = a.copy()
-    b[unseeable] = 0.9
-    assert cal.confidence_from_features(b)[0] <= cal.confidence_from_features(a)[0]
 
 
 def test_fit_refuses_one_sided_data():
