@@ -10,11 +10,19 @@ converges to (the turned rim fits), so the logistic regression and the verified 
 (:func:`binpose.refine.confidence.fit_calibration`) learn to tell them apart; the precision
 is chosen on this harder population than the final poses alone.
 
+The box hypotheses from the scan (:mod:`binpose.refine.detect`) are left out: a prediction
+tries them only where the network's candidates are not verified by this very calibration,
+and a box hypothesis found on every scan would add hundreds of confident wrong poses (the
+bin fitted to a second bin or a box of clutter in view) that prediction never weighs
+where the network's pose is verified; on the shipped model's calibration root they raised
+the threshold from 0.850 to 0.923 and cut the final poses verified from 70 % to 64 %.
+
 Use scans the model was not trained on, and not the ones you report figures on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -96,7 +104,11 @@ def collect_calibration_samples(
             skipped.append((str(path), exc.message))
             continue
         truth = Pose.from_transform(scan.T_cam_bin, "annotation", symmetry=predictor.symmetry)
-        sel = predictor.context_for(scan).refine(pose.T_network, all_margins=True)
+        context = predictor.context_for(scan)
+        context = dataclasses.replace(
+            context, config=dataclasses.replace(context.config, box_search=None)
+        )
+        sel = context.refine(pose.T_network, all_margins=True)
         n_scans += 1
         for c in sel.candidates:
             candidate = Pose.from_transform(c.T_cam_bin, c.source, symmetry=predictor.symmetry)

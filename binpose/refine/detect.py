@@ -65,6 +65,11 @@ class DetectConfig:
         min_extent: ... and the other at least this x the bin's (about half the bin in
             the image at least).
         refine: hypotheses (best verification scores) that the caller refines by ICP.
+        max_unseeable_share: a refined hypothesis with more of its model's pixels than
+            this out of the image or unseeable is dropped: the scan does not show that it
+            is the bin (a corner of a larger box at the image's edge fits as well as a
+            bin's), and the calibration, fitted without box hypotheses, never judged such
+            poses. The network's own candidates keep the calibration's judgement.
         seed: seed of the sampling and of RANSAC (results are deterministic).
     """
 
@@ -81,6 +86,7 @@ class DetectConfig:
     whole_side: float = 0.85
     min_extent: float = 0.45
     refine: int = 3
+    max_unseeable_share: float = 0.5
     seed: int = 0
 
 

@@ -347,7 +347,8 @@ def _box_candidates(
 ) -> list[Candidate]:
     """The box hypotheses of the scan (:func:`binpose.refine.detect.box_hypotheses`;
     ``xyz`` (H, W, 3) camera frame, mm, ``valid`` (H, W), ``T_init`` (4, 4) the network's
-    pose), every one verified and the :attr:`DetectConfig.refine` best refined by ICP."""
+    pose), every one verified and the :attr:`DetectConfig.refine` best refined by ICP; a
+    refined one mostly out of view (:attr:`DetectConfig.max_unseeable_share`) is dropped."""
     hypotheses = box_hypotheses(xyz, valid, model, T_init[:3, :3], detect)
     if not hypotheses or detect.refine < 1:
         return []
@@ -357,10 +358,11 @@ def _box_candidates(
     problem = IcpProblem(xyz[valid], [T for _, T in starts], model, cfg.icp)
     if not problem.enough_points:
         return []
-    return [
+    refined = [
         Candidate(name, T_ref, verifier.verify(T_ref), fit)
         for (name, _), (T_ref, fit) in zip(starts, _run_all(problem, starts), strict=True)
     ]
+    return [c for c in refined if c.verification.unseeable_share <= detect.max_unseeable_share]
 
 
 def _best_of(candidates: list[Candidate]) -> Candidate:

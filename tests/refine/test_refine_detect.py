@@ -92,3 +92,21 @@ def test_refinement_reaches_a_bin_the_network_missed_by_far(scans):
     # a verified first candidate needs no search
     quick = refine_and_select(scan.xyz, scan.valid, T, model, accept=lambda v: True)
     assert not any(c.source.startswith("box") for c in quick.candidates)
+
+
+def test_box_hypotheses_mostly_out_of_view_are_dropped(scans):
+    """A refined box hypothesis counts only while at most ``max_unseeable_share`` of its
+    model is out of view or unseeable: with a bound below every pose's share, none does."""
+    from binpose.transforms import rot_z
+
+    scan, model = scans[1]
+    start = scan.T_cam_bin.copy()
+    start[:3, :3] = start[:3, :3] @ rot_z(np.radians(60.0))
+    start[:3, 3] += 400.0 * scan.T_cam_bin[:3, 0]
+    kept = refine_and_select(scan.xyz, scan.valid, start, model, accept=lambda v: False)
+    box = [c for c in kept.candidates if c.source.startswith("box")]
+    assert box and all(c.verification.unseeable_share <= 0.5 for c in box)
+    least = min(c.verification.unseeable_share for c in box)
+    strict = RefineConfig(box_search=DetectConfig(max_unseeable_share=least - 1e-6))
+    none = refine_and_select(scan.xyz, scan.valid, start, model, strict, accept=lambda v: False)
+    assert not any(c.source.startswith("box") for c in none.candidates)
