@@ -210,6 +210,8 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
     pooled_v = sum(r["n_verified"] for r in rows.values())
     pooled_w = sum(r["wrong_verified"] for r in rows.values())
     cmd = "    .venv/bin/python bench/bench_conditions.py --checkpoint " + str(args.checkpoint)
+    if args.data != Path("data/conditions"):
+        cmd += f" --data {args.data}"
     if list(args.roots) != list(ROOTS):
         cmd += " --roots " + " ".join(args.roots)
     if args.limit is not None:
@@ -224,7 +226,7 @@ def write(args: argparse.Namespace, predictor, rows: dict) -> None:
     lines = [
         "# Held-out conditions (`bench/bench_conditions.py`)",
         "",
-        "Command (from the repository root; roots simulated under `data/conditions` once):",
+        f"Command (from the repository root; roots simulated under `{args.data}` once):",
         "",
         cmd,
         "",
