@@ -193,7 +193,8 @@ class BinInfo(_Model):
     size_mm: Row3 = Field(description="outer length, width, height of its mesh, mm")
     auto: list[JsonDict] | None = Field(
         default=None,
-        description="with bin=auto: each catalogue bin tried, its confidence and verified flag",
+        description="with bin=auto: each catalogue bin tried, the candidate its refinement "
+        "chose (source), its confidence and verified flag",
     )
 
 

@@ -22,7 +22,6 @@ Use scans the model was not trained on, and not the ones you report figures on.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -104,11 +103,11 @@ def collect_calibration_samples(
             skipped.append((str(path), exc.message))
             continue
         truth = Pose.from_transform(scan.T_cam_bin, "annotation", symmetry=predictor.symmetry)
-        context = predictor.context_for(scan)
-        context = dataclasses.replace(
-            context, config=dataclasses.replace(context.config, box_search=None)
+        sel = (
+            predictor.context_for(scan)
+            .without_box_search()
+            .refine(pose.T_network, all_margins=True)
         )
-        sel = context.refine(pose.T_network, all_margins=True)
         n_scans += 1
         for c in sel.candidates:
             candidate = Pose.from_transform(c.T_cam_bin, c.source, symmetry=predictor.symmetry)

@@ -15,6 +15,7 @@ camera, mm; the model in the bin frame, mm.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -81,6 +82,11 @@ class RefineContext:
         """One pose (4, 4) checked against the scan, with its margins and free directions
         (no refinement)."""
         return self.verifier.verify(T_cam_bin, margins=True)
+
+    def without_box_search(self) -> RefineContext:
+        """This context with the box hypotheses from the scan left out
+        (:attr:`RefineConfig.box_search` None); the verifier is built anew."""
+        return dataclasses.replace(self, config=dataclasses.replace(self.config, box_search=None))
 
     def refine(self, T_init: np.ndarray, all_margins: bool = False) -> Selection:
         """The hypotheses around ``T_init`` (4, 4) refined and the best-verified kept

@@ -3,6 +3,7 @@ the shipped model)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -175,3 +176,32 @@ def test_bin_auto_keeps_the_right_bin(tmp_path):
     pose = p.predict(scan, bin_model=bin_choice("auto"))
     assert pose.bin["name"] == "carton", pose.bin
     assert [t["name"] for t in pose.bin["auto"]] == list(BIN_CLASSES)
+
+
+def test_bin_auto_searches_the_scan_for_boxes_only_where_no_bin_verifies(tmp_path):
+    """--bin auto tries every bin without the box search first: a wrong bin never verifies,
+    and searching for each would cost every scan; the search runs where no bin verifies."""
+    from binpose.cli._outputs import bin_choice
+    from binpose.predictor import Predictor
+
+    scan = read_scan(_simulate(tmp_path / "sim", 7301, bins=("grey_box",))[0])
+    p = Predictor.from_checkpoint("pretrained", refine="icp")
+
+    def boxes(pose):
+        return [c.source for c in pose.refinement.candidates if c.source.startswith("box")]
+
+    pose = p.predict(scan, bin_model=bin_choice("auto"))
+    assert pose.bin["name"] == "grey_box" and pose.verified, pose.bin
+    assert not any(t["source"].startswith("box") for t in pose.bin["auto"]), pose.bin["auto"]
+    assert not boxes(pose)
+    p.calibration = dataclasses.replace(p.calibration, threshold=1.0)  # nothing verifies
+    pose = p.predict(scan, bin_model=bin_choice("auto"))
+    assert not pose.verified and boxes(pose)
+    # the first pass's context: no box hypotheses even where nothing verifies
+    context = p.context_for(scan, bin_choice("grey_box"))
+    assert context.accept is not None and not context.accept(context.verify(pose.T_cam_bin))
+    first = context.without_box_search().refine(pose.network.T_cam_bin)
+    assert not any(c.source.startswith("box") for c in first.candidates)
+    assert any(
+        c.source.startswith("box") for c in context.refine(pose.network.T_cam_bin).candidates
+    )
