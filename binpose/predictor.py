@@ -531,14 +531,15 @@ class Predictor:
         )
         t0 = time.perf_counter()
         candidates = self._bin_candidates(scan, bin_model)
-        if len(candidates) > 1 and mode == "icp" and self.refine_config.box_search is not None:
+        contexts = [self.context_for(scan, model) for model in candidates]
+        if len(contexts) > 1 and mode == "icp" and self.refine_config.box_search is not None:
             # --bin auto: every bin without the box search first (a wrong bin never
             # verifies, so each would search); the search only where no bin is verified
-            tried = [self._align(scan, m, network, mode, box_search=False) for m in candidates]
+            tried = [self._align(c.without_box_search(), network, mode) for c in contexts]
             if not any(a.verified for a in tried):
-                tried = [self._align(scan, m, network, mode) for m in candidates]
+                tried = [self._align(c, network, mode) for c in contexts]
         else:
-            tried = [self._align(scan, model, network, mode) for model in candidates]
+            tried = [self._align(c, network, mode) for c in contexts]
         best = max(tried, key=lambda a: a.rank)
         source, T, refined, verification, refinement, confidence, verified, model, _ = best
         verify_ms = sum(a.verify_s for a in tried) * 1e3
@@ -605,14 +606,9 @@ class Predictor:
             raise ValueError("bin_model: an empty sequence of bins")
         return models
 
-    def _align(
-        self, scan: Scan, model: BinModel, network: Pose, mode: RefineMode, box_search: bool = True
-    ) -> _Aligned:
-        """Refine (``icp``) or only verify (``none``) the network's pose against one bin
-        model (``box_search``: False leaves out the box hypotheses from the scan)."""
-        context = self.context_for(scan, model)
-        if not box_search:
-            context = context.without_box_search()
+    def _align(self, context: RefineContext, network: Pose, mode: RefineMode) -> _Aligned:
+        """Refine (``icp``) or only verify (``none``) the network's pose against the bin
+        model of one refinement context."""
         if mode == "icp":
             sel = context.refine(network.T_cam_bin)
             source, T, refined = sel.chosen.source, sel.T_cam_bin, sel.refined
@@ -629,7 +625,7 @@ class Predictor:
             refinement,
             confidence,
             verified,
-            model,
+            context.model,
             context.verifier.seconds,
         )
 

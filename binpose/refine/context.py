@@ -85,8 +85,11 @@ class RefineContext:
 
     def without_box_search(self) -> RefineContext:
         """This context with the box hypotheses from the scan left out
-        (:attr:`RefineConfig.box_search` None); the verifier is built anew."""
-        return dataclasses.replace(self, config=dataclasses.replace(self.config, box_search=None))
+        (:attr:`RefineConfig.box_search` None), sharing its verifier (built here if it was
+        not yet: the box search is no input of it)."""
+        other = dataclasses.replace(self, config=dataclasses.replace(self.config, box_search=None))
+        other._verifier = self.verifier
+        return other
 
     def refine(self, T_init: np.ndarray, all_margins: bool = False) -> Selection:
         """The hypotheses around ``T_init`` (4, 4) refined and the best-verified kept

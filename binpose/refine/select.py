@@ -343,12 +343,15 @@ def _box_candidates(
     model: BinModel,
     cfg: RefineConfig,
     verifier: PoseVerifier,
-    detect: DetectConfig,
 ) -> list[Candidate]:
-    """The box hypotheses of the scan (:func:`binpose.refine.detect.box_hypotheses`;
-    ``xyz`` (H, W, 3) camera frame, mm, ``valid`` (H, W), ``T_init`` (4, 4) the network's
-    pose), every one verified and the :attr:`DetectConfig.refine` best refined by ICP; a
-    refined one mostly out of view (:attr:`DetectConfig.max_unseeable_share`) is dropped."""
+    """The box hypotheses of the scan (:func:`binpose.refine.detect.box_hypotheses` with
+    :attr:`RefineConfig.box_search`; ``xyz`` (H, W, 3) camera frame, mm, ``valid`` (H, W),
+    ``T_init`` (4, 4) the network's pose), every one verified and the
+    :attr:`DetectConfig.refine` best refined by ICP; a refined one mostly out of view
+    (:attr:`DetectConfig.max_unseeable_share`) is dropped. [] without a box search."""
+    detect = cfg.box_search
+    if detect is None:
+        return []
     hypotheses = box_hypotheses(xyz, valid, model, T_init[:3, :3], detect)
     if not hypotheses or detect.refine < 1:
         return []
@@ -455,14 +458,14 @@ def refine_and_select(
             T_ref, fit = tight.run(T_init)
             candidates.append(Candidate("network+icp-robust", T_ref, verifier.verify(T_ref), fit))
     if cfg.box_search is not None and accept is None:  # no verdict to wait for: always
-        found = _box_candidates(xyz, valid, T_init, model, cfg, verifier, cfg.box_search)
+        found = _box_candidates(xyz, valid, T_init, model, cfg, verifier)
         candidates += found
         note += f"; {len(found)} box hypotheses from the scan refined" if found else ""
     selection = _select(verifier, candidates, settled, cfg, model, all_margins, note, n_points, t0)
     if cfg.box_search is None or accept is None or accept(selection.verification):
         return selection
     # not verified: the bin found in the scan itself, next to what the network's pose gave
-    found = _box_candidates(xyz, valid, T_init, model, cfg, verifier, cfg.box_search)
+    found = _box_candidates(xyz, valid, T_init, model, cfg, verifier)
     if not found:
         return selection
     note += f"; not verified, so {len(found)} box hypotheses from the scan refined"

@@ -200,7 +200,9 @@ def test_bin_auto_searches_the_scan_for_boxes_only_where_no_bin_verifies(tmp_pat
     # the first pass's context: no box hypotheses even where nothing verifies
     context = p.context_for(scan, bin_choice("grey_box"))
     assert context.accept is not None and not context.accept(context.verify(pose.T_cam_bin))
-    first = context.without_box_search().refine(pose.network.T_cam_bin)
+    plain = context.without_box_search()
+    assert plain.verifier is context.verifier  # one verifier for both passes
+    first = plain.refine(pose.network.T_cam_bin)
     assert not any(c.source.startswith("box") for c in first.candidates)
     assert any(
         c.source.startswith("box") for c in context.refine(pose.network.T_cam_bin).candidates
